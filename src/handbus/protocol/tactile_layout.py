@@ -1,0 +1,50 @@
+"""Geometry of the 86-taxel fingertip array (third paper, Table I: 3 x 3 mm, 86 points).
+
+A 10-column x 9-row grid at 3 mm pitch with the four corner taxels removed, numbered
+row-major from the top-left. Coordinates are in the pad frame, metres, origin at the
+pad centre: x along the columns, y along the rows. Shared by the firmware (which samples
+pressure at these points) and the driver (which computes centre of pressure from them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+PITCH_M = 0.003
+COLUMNS = 10
+ROWS = 9
+TAXEL_COUNT = 86
+TAXEL_AREA_M2 = PITCH_M * PITCH_M
+#: Pressure code resolution on the wire: one LSB of a taxel byte.
+PRESSURE_LSB_PA = 2000.0
+FRAME_RATE_HZ = 38.8
+TAXELS_PER_SEGMENT = 6
+SEGMENTS_PER_IMAGE = -(-TAXEL_COUNT // TAXELS_PER_SEGMENT)  # 15
+
+_CORNERS = {(0, 0), (0, COLUMNS - 1), (ROWS - 1, 0), (ROWS - 1, COLUMNS - 1)}
+
+
+def _grid() -> tuple[np.ndarray, np.ndarray]:
+    xy, rc = [], []
+    for row in range(ROWS):
+        for col in range(COLUMNS):
+            if (row, col) in _CORNERS:
+                continue
+            xy.append(((col - (COLUMNS - 1) / 2) * PITCH_M, ((ROWS - 1) / 2 - row) * PITCH_M))
+            rc.append((row, col))
+    return np.asarray(xy, dtype=float), np.asarray(rc, dtype=int)
+
+
+#: (86, 2) taxel centres in metres, pad frame.
+TAXEL_XY, TAXEL_ROW_COL = _grid()
+assert len(TAXEL_XY) == TAXEL_COUNT
+
+PAD_WIDTH_M = COLUMNS * PITCH_M   # 30 mm
+PAD_HEIGHT_M = ROWS * PITCH_M     # 27 mm
+
+
+def to_grid(values: np.ndarray, fill: float = 0.0) -> np.ndarray:
+    """Place 86 taxel values into the 9 x 10 grid (corners = ``fill``), for plots and filters."""
+    grid = np.full((ROWS, COLUMNS), fill, dtype=float)
+    grid[TAXEL_ROW_COL[:, 0], TAXEL_ROW_COL[:, 1]] = values
+    return grid
