@@ -42,8 +42,10 @@ _CRC15_POLY = 0x4599  # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1
 
 
 def _build_crc_table() -> list[int]:
-    # T[v] = (v(x) * x^15) mod P for every byte v: the byte-wise update is then
-    # crc' = ((crc << 8) & 0x7FFF) ^ T[(crc >> 7) ^ byte].
+    # T[v] = (v(x) * x^15) mod P for every byte v: the classic byte-wise update is
+    # crc' = ((crc & 0x7F) << 8) ^ T[(crc >> 7) ^ byte]. Folding the byte into the index,
+    # F[crc ^ (byte << 7)] gives the same in one lookup (32768 entries): the high 8 bits
+    # of the index are (crc >> 7) ^ byte, the low 7 bits are crc & 0x7F.
     table = []
     for v in range(256):
         crc = v << 7
@@ -51,64 +53,77 @@ def _build_crc_table() -> list[int]:
             crc = ((crc << 1) ^ _CRC15_POLY) if crc & 0x4000 else (crc << 1)
             crc &= 0x7FFF
         table.append(crc)
-    return table
+    return [((v & 0x7F) << 8) ^ table[v >> 7] for v in range(1 << 15)]
 
 
-# DFA state index s = value * 5 + (run_length - 1); tables are indexed by s * 256 + byte
-# (s * 128 + 7 bits for the CRC tail). An entry is next_s * 256 + (stuff_bits << 12):
-# the low 12 bits are directly the next row offset, the high bits the stuff count.
-def _step_bits(state: int, bits: int, nbits: int) -> tuple[int, int]:
+# Stuffing DFA. A run state is s = value * 5 + (run_length - 1), 10 states. The table
+# rows are (stuff bits so far, s), so the running count lives in the row number and one
+# lookup per byte does everything: row r = count * 10 + s, offset r * 256, and the entry
+# is directly the next offset. The count is read back once at the end (row // 10).
+# Counts are capped at 31; a legal classic frame has at most 29.
+_MAX_COUNT = 31
+
+
+def _bit_step(state: int, bit: int) -> tuple[int, int]:
+    """One bit through the stuffing rule: (next state, stuff bits inserted)."""
     value, run = divmod(state, 5)
-    run += 1
-    stuffed = 0
-    for i in range(nbits - 1, -1, -1):
-        bit = (bits >> i) & 1
-        if bit == value:
-            run += 1
+    run = run + 2 if bit == value else 1  # run length after this bit
+    if run >= 5:  # insert the complement, which starts the next run (states 4, 9 are
+        # unreachable: a run of 5 is always broken by a stuff bit)
+        return (1 - bit) * 5, 1
+    return bit * 5 + run - 1, 0
+
+
+def _steps(nbits: int) -> list[tuple[int, int]]:
+    """(state, nbits-wide chunk) -> (next state, stuff bits); index state << nbits | chunk."""
+    if nbits == 1:
+        return [_bit_step(s, b) for s in range(10) for b in (0, 1)]
+    lo_bits = nbits // 2
+    hi_bits = nbits - lo_bits
+    hi, lo = _steps(hi_bits), _steps(lo_bits)
+    out = []
+    for s in range(10):
+        for chunk in range(1 << nbits):
+            mid, k1 = hi[(s << hi_bits) | (chunk >> lo_bits)]
+            nxt, k2 = lo[(mid << lo_bits) | (chunk & ((1 << lo_bits) - 1))]
+            out.append((nxt, k1 + k2))
+    return out
+
+
+def _build_dfa(nbits: int, out_width: int) -> list[int]:
+    step = _steps(nbits)
+    deltas = [(k * 10 + nxt) * out_width for nxt, k in step]
+    table: list[int] = []
+    for count in range(_MAX_COUNT + 1):
+        if count + 2 <= _MAX_COUNT:  # at most 2 stuff bits per chunk of <= 8 bits
+            row0 = count * 10 * out_width
+            table += [row0 + d for d in deltas]
         else:
-            value, run = bit, 1
-        if run == 5:
-            # insert the complement; it starts the next run (it counts towards it)
-            stuffed += 1
-            value, run = 1 - value, 1
-    return value * 5 + run - 1, stuffed
-
-
-def _build_dfa(nbits: int) -> list[int]:
-    width = 1 << nbits
-    table = [0] * (10 * width)
-    for state in range(10):
-        for bits in range(width):
-            nxt, stuffed = _step_bits(state, bits, nbits)
-            table[state * width + bits] = nxt * 256 + (stuffed << 12)
+            table += [(min(count + k, _MAX_COUNT) * 10 + nxt) * out_width for nxt, k in step]
     return table
 
 
 _CRC = _build_crc_table()
-_DFA8 = _build_dfa(8)
-_DFA7 = _build_dfa(7)
+_DFA8 = _build_dfa(8, 256)  # rows of 256, entries point at rows of 256
+_DFA7 = _build_dfa(7, 1)  # rows of 128 (CRC tail), entries are plain row numbers
 
-# Start state for the DFA pad: "one 0 seen" (value 0, run 1) = index 0; the pads 10101
+# Start state for the DFA pad: "one 0 seen" (value 0, run 1) = row 0; the pads 10101
 # (standard, 5 bits) and 1 (extended, 1 bit) then end in state (1, 1) with no stuffing.
 _STD_PAD = 0b10101 << 19
 _EXT_PAD = 0b1 << 39
 
-_std_header_cache: dict[int, tuple[int, int, int]] = {}
+_std_header_cache: dict[int, tuple[int, int]] = {}
 _EXT_CACHE_MAX = 4096
-_ext_header_cache: dict[int, tuple[int, int, int]] = {}
+_ext_header_cache: dict[int, tuple[int, int]] = {}
 
 
-def _header(crc_bits: int, dfa_bits: int, nbytes: int) -> tuple[int, int, int]:
-    crc_table, dfa = _CRC, _DFA8
+def _header(crc_bits: int, dfa_bits: int, nbytes: int) -> tuple[int, int]:
     crc = 0
     st = 0
-    acc = 0
     for shift in range(8 * (nbytes - 1), -1, -8):
-        crc = ((crc << 8) & 0x7FFF) ^ crc_table[(crc >> 7) ^ ((crc_bits >> shift) & 0xFF)]
-        e = dfa[st | ((dfa_bits >> shift) & 0xFF)]
-        st = e & 0xFFF
-        acc += e >> 12
-    return crc, st, acc
+        crc = _CRC[crc ^ (((crc_bits >> shift) & 0xFF) << 7)]
+        st = _DFA8[st | ((dfa_bits >> shift) & 0xFF)]
+    return crc, st
 
 
 def frame_bits(
@@ -130,41 +145,42 @@ def frame_bits(
     elif len(data) > 8:
         data = data[:8]
     code = (len(data) if dlc is None else dlc) & 0xF
-    rtr = 1 if is_remote else 0
     if is_extended:
         aid = arbitration_id & 0x1FFFFFFF
-        key = (aid << 5) | (rtr << 4) | code
+        key = (aid << 5) | (16 if is_remote else 0) | code
         hdr = _ext_header_cache.get(key)
         if hdr is None:
             # SOF 0, ID-A, SRR 1, IDE 1, ID-B, RTR, r1 0, r0 0, DLC  (39 bits)
-            bits = ((aid >> 18) << 27) | (0b11 << 25) | ((aid & 0x3FFFF) << 7) | (rtr << 6) | code
+            bits = (
+                ((aid >> 18) << 27)
+                | (0b11 << 25)
+                | ((aid & 0x3FFFF) << 7)
+                | (64 if is_remote else 0)
+                | code
+            )
             hdr = _header(bits, _EXT_PAD | bits, 5)
             if len(_ext_header_cache) >= _EXT_CACHE_MAX:
                 _ext_header_cache.clear()
             _ext_header_cache[key] = hdr
         base = 54 + FIXED_TAIL_BITS
     else:
-        key = ((arbitration_id & 0x7FF) << 5) | (rtr << 4) | code
+        key = ((arbitration_id & 0x7FF) << 5) | (16 if is_remote else 0) | code
         hdr = _std_header_cache.get(key)
         if hdr is None:
             # SOF 0, ID 11, RTR, IDE 0, r0 0, DLC  (19 bits)
-            bits = ((key >> 5) << 7) | (rtr << 6) | code
+            bits = ((key >> 5) << 7) | (64 if is_remote else 0) | code
             hdr = _header(bits, _STD_PAD | bits, 3)
             _std_header_cache[key] = hdr
         base = 34 + FIXED_TAIL_BITS
-    crc, st, acc = hdr
+    crc, st = hdr
     crc_table, dfa = _CRC, _DFA8
     for b in data:
-        crc = ((crc << 8) & 0x7FFF) ^ crc_table[(crc >> 7) ^ b]
-        e = dfa[st | b]
-        st = e & 0xFFF
-        acc += e >> 12
-    # the 15 CRC bits are stuffed too: top 8 through the byte table, low 7 through the
-    # 7-bit table (rows of 128, hence st >> 1)
-    e = dfa[st | (crc >> 7)]
-    acc += e >> 12
-    acc += _DFA7[((e & 0xFFF) >> 1) | (crc & 0x7F)] >> 12
-    return base + 8 * len(data) + acc
+        crc = crc_table[crc ^ (b << 7)]
+        st = dfa[st | b]
+    # the 15 CRC bits are stuffed too: the top 8 through the byte table, the low 7
+    # through the 7-bit table (rows of 128, hence >> 1)
+    row = _DFA7[(dfa[st | (crc >> 7)] >> 1) | (crc & 0x7F)]
+    return base + 8 * len(data) + row // 10
 
 
 def message_bits(msg) -> int:

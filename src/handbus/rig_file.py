@@ -1,0 +1,226 @@
+"""Rig description: one TOML file says what is on the bus, read by the host, the daemon,
+the CLI tools and the emulator alike (see rigs/reference.toml for an annotated example).
+
+This module only parses and validates; building drivers (devices.rig) or emulated nodes
+(firmware_sim.runner) from it happens in the layers that own them. Every mistake gets a
+ConfigError naming the file, the node and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from handbus.errors import ConfigError
+from handbus.protocol.cob_id import MAX_CANOPEN_NODE_ID, MAX_CUSTOM_NODE_ID
+
+#: Node kinds a rig may contain -> whether they are CiA 402 drives (ids 1..127) or custom (1..31).
+NODE_KINDS = {
+    "servo_amp": "cia402",
+    "ball_screw_table": "cia402",
+    "ft_board": "custom",
+    "tactile_array": "custom",
+}
+CLOCK_MODES = ("lock-step", "free-running")
+
+_TOP_KEYS = {"rig", "bus", "clock", "sim", "nodes"}
+_NODE_KEYS = {"name", "kind", "node_id", "serial", "heartbeat_ms", "heartbeat_timeout_s", "watchdog_ms",
+              "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    kind: str
+    node_id: int
+    serial: int | None = None
+    heartbeat_ms: int = 50
+    heartbeat_timeout_s: float = 0.5
+    watchdog_ms: int = 0
+    rate_hz: int = 1000
+    sync: bool = True           # F/T: sample on SYNC (lock-step) rather than free-running
+    limits: dict[str, float] = field(default_factory=dict)
+    sim: dict[str, Any] = field(default_factory=dict)
+    eds: str | None = None
+    calibration: Path | None = None   # explicit calibration file (else found by serial)
+
+    @property
+    def is_drive(self) -> bool:
+        return NODE_KINDS[self.kind] == "cia402"
+
+
+@dataclass(frozen=True)
+class ClockSpec:
+    mode: str = "lock-step"
+    period_s: float = 0.001
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    model: str = "reference_rig.xml"
+    physics_dt: float = 0.0005
+    seed: int = 0
+    object_mass: float = 0.2
+    object_friction: float = 0.4
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RigSpec:
+    name: str
+    source: Path
+    bus: dict[str, Any]
+    clock: ClockSpec
+    sim: SimSpec
+    nodes: tuple[NodeSpec, ...]
+    calibration_dir: Path
+    description: str = ""
+
+    def node(self, name: str) -> NodeSpec:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise ConfigError(f"{self.source}: rig has no node named '{name}' (nodes: {', '.join(n.name for n in self.nodes)})")
+
+    def nodes_of(self, kind: str) -> list[NodeSpec]:
+        return [n for n in self.nodes if n.kind == kind]
+
+    def model_path(self, packaged_dir: Path | None = None) -> Path:
+        """The MJCF file: a path relative to the rig file, else one in ``packaged_dir``."""
+        candidate = (self.source.parent / self.sim.model).resolve()
+        if candidate.is_file():
+            return candidate
+        if packaged_dir is not None and (Path(packaged_dir) / self.sim.model).is_file():
+            return Path(packaged_dir) / self.sim.model
+        raise ConfigError(f"{self.source}: [sim] model '{self.sim.model}' not found (looked at {candidate}"
+                          + (f" and {packaged_dir}" if packaged_dir else "") + ")")
+
+    def with_bus(self, **overrides: Any) -> "RigSpec":
+        """A copy with [bus] keys replaced (CLI flags win over the file); None values are ignored."""
+        bus = dict(self.bus)
+        for key, value in overrides.items():
+            if value is not None:
+                bus[key] = value
+        return RigSpec(self.name, self.source, bus, self.clock, self.sim, self.nodes, self.calibration_dir, self.description)
+
+    def with_clock(self, mode: str | None = None, period_s: float | None = None) -> "RigSpec":
+        clock = ClockSpec(mode or self.clock.mode, period_s or self.clock.period_s)
+        _check_clock(clock, self.source)
+        return RigSpec(self.name, self.source, self.bus, clock, self.sim, self.nodes, self.calibration_dir, self.description)
+
+
+def _number(value: Any, where: str, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ConfigError(f"{where} must be > 0, got {value!r}")
+    return float(value)
+
+
+def _integer(value: Any, where: str, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(f"{where} must be an integer {lo}..{hi}, got {value!r}")
+    return value
+
+
+def _check_clock(clock: ClockSpec, source: Path) -> None:
+    if clock.mode not in CLOCK_MODES:
+        raise ConfigError(f"{source}: [clock] mode must be one of {', '.join(CLOCK_MODES)}, got '{clock.mode}'")
+    _number(clock.period_s, f"{source}: [clock] period_s", positive=True)
+
+
+def _node(raw: Any, i: int, source: Path) -> NodeSpec:
+    where = f"{source}: [[nodes]] #{i + 1}"
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where} must be a table")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"{where}: 'name' is required (a non-empty string)")
+    where = f"{source}: node '{name}'"
+    unknown = sorted(set(raw) - _NODE_KEYS)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(_NODE_KEYS))})")
+    kind = raw.get("kind")
+    if kind not in NODE_KINDS:
+        raise ConfigError(f"{where}: unknown node kind {kind!r}; known kinds: {', '.join(NODE_KINDS)}")
+    limit = MAX_CANOPEN_NODE_ID if NODE_KINDS[kind] == "cia402" else MAX_CUSTOM_NODE_ID
+    if "node_id" not in raw:
+        raise ConfigError(f"{where}: 'node_id' is required")
+    node_id = _integer(raw["node_id"], f"{where}: node_id", 1, limit)
+    serial = raw.get("serial")
+    if serial is not None:
+        serial = _integer(serial, f"{where}: serial", 0, 2**32 - 1)
+    if kind == "ft_board" and serial is None and "calibration" not in raw:
+        raise ConfigError(f"{where}: an ft_board needs 'serial' (its calibration is found by serial) or 'calibration' (a file)")
+    limits = raw.get("limits", {})
+    if not isinstance(limits, dict):
+        raise ConfigError(f"{where}: [limits] must be a table")
+    limits = {k: _number(v, f"{where}: limits.{k}") for k, v in limits.items()}
+    sim = raw.get("sim", {})
+    if not isinstance(sim, dict):
+        raise ConfigError(f"{where}: [sim] must be a table")
+    calibration = raw.get("calibration")
+    return NodeSpec(
+        name=name, kind=kind, node_id=node_id, serial=serial,
+        heartbeat_ms=_integer(raw.get("heartbeat_ms", 50), f"{where}: heartbeat_ms", 0, 65535),
+        heartbeat_timeout_s=_number(raw.get("heartbeat_timeout_s", 0.5), f"{where}: heartbeat_timeout_s", positive=True),
+        watchdog_ms=_integer(raw.get("watchdog_ms", 0), f"{where}: watchdog_ms", 0, 65535),
+        rate_hz=_integer(raw.get("rate_hz", 1000), f"{where}: rate_hz", 1, 2000),
+        sync=bool(raw.get("sync", True)), limits=limits, sim=dict(sim), eds=raw.get("eds"),
+        calibration=None if calibration is None else (source.parent / str(calibration)),
+    )
+
+
+def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise ConfigError(f"{source}: unknown table(s) {', '.join(unknown)} (known: {', '.join(sorted(_TOP_KEYS))})")
+    rig = data.get("rig", {})
+    bus = data.get("bus")
+    if not isinstance(bus, dict):
+        raise ConfigError(f"{source}: a [bus] table is required (interface, channel, bitrate)")
+    clock_raw = data.get("clock", {})
+    clock = ClockSpec(mode=clock_raw.get("mode", "lock-step"), period_s=clock_raw.get("period_s", 0.001))
+    _check_clock(clock, source)
+    sim_raw = dict(data.get("sim", {}))
+    sim = SimSpec(
+        model=str(sim_raw.pop("model", "reference_rig.xml")),
+        physics_dt=_number(sim_raw.pop("physics_dt", 0.0005), f"{source}: [sim] physics_dt", positive=True),
+        seed=_integer(sim_raw.pop("seed", 0), f"{source}: [sim] seed", 0, 2**63 - 1),
+        object_mass=_number(sim_raw.pop("object_mass", 0.2), f"{source}: [sim] object_mass", positive=True),
+        object_friction=_number(sim_raw.pop("object_friction", 0.4), f"{source}: [sim] object_friction", positive=True),
+        extra=sim_raw,
+    )
+    nodes_raw = data.get("nodes")
+    if not isinstance(nodes_raw, list) or not nodes_raw:
+        raise ConfigError(f"{source}: the rig has no [[nodes]]")
+    nodes = tuple(_node(raw, i, source) for i, raw in enumerate(nodes_raw))
+    seen_ids: dict[int, str] = {}
+    seen_names: set[str] = set()
+    for n in nodes:
+        if n.name in seen_names:
+            raise ConfigError(f"{source}: duplicate node name '{n.name}'")
+        seen_names.add(n.name)
+        # Heartbeats (0x700 + id) are shared by all kinds, so ids are unique across kinds.
+        if n.node_id in seen_ids:
+            raise ConfigError(f"{source}: duplicate node id {n.node_id}: '{seen_ids[n.node_id]}' and '{n.name}'")
+        seen_ids[n.node_id] = n.name
+    return RigSpec(
+        name=str(rig.get("name", source.stem)), source=source, bus=dict(bus), clock=clock, sim=sim, nodes=nodes,
+        calibration_dir=(source.parent / str(rig.get("calibration_dir", "calibration"))).resolve(),
+        description=str(rig.get("description", "")),
+    )
+
+
+def load_rig(path: str | Path) -> RigSpec:
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise ConfigError(f"rig file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return parse_rig(data, path)
