@@ -1,0 +1,119 @@
+"""The two clocks of the emulated rig (DESIGN.md "Time").
+
+Both run on the simulation thread, never inside an asyncio loop. They decide when the
+world steps; NodeHost (runner.py) decides what a frame does.
+
+- LockStepClock: the host's SYNC is the tick. Each SYNC advances the world by exactly one
+  control period (an integer number of physics substeps), then the nodes answer. Between
+  SYNCs the world is frozen, so a run is deterministic and as fast as the host can go.
+- FreeRunningClock: the world steps on its own, paced to wall time with perf_counter;
+  frames are handled between substeps as they arrive, as on real hardware.
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from dataclasses import dataclass
+
+from handbus.errors import ConfigError
+from handbus.protocol.cob_id import SYNC_ID
+
+WALL_TICK_S = 0.001
+#: Free-running: if physics falls this far behind wall time, stop trying to catch up.
+MAX_LAG_S = 0.05
+
+
+@dataclass
+class ClockStats:
+    syncs: int = 0
+    substeps: int = 0
+    lag_resets: int = 0          # free-running: times physics fell > MAX_LAG_S behind
+    max_lag_s: float = 0.0
+
+
+def substeps_per_period(period_s: float, physics_dt: float) -> int:
+    n = round(period_s / physics_dt)
+    if n < 1 or abs(n * physics_dt - period_s) > 1e-9 * max(1.0, period_s):
+        raise ConfigError(
+            f"clock period {period_s} s is not a whole number of physics steps of {physics_dt} s: "
+            f"choose a period that is a multiple of [sim] physics_dt")
+    return n
+
+
+class LockStepClock:
+    mode = "lock-step"
+
+    def __init__(self, period_s: float, physics_dt: float):
+        self.period_s = period_s
+        self.substeps = substeps_per_period(period_s, physics_dt)
+        self.stats = ClockStats()
+
+    def run(self, host, stop) -> None:
+        next_tick = time.monotonic()
+        while not stop.is_set():
+            timeout = max(0.0, next_tick - time.monotonic())
+            try:
+                msg = host.inbox.get(timeout=timeout)
+            except queue.Empty:
+                msg = None
+            if msg is not None:
+                host.deliver(msg)
+                if msg.arbitration_id == SYNC_ID and not msg.is_error_frame and not msg.is_remote_frame:
+                    for _ in range(self.substeps):
+                        host.substep()
+                    self.stats.syncs += 1
+                    self.stats.substeps += self.substeps
+                    host.answer_sync(msg)
+            now = time.monotonic()
+            if now >= next_tick:
+                host.wall_tick(now)
+                next_tick = now + WALL_TICK_S
+
+
+class FreeRunningClock:
+    mode = "free-running"
+
+    def __init__(self, period_s: float, physics_dt: float):
+        self.period_s = period_s
+        self.physics_dt = physics_dt
+        self.stats = ClockStats()
+
+    def run(self, host, stop) -> None:
+        start_wall = time.perf_counter()
+        start_sim = host.world.time
+        next_tick = time.monotonic()
+        while not stop.is_set():
+            due = start_wall + (host.world.time - start_sim)
+            now = time.perf_counter()
+            if now < due:
+                # Wait for frames until the next substep is due; handle what arrives.
+                try:
+                    msg = host.inbox.get(timeout=due - now)
+                except queue.Empty:
+                    msg = None
+                if msg is not None:
+                    host.deliver(msg)
+                    if msg.arbitration_id == SYNC_ID and not msg.is_error_frame:
+                        self.stats.syncs += 1
+                        host.answer_sync(msg)
+            else:
+                lag = now - due
+                self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
+                if lag > MAX_LAG_S:
+                    self.stats.lag_resets += 1
+                    start_wall, start_sim = now, host.world.time
+                host.substep()
+                self.stats.substeps += 1
+            mono = time.monotonic()
+            if mono >= next_tick:
+                host.wall_tick(mono)
+                next_tick = mono + WALL_TICK_S
+
+
+def make_clock(mode: str, period_s: float, physics_dt: float):
+    if mode == "lock-step":
+        return LockStepClock(period_s, physics_dt)
+    if mode == "free-running":
+        return FreeRunningClock(period_s, physics_dt)
+    raise ConfigError(f"unknown clock mode '{mode}' (lock-step or free-running)")
