@@ -101,6 +101,7 @@ class EmulatedNode:
         self.powered = on
         if not on:
             self._booted = False
+            self.nmt_state = NmtState.PRE_OPERATIONAL
 
     def reset_application(self) -> None:
         """Return the application (object dictionary, state machines) to power-on values."""
@@ -109,6 +110,8 @@ class EmulatedNode:
         """Subclasses react, e.g. a drive quick-stops when leaving OPERATIONAL."""
 
     def _on_nmt(self, data: bytes) -> None:
+        if not self.alive:
+            return
         try:
             command, target = decode_nmt(data)
         except ProtocolError as exc:
@@ -128,6 +131,11 @@ class EmulatedNode:
         old, self.nmt_state = self.nmt_state, new
         if old != new:
             self.on_nmt_state_change(old, new)
+
+    @property
+    def alive(self) -> bool:
+        """Powered and booted: only then does the node listen and talk."""
+        return self.powered and self._booted
 
     @property
     def operational(self) -> bool:

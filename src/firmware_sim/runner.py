@@ -69,6 +69,9 @@ class PassThroughFaults:
     def due(self, now):
         return []
 
+    def due_ingress(self, now):
+        return []
+
 
 class NodeHost:
     def __init__(self, bus: can.BusABC, world, nodes: Iterable, clock, *, faults=None,
@@ -141,8 +144,10 @@ class NodeHost:
     def deliver(self, msg: can.Message) -> None:
         now = time.monotonic()
         msg = self.faults.ingress(msg, now)
-        if msg is None:
-            return
+        if msg is not None:
+            self._route(msg, now)
+
+    def _route(self, msg: can.Message, now: float) -> None:
         self.frames_in += 1
         for node in self._routes.get(msg.arbitration_id, ()):
             if not node.powered:
@@ -179,6 +184,8 @@ class NodeHost:
             node.on_wall_tick(now)
         for arb, payload in self.faults.due(now):
             self._send(arb, payload)
+        for msg in self.faults.due_ingress(now):
+            self._route(msg, now)
 
     # -- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:

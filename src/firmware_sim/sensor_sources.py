@@ -125,3 +125,60 @@ class FunctionPressure:
 
     def __call__(self, sim_time: float) -> np.ndarray:
         return _checked(self.function(sim_time), PRESSURE_SHAPE, "FunctionPressure result")
+
+
+# -- when a sensor samples ------------------------------------------------------------------
+#: Sim-time slack when deciding whether an instant was reached: physics time is a float sum
+#: of substeps, so t = 0.001 * k arrives as 0.000999999... and must still count as reached.
+TIME_TOLERANCE_S = 1e-9
+
+
+class SampleClock:
+    """A sensor's sampling instants ``k / rate_hz`` on the simulated-time axis.
+
+    Instants are computed from their integer index, never by accumulating periods, so the
+    grid does not drift however long the run (1/38.8 s has no exact binary value). A
+    stream started at time ``t`` yields the instants strictly after ``t``: a stream running
+    over ``(t, t + 1 s]`` yields exactly ``rate_hz`` samples, and starting one never
+    produces a burst of past samples.
+    """
+
+    def __init__(self, rate_hz: float):
+        self._next_index: int | None = None
+        self.rate_hz = rate_hz
+
+    @property
+    def rate_hz(self) -> float:
+        return self._rate_hz
+
+    @rate_hz.setter
+    def rate_hz(self, value: float) -> None:
+        if not value > 0:
+            raise ValueError(f"sample rate must be positive, got {value!r} Hz")
+        self._rate_hz = float(value)
+        self._next_index = None  # a new grid: the owner starts it again
+
+    @property
+    def running(self) -> bool:
+        return self._next_index is not None
+
+    def start(self, sim_time: float) -> None:
+        """Anchor the clock: the first instant reported is the first one after ``sim_time``."""
+        self._next_index = self._last_reached(sim_time) + 1
+
+    def stop(self) -> None:
+        self._next_index = None
+
+    def due(self, sim_time: float) -> list[float]:
+        """Sample instants reached since the previous call, up to and including ``sim_time``."""
+        last = self._last_reached(sim_time)
+        if self._next_index is None or last < self._next_index - 1:
+            # Not started, or the world was reset to an earlier time: restart from here.
+            self._next_index = last + 1
+            return []
+        instants = [k / self._rate_hz for k in range(self._next_index, last + 1)]
+        self._next_index = last + 1
+        return instants
+
+    def _last_reached(self, sim_time: float) -> int:
+        return int(np.floor(sim_time * self._rate_hz + TIME_TOLERANCE_S * self._rate_hz))

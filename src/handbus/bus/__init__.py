@@ -1,1 +1,28 @@
-"""handbus/bus."""
+"""The bus layer: opening python-can channels and the asyncio frame pump.
+
+- ``BusConfig`` / ``open_bus``: which channel (CLI > rig file > python-can config) and
+  opening it with errors that say what to fix.
+- ``FramePump``: one per bus; readiness-driven receive, O(1) dispatch by arbitration id,
+  non-blocking send with a bounded backlog.
+- ``BusCounters``: frames/bits per node, errors by kind, drops, bus load.
+- ``BusError``: a decoded SocketCAN error frame (a value, not an exception).
+"""
+
+from .bus_errors import BusError, BusErrorKind, decode_error_frame
+from .config import BusConfig, open_bus
+from .counters import BusCounters, NodeCounters
+from .frame_bits import frame_bits, message_bits
+from .pump import FramePump
+
+__all__ = [
+    "BusConfig",
+    "open_bus",
+    "FramePump",
+    "BusCounters",
+    "NodeCounters",
+    "BusError",
+    "BusErrorKind",
+    "decode_error_frame",
+    "frame_bits",
+    "message_bits",
+]

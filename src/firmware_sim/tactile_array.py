@@ -1,0 +1,175 @@
+"""Emulated 86-taxel tactile array: one pressure image every 1/38.8 s of simulated time.
+
+Each image is quantised to pressure codes (``PRESSURE_LSB_PA`` per LSB, rounded, clipped to
+0..255) and sent as 15 segments sharing one wrapping image counter (docs/protocol.md
+"Tactile array"). The scan grid is ``k / 38.8`` s on the simulated-time axis, computed from
+the integer k, so it never drifts. ``on_sim_step`` drives it in both clocks: in lock-step
+the runner calls it for every physics substep as well.
+
+Commands share the F/T board's frame layout; the array knows START_STREAM (argument 0
+only: it has no SYNC mode), STOP_STREAM, READ_SERIAL and READ_STATUS. Fault hooks:
+``stick``, ``dead_taxels``, ``clear_faults``; they model hardware and survive a reset.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Iterable
+
+import can
+import numpy as np
+
+from handbus.errors import ProtocolError
+from handbus.protocol import ft_board as command_wire
+from handbus.protocol.cob_id import Function, cob_id
+from handbus.protocol.ft_board import FtCommand, FtResult
+from handbus.protocol.nmt import NmtState
+from handbus.protocol.tactile import split_image
+from handbus.protocol.tactile_layout import FRAME_RATE_HZ, PRESSURE_LSB_PA, TAXEL_COUNT
+
+from firmware_sim.node import EmulatedNode
+from firmware_sim.sensor_sources import PressureSource, SampleClock
+
+log = logging.getLogger(__name__)
+
+CODE_MAX = 255
+STATUS_STREAMING = 0x01
+COMMAND_STATES = (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL)
+
+
+class TactileArrayFirmware(EmulatedNode):
+    """Tactile array. The runner passes its serial and the pad's pressure source."""
+
+    sync_order = 0
+
+    def __init__(
+        self,
+        name: str,
+        node_id: int,
+        serial: int,
+        source: PressureSource,
+        *,
+        noise_pa: float = 0.0,
+        seed: int | None = None,
+        heartbeat_ms: int = 100,
+    ):
+        super().__init__(name, node_id, heartbeat_ms=heartbeat_ms)
+        if not 0 <= serial < 2**32:
+            raise ValueError(f"tactile array {name!r}: serial {serial} does not fit the u32 READ_SERIAL value")
+        if noise_pa < 0:
+            raise ValueError(f"tactile array {name!r}: noise_pa must be >= 0, got {noise_pa}")
+        self.serial = serial
+        self.source = source
+        self.noise_pa = float(noise_pa)
+        self.rng = np.random.default_rng(seed)
+        self.images_sent = 0
+        self.ignored_commands = 0
+        self._command_id = cob_id(Function.TACTILE_COMMAND, node_id)
+        self._response_id = cob_id(Function.TACTILE_RESPONSE, node_id)
+        self._segment_id = cob_id(Function.TACTILE_SEGMENT, node_id)
+        self._clock = SampleClock(FRAME_RATE_HZ)
+        self._sim_time = 0.0  # last simulated time seen; physics starts at 0
+        self._stuck = False
+        self._dead = np.zeros(TAXEL_COUNT, dtype=bool)
+        self._last_codes: bytes | None = None
+        self.reset_application()
+
+    def reset_application(self) -> None:
+        self.streaming = False
+        self.image_counter = 0
+        self._clock.stop()
+
+    @property
+    def status_word(self) -> int:
+        return STATUS_STREAMING if self.streaming else 0
+
+
+    # -- wiring -------------------------------------------------------------------------
+    def rx_ids(self):
+        return (*super().rx_ids(), self._command_id)
+
+    def on_frame(self, msg: can.Message, wall_time: float) -> None:
+        if not self.alive:
+            return
+        if msg.arbitration_id == self._command_id:
+            self._on_command(bytes(msg.data))
+        else:
+            super().on_frame(msg, wall_time)
+
+    # -- scanning -----------------------------------------------------------------------
+    def on_sim_step(self, sim_time: float) -> None:
+        previous, self._sim_time = self._sim_time, sim_time
+        if not (self.alive and self.operational and self.streaming):
+            self._clock.stop()
+            return
+        if not self._clock.running:
+            # The stream became active since the previous step: its grid starts there.
+            self._clock.start(previous)
+        for instant in self._clock.due(sim_time):
+            self._send_image(instant)
+
+    def quantise(self, pressure_pa: np.ndarray) -> bytes:
+        """86 pressures (Pa) -> 86 pressure codes, with noise and dead taxels applied."""
+        pressure = np.asarray(pressure_pa, dtype=float)
+        if self.noise_pa:
+            pressure = pressure + self.noise_pa * self.rng.standard_normal(TAXEL_COUNT)
+        codes = np.clip(np.rint(pressure / PRESSURE_LSB_PA), 0, CODE_MAX).astype(np.uint8)
+        codes[self._dead] = 0
+        return codes.tobytes()
+
+    def _send_image(self, sim_time: float) -> None:
+        if self._stuck and self._last_codes is not None:
+            codes = self._last_codes
+        else:
+            codes = self.quantise(self.source(sim_time))
+            self._last_codes = codes
+        for payload in split_image(self.image_counter, codes):
+            self.transmit(self._segment_id, payload)
+        self.image_counter = (self.image_counter + 1) & 0xFF
+        self.images_sent += 1
+
+    # -- commands -----------------------------------------------------------------------
+    def _on_command(self, data: bytes) -> None:
+        if self.nmt_state not in COMMAND_STATES:
+            self.ignored_commands += 1
+            return
+        try:
+            frame = command_wire.decode_command(data)
+        except ProtocolError as exc:  # wrong DLC: count it and carry on, never crash on a frame
+            self.malformed_frames += 1
+            log.debug("%s: ignoring malformed command frame %s: %s", self.name, data.hex(), exc)
+            return
+        result, value = self._execute(frame.command, frame.argument)
+        self.transmit(self._response_id, command_wire.encode_response(frame.command, result, frame.argument, value))
+
+    def _execute(self, command: int, argument: int) -> tuple[FtResult, int]:
+        if command == FtCommand.START_STREAM:
+            if argument != 0:  # the array free-runs at 38.8 Hz; it has no SYNC mode
+                return FtResult.VALUE_OUT_OF_RANGE, self.status_word
+            self.streaming = True
+            return FtResult.OK, self.status_word
+        if command == FtCommand.STOP_STREAM:
+            self.streaming = False
+            return FtResult.OK, self.status_word
+        if command == FtCommand.READ_SERIAL:
+            return FtResult.OK, self.serial
+        if command == FtCommand.READ_STATUS:
+            return FtResult.OK, self.status_word
+        return FtResult.UNKNOWN_COMMAND, 0
+
+    # -- fault injection ----------------------------------------------------------------
+    def stick(self) -> None:
+        """Stuck array: every further image repeats the last codes sent."""
+        self._stuck = True
+
+    def dead_taxels(self, indices: Iterable[int]) -> None:
+        """Taxels at ``indices`` read zero pressure from now on (broken traces)."""
+        idx = np.asarray(list(indices), dtype=int)
+        bad = idx[(idx < 0) | (idx >= TAXEL_COUNT)]
+        if bad.size:
+            raise ValueError(f"tactile array {self.name!r}: taxel indices {bad.tolist()} out of range 0..{TAXEL_COUNT - 1}")
+        self._dead[idx] = True
+
+    def clear_faults(self) -> None:
+        self._stuck = False
+        self._dead[:] = False

@@ -1,0 +1,135 @@
+"""Turn the MuJoCo contacts of one tactile pad into an 86-taxel pressure image.
+
+MuJoCo represents a flat contact by a few points (a box face on a box face gives the four
+corners of the overlap polygon, a cylinder on a face gives the two ends of a line), each
+with a normal force. A real pad under such a contact sees pressure spread over the whole
+contact patch, so the points are not splatted where they are: the patch is taken to be the
+convex hull of the contact points (a point or a segment for one or two points), widened by
+``patch_radius``, and a pressure that varies linearly over the taxels inside it (the
+pressure of a flat rigid body on an elastic layer) is fitted to the two things the physics
+gives exactly: the total normal force and its centre of pressure.
+
+Guarantees (tested): ``sum(p) * TAXEL_AREA_M2 == total normal force`` to rounding, and the
+taxel centre of pressure equals the contact centre of pressure unless the fit had to be
+clipped at zero (a centre of pressure at the very rim of the patch), where it moves inward
+by at most half a pitch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handbus.protocol.tactile_layout import PITCH_M, TAXEL_AREA_M2, TAXEL_XY
+
+__all__ = ["pressure_from_contacts", "centre_of_pressure"]
+
+#: Default widening of the contact patch: half a pitch, so a point contact between four
+#: taxel centres still reaches all four.
+DEFAULT_PATCH_RADIUS_M = 0.5 * PITCH_M
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """Andrew's monotone chain; returns hull vertices counter-clockwise, no repeats."""
+    pts = np.unique(np.round(points, 12), axis=0)
+    if len(pts) <= 2:
+        return pts
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    pts = pts[order]
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[np.ndarray] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list[np.ndarray] = []
+    for p in pts[::-1]:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.asarray(lower[:-1] + upper[:-1])
+
+
+def _distance_to_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each query point (n,2) to the nearest of the segments a[k]-b[k]."""
+    d = np.full(len(q), np.inf)
+    for pa, pb in zip(a, b):
+        ab = pb - pa
+        L2 = float(ab @ ab)
+        if L2 <= 0.0:
+            dist = np.linalg.norm(q - pa, axis=1)
+        else:
+            t = np.clip(((q - pa) @ ab) / L2, 0.0, 1.0)
+            dist = np.linalg.norm(q - (pa + t[:, None] * ab), axis=1)
+        d = np.minimum(d, dist)
+    return d
+
+
+def _patch_mask(xy: np.ndarray, radius: float, taxels: np.ndarray) -> np.ndarray:
+    hull = _convex_hull(xy)
+    if len(hull) >= 3:
+        a, b = hull, np.roll(hull, -1, axis=0)
+        edge = b - a
+        rel = taxels[:, None, :] - a[None, :, :]
+        crossz = edge[None, :, 0] * rel[:, :, 1] - edge[None, :, 1] * rel[:, :, 0]
+        inside = np.all(crossz >= -1e-15, axis=1)
+        return inside | (_distance_to_segments(taxels, a, b) <= radius + 1e-12)
+    if len(hull) == 2:
+        return _distance_to_segments(taxels, hull[:1], hull[1:]) <= radius + 1e-12
+    return np.linalg.norm(taxels - hull[0], axis=1) <= radius + 1e-12
+
+
+def pressure_from_contacts(
+    xy: np.ndarray,
+    normal_force: np.ndarray,
+    *,
+    patch_radius: float = DEFAULT_PATCH_RADIUS_M,
+    taxel_xy: np.ndarray = TAXEL_XY,
+    taxel_area: float = TAXEL_AREA_M2,
+) -> np.ndarray:
+    """Pressure (Pa) at each taxel from contact points in the pad frame.
+
+    ``xy``: (n, 2) contact positions in the pad frame (m); ``normal_force``: (n,) normal
+    force of each contact (N, compressive positive; non-positive entries are ignored).
+    Returns an array of ``len(taxel_xy)`` (86) pressures.
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    fn = np.asarray(normal_force, dtype=float).reshape(-1)
+    out = np.zeros(len(taxel_xy))
+    keep = fn > 0.0
+    xy, fn = xy[keep], fn[keep]
+    total = float(fn.sum())
+    if total <= 0.0:
+        return out
+    cop = (fn @ xy) / total
+
+    mask = _patch_mask(xy, patch_radius, taxel_xy)
+    if not mask.any():
+        # contact entirely off the sensing area (corner of the pad): nearest taxel takes it
+        mask[int(np.argmin(np.linalg.norm(taxel_xy - cop, axis=1)))] = True
+    pts = taxel_xy[mask]
+    n = len(pts)
+    w = np.full(n, 1.0 / n)
+    if n >= 2:
+        centred = pts - pts.mean(axis=0)
+        S = centred.T @ centred
+        rhs = cop - pts.mean(axis=0)
+        grad = np.linalg.pinv(S, rcond=1e-9) @ rhs
+        w = w + centred @ grad
+        if np.any(w < 0.0):
+            w = np.clip(w, 0.0, None)
+            w /= w.sum()
+    out[mask] = total * w / taxel_area
+    return out
+
+
+def centre_of_pressure(pressure: np.ndarray, taxel_xy: np.ndarray = TAXEL_XY) -> np.ndarray:
+    """Pressure-weighted mean taxel position (pad frame, m); NaN for an empty image."""
+    p = np.asarray(pressure, dtype=float)
+    s = float(p.sum())
+    if s <= 0.0:
+        return np.array([np.nan, np.nan])
+    return (p @ taxel_xy) / s
+
