@@ -18,6 +18,7 @@ import pytest
 from devices.ft_board import (
     CalibrationMismatch, CommandRejected, CommandTimeout, FtBoard, InvalidArgument, NotConfigured, StreamError,
 )
+from devices.interfaces import ForceTorqueSensor, WrenchReading
 from handbus.bus import FramePump
 from handbus.errors import ConfigError, HandbusError
 from handbus.ft_calibration import load_calibration
@@ -127,9 +128,12 @@ class PeerBoard:
 
 async def until(condition, what: str) -> None:
     """Let the pump work until ``condition()`` holds (asyncio timeout as a safety limit only)."""
-    async with asyncio.timeout(SAFETY_S):
-        while not condition():
-            await asyncio.sleep(0.002)
+    try:
+        async with asyncio.timeout(SAFETY_S):
+            while not condition():
+                await asyncio.sleep(0.002)
+    except TimeoutError:
+        raise AssertionError(f"gave up waiting for {what}") from None
 
 
 @pytest.fixture
@@ -330,6 +334,8 @@ async def test_a_saturated_sample_is_flagged_and_never_delivered_as_valid(stream
     assert everything[3].fault and not any(everything[3].saturated)
     assert valid == everything[:1]
     assert board.latest_valid is everything[0] and board.latest is everything[3]
+    assert board.faulted and "fault" in board.fault
+    assert isinstance(board, ForceTorqueSensor) and isinstance(everything[0], WrenchReading)
     assert board.counters.saturated_samples == 2 and board.counters.fault_samples == 1
 
     async def first_valid():
@@ -342,6 +348,8 @@ async def test_a_saturated_sample_is_flagged_and_never_delivered_as_valid(stream
     async with asyncio.timeout(SAFETY_S):
         sample = await waiter
     assert sample.valid and sample.counts == (2001,) * 6
+    await until(lambda: board.latest.counts == (2001,) * 6, "the last sample")
+    assert not board.faulted
 
 
 async def test_torn_samples_and_sequence_gaps_are_counted_and_dropped(streaming):

@@ -4,12 +4,14 @@ modes mask, against canopen's p402 profile tables and the shipped EDS defaults.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from canopen.profiles.p402 import OperationMode, State402
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from handbus.protocol import cia402
+from handbus.protocol import cia402, definition_path
 from handbus.protocol.cia402 import Command, Mode, PowerState
 from handbus.protocol.eds import packaged_eds
 
@@ -153,11 +155,11 @@ ABBREVIATIONS = {"pp": Mode.PROFILE_POSITION, "pv": Mode.PROFILE_VELOCITY, "homi
                  "cst": Mode.CYCLIC_SYNC_TORQUE}
 
 
-@pytest.mark.parametrize(("eds", "modes"), [
-    ("servo_amp.eds", "pv, csv, cst"),
-    ("ball_screw_table.eds", "pp, pv, homing"),
-])
-def test_eds_supported_modes_are_the_described_ones(eds, modes):
+@pytest.mark.parametrize("eds", ["servo_amp.eds", "ball_screw_table.eds"])
+def test_eds_supported_modes_are_the_described_ones(eds):
+    # [FileInfo] Description=... (CiA 402: pv, csv, cst)
+    text = definition_path(eds).read_text(encoding="utf-8")
+    described = re.search(r"^Description=.*\(CiA 402: ([^)]*)\)", text, re.MULTILINE).group(1)
     mask = packaged_eds(eds)[(0x6502, 0)].default
-    assert cia402.modes_from_mask(mask) == {ABBREVIATIONS[m] for m in modes.split(", ")}
+    assert cia402.modes_from_mask(mask) == {ABBREVIATIONS[m] for m in described.split(", ")}
     assert cia402.supported_modes_mask(cia402.modes_from_mask(mask)) == mask

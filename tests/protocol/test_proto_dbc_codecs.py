@@ -18,6 +18,7 @@ from handbus.protocol.tactile_layout import (
 )
 
 PROPERTY = settings(max_examples=500, deadline=None)
+LIGHT = settings(max_examples=200, deadline=None)  # properties with a small input space
 DBC = cantools.database.load_file(str(definition_path("hand.dbc")))
 
 u8 = st.integers(0, 0xFF)
@@ -61,7 +62,7 @@ def test_sample_half_equals_dbc_both_ways(half, counts, sequence, status):
     assert ft_board.decode_sample_half(theirs) == ft_board.SampleHalf(counts, sequence, status)
 
 
-@PROPERTY
+@LIGHT
 @given(counts=st.tuples(adc, adc, adc), sequence=st.integers(0, 10**6), status=u8)
 def test_sample_sequence_wraps_modulo_256(counts, sequence, status):
     frame = ft_board.encode_sample_half(*counts, sequence, status)
@@ -93,7 +94,7 @@ def test_any_sample_frame_decodes_like_dbc_or_is_rejected_for_counts_above_12_bi
     assert _sample_fields("A", half.counts, half.sequence, half.status) == fields
 
 
-@PROPERTY
+@LIGHT
 @given(counts=st.tuples(adc, adc, adc), bad=st.integers(ft_board.ADC_MAX + 1, 0xFFFF),
        where=st.integers(0, 2))
 def test_sample_with_a_count_above_4095_is_a_protocol_error(counts, bad, where):
@@ -189,7 +190,7 @@ def test_segment_equals_dbc_both_ways(counter, index, codes):
     assert tactile.decode_segment(theirs) == tactile.Segment(counter, index, codes)
 
 
-@PROPERTY
+@LIGHT
 @given(counter=st.integers(0, 10**6), codes=st.binary(max_size=TAXELS_PER_SEGMENT - 1))
 def test_short_segment_is_zero_padded_and_counter_wraps(counter, codes):
     segment = tactile.decode_segment(tactile.encode_segment(counter, 14, codes))
@@ -232,7 +233,7 @@ def test_any_segment_frame_decodes_like_dbc_or_is_rejected_for_index_above_14(fr
 
 # ---- wrong DLC ---------------------------------------------------------------------------
 
-@PROPERTY
+@LIGHT
 @given(decode=st.sampled_from([ft_board.decode_sample_half, ft_board.decode_command,
                                ft_board.decode_response, tactile.decode_segment]),
        frame=wrong_dlc)

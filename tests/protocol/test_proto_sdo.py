@@ -23,7 +23,6 @@ NODE_ID = 7
 
 index = st.integers(0, 0xFFFF)
 subindex = st.integers(0, 0xFF)
-value_bytes = st.sampled_from([1, 2, 4]).flatmap(lambda n: st.binary(min_size=n, max_size=n))
 any_value_bytes = st.binary(min_size=1, max_size=4)
 u32 = st.integers(0, 0xFFFF_FFFF)
 wrong_dlc = st.binary(max_size=16).filter(lambda b: len(b) != 8)

@@ -46,9 +46,11 @@ class Scale:
 
     def limit_raw(self, si_limit: float) -> int:
         """Largest wire value whose SI value does not exceed ``si_limit`` (>= 0)."""
-        raw = math.floor(si_limit / self.factor)
-        # guard against floating-point rounding putting raw * factor a hair above the limit
-        while raw > 0 and raw * self.factor > si_limit:
+        # A relative 1e-9 of slack, so that a limit that is a whole number of units in
+        # decimal (0.03 N*m = 600 per mille of 50 mN*m) is not lost to binary rounding.
+        slack = 1.0 + 1e-9
+        raw = math.floor(si_limit / self.factor * slack)
+        while raw > 0 and raw * self.factor > si_limit * slack:
             raw -= 1
         return raw
 

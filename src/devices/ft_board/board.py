@@ -93,6 +93,22 @@ class FtBoard:
         return self._streaming
 
     @property
+    def fault(self) -> str | None:
+        """Why the board's data cannot be trusted now, None when it can (devices.interfaces).
+
+        Set while the latest sample carries the board fault bit (status bit 7). A missing
+        node is the heartbeat monitor's business (devices.network), not this driver's.
+        """
+        latest = self.latest
+        if latest is not None and latest.fault:
+            return f"{self.name}: the board flags a fault in its samples (status bit 7)"
+        return None
+
+    @property
+    def faulted(self) -> bool:
+        return self.fault is not None
+
+    @property
     def calibration(self) -> Calibration | None:
         return self._calibration
 
@@ -167,7 +183,10 @@ class FtBoard:
 
     # -- bring-up -------------------------------------------------------------------------
     async def configure(self) -> None:
-        """Read the serial, pick and check the calibration, read the actual gain registers."""
+        """Read the serial, pick and check the calibration, read the actual gain registers.
+
+        Also reads the status, so a board found already streaming is known to be.
+        """
         serial = await self.read_serial()
         calibration = self._calibration
         if calibration is None:
@@ -185,6 +204,7 @@ class FtBoard:
                 f"{self.name}: calibration {calibration.source} is for a {calibration.adc_bits}-bit ADC, "
                 f"the board has a {ADC_BITS}-bit ADC: fix adc_bits in the file")
         gains = await self.read_gains()
+        await self.read_status()
         if gains != calibration.gain_registers:
             log.info("%s: gain registers %s differ from the calibration's %s; converting with the "
                      "board's actual gains", self.name, gains, calibration.gain_registers)

@@ -77,6 +77,16 @@ class TactileArray:
         return self._streaming
 
     @property
+    def fault(self) -> str | None:
+        """Always None: the array's protocol has no fault flag (devices.interfaces.Faultable);
+        a missing node is the heartbeat monitor's business (devices.network)."""
+        return None
+
+    @property
+    def faulted(self) -> bool:
+        return False
+
+    @property
     def stray_responses(self) -> int:
         return self._commands.stray_responses
 

@@ -6,12 +6,13 @@
   non-blocking send with a bounded backlog.
 - ``BusCounters``: frames/bits per node, errors by kind, drops, bus load.
 - ``BusError``: a decoded SocketCAN error frame (a value, not an exception).
+- ``frame_bits``: exact on-wire frame lengths (``handbus.bus.frame_bits``; not re-exported
+  so the name keeps meaning the module).
 """
 
 from .bus_errors import BusError, BusErrorKind, decode_error_frame
 from .config import BusConfig, open_bus
 from .counters import BusCounters, NodeCounters
-from .frame_bits import frame_bits, message_bits
 from .pump import FramePump
 
 __all__ = [
@@ -23,6 +24,4 @@ __all__ = [
     "BusError",
     "BusErrorKind",
     "decode_error_frame",
-    "frame_bits",
-    "message_bits",
 ]

@@ -134,7 +134,6 @@ class BusCounters:
         "tx_backlog_max",
         "nodes",
         "window",
-        "started",
     )
 
     def __init__(self, bitrate: int, *, window: float = 1.0, resolution: float = 0.01) -> None:
@@ -159,7 +158,6 @@ class BusCounters:
         self.tx_backlog_max = 0  # high-water mark
         self.nodes: dict[str, NodeCounters] = {}
         self.window = BitWindow(window, resolution)  # rx and tx bits together
-        self.started = time.time()
 
     def node(self, name: str) -> NodeCounters:
         """The counters of node ``name``, created on first use."""

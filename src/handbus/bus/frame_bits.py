@@ -18,22 +18,29 @@ A standard 8-byte data frame is 111..135 bits, a standard 0-byte frame 47..55 bi
 
 Speed: this runs for every frame in and out of the pump, so it is table driven:
 
-- CRC-15 (poly 0x4599, init 0) one byte per step with a 256-entry table. The header is
-  19 (standard) or 39 (extended) bits, not whole bytes; it is padded in front with zero
-  bits to 24/40, which leaves the CRC unchanged because the register starts at zero.
-- Stuff bits by a DFA over (value of the current run, run length 1..5) x byte: 10 states,
-  one lookup per byte gives the next state and the stuff bits inserted in that byte.
-  For the DFA the header is padded in front with alternating bits ending in 1 instead,
-  so the pad inserts no stuff bit and SOF (0) starts a fresh run.
-- Standard-frame headers (2^16 id/RTR/DLC combinations) are cached lazily after first use.
+- CRC-15 (poly 0x4599, init 0) one byte per lookup: the byte is folded into the table
+  index, ``crc = F[crc ^ (byte << 7)]`` over a 32768-entry table. The header is 19
+  (standard) or 39 (extended) bits, not whole bytes; it is padded in front with zero bits
+  to 24/40, which leaves the CRC unchanged because the register starts at zero.
+- Stuff bits by a DFA over (value of the current run, run length 1..5) x byte. The rows
+  also carry the stuff bits counted so far (32 counts x 10 run states), so one lookup
+  per byte, ``st = D[st | byte]``, is the whole step and the count is read back once.
+  The 15 CRC bits go through the same table (8 bits) and a 7-bit one. For the DFA the
+  header is padded with alternating bits ending in 1 instead, so the pad inserts no stuff
+  bit and SOF (0) starts a fresh run.
+- Headers (id, RTR, DLC) are cached after first use (standard: at most 2^16 entries;
+  extended: a bounded cache).
 
-Measured on the development box (CPython 3.11, one core): 1.2 us per 8-byte standard data
-frame, 0.55 us per 0-byte frame (``python -m handbus.bus.frame_bits`` prints the figure).
+Measured on the development box (CPython 3.11.7, one core of a shared 2-core VM, best of
+5): 1.1-1.3 us per 8-byte standard data frame, 0.4-0.5 us per 0-byte one, 1.2-1.5 us
+per 8-byte extended frame; ``measure_us_per_frame()`` re-measures. For scale: a 1 Mbit/s
+bus carries at most ~9,000 8-byte frames/s, i.e. ~1 % of a core for the bit count. Building the
+tables costs ~20 ms at import.
 """
 
 from __future__ import annotations
 
-__all__ = ["frame_bits", "message_bits", "FIXED_TAIL_BITS"]
+__all__ = ["frame_bits", "message_bits", "measure_us_per_frame", "FIXED_TAIL_BITS"]
 
 #: CRC delimiter + ACK slot + ACK delimiter + EOF (7) + intermission (3).
 FIXED_TAIL_BITS = 13
@@ -202,26 +209,27 @@ def message_bits(msg) -> int:
     )
 
 
-def _measure(n: int = 200_000) -> dict[str, float]:
-    """Microseconds per call for typical frames (a benchmark, not used by the library)."""
+def measure_us_per_frame(n: int = 100_000, repeats: int = 5) -> dict[str, float]:
+    """Microseconds per call for typical frames, best of ``repeats`` (a benchmark)."""
     import os
     import time
 
-    frames = [os.urandom(8) for _ in range(1024)]
     out = {}
-    for label, ids, payloads in (
-        ("std_8_bytes", 0x101, frames),
-        ("std_0_bytes", 0x701, [b""] * 1024),
-        ("ext_8_bytes", 0x18FF0001, frames),
+    for label, aid, ext, size in (
+        ("std_8_bytes", 0x101, False, 8),
+        ("std_0_bytes", 0x701, False, 0),
+        ("ext_8_bytes", 0x18FF0001, True, 8),
     ):
-        ext = ids > 0x7FF
+        payloads = [os.urandom(size) for _ in range(1024)]
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for i in range(n):
+                frame_bits(aid, payloads[i & 1023], ext)
+            best = min(best, time.perf_counter() - t0)
+        # subtract the loop's own cost so the figure is the call alone
         t0 = time.perf_counter()
         for i in range(n):
-            frame_bits(ids, payloads[i & 1023], ext)
-        out[label] = (time.perf_counter() - t0) / n * 1e6
+            payloads[i & 1023]
+        out[label] = (best - (time.perf_counter() - t0)) / n * 1e6
     return out
-
-
-if __name__ == "__main__":  # pragma: no cover - benchmark entry point
-    for name, us in _measure().items():
-        print(f"frame_bits {name}: {us:.3f} us/frame")

@@ -36,7 +36,9 @@ another interface the pump falls back to a bounded multiset of recently sent
 (id, remote, data) and drops the first matching received frame: approximate, because an
 identical frame from another node inside the window is taken for an echo.
 
-Transmit. ``send`` never blocks (python-can ``send(msg, timeout=0)``). When the interface
+Transmit. ``send`` does not wait: python-can ``send(msg, timeout=0)`` on socketcan,
+udp_multicast and virtual; serial-line interfaces keep python-can's default, since a
+partial serial write would corrupt the stream (see ``_send_timeout``). When the interface
 says its queue is full (socketcan ENOBUFS or "Transmit buffer full", EAGAIN, a send
 timeout) the frame goes to a bounded FIFO backlog, and so does every later frame until the
 backlog is empty again (order is kept). The backlog is retried on fd writability where
@@ -81,7 +83,7 @@ ErrorCallback = Callable[[BusError], None]
 
 _SENT, _BUSY, _FAILED = 0, 1, 2
 _BUSY_ERRNOS = {errno.ENOBUFS, errno.EAGAIN, errno.EWOULDBLOCK}
-_FD_READER_BUSES = ("SocketcanBus", "UdpMulticastBus")
+_FD_READER_BUSES = {"SocketcanBus", "UdpMulticastBus"}
 _RETRY_MIN = 0.001
 _RETRY_MAX = 0.05
 
@@ -106,9 +108,8 @@ def _key(arbitration_id: int, extended: bool | None) -> int:
 
 
 def _is_udp_multicast(bus: can.BusABC) -> bool:
-    return type(bus).__name__ == "UdpMulticastBus" or any(
-        c.__name__ == "UdpMulticastBus" for c in type(bus).__mro__
-    )
+    # by class name, so subclasses count and python-can's module is not imported here
+    return any(c.__name__ == "UdpMulticastBus" for c in type(bus).__mro__)
 
 
 def _bus_fileno(bus: can.BusABC) -> int | None:
@@ -121,18 +122,37 @@ def _bus_fileno(bus: can.BusABC) -> int | None:
 
 def _busy_error(exc: BaseException) -> bool:
     """Does this send failure mean "transmit queue full, try again later"?"""
-    if isinstance(exc, (can.CanTimeoutError, BlockingIOError)):
-        return True
-    code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
-    cause = exc.__cause__
-    if code is None and cause is not None:
-        code = getattr(cause, "errno", None)
-        if isinstance(cause, BlockingIOError):
+    seen = 0
+    e: BaseException | None = exc
+    while e is not None and seen < 4:  # the exception and its causes
+        if isinstance(e, (can.CanTimeoutError, BlockingIOError, TimeoutError)):
             return True
-    if code in _BUSY_ERRNOS:
-        return True
-    # socketcan's select()-says-not-writable path carries no errno
-    return "buffer full" in str(exc).lower()
+        if type(e).__name__ == "SerialTimeoutException":  # pyserial, without importing it
+            return True
+        code = getattr(e, "error_code", None) or getattr(e, "errno", None)
+        if code in _BUSY_ERRNOS:
+            return True
+        # socketcan's select()-says-not-writable path carries no errno
+        if "buffer full" in str(e).lower():
+            return True
+        e = e.__cause__
+        seen += 1
+    return False
+
+
+def _send_timeout(bus: can.BusABC) -> float | None:
+    """timeout for ``bus.send``: 0 (never wait) where a send is atomic, else python-can's default.
+
+    socketcan (one frame per write), udp_multicast (one datagram) and virtual (one queue
+    put) either take the whole frame or raise, so 0 is safe. Serial-line interfaces (slcan
+    and friends) write a byte stream: pyserial with write_timeout=0 may write part of a
+    command and drop the rest, corrupting the stream, so they keep the blocking default
+    (a few bytes into the OS buffer: short unless the adapter stalls).
+    """
+    names = {c.__name__ for c in type(bus).__mro__}
+    if names & {"SocketcanBus", "UdpMulticastBus", "VirtualBus"}:
+        return 0
+    return None
 
 
 class FramePump:
@@ -166,11 +186,11 @@ class FramePump:
             raise ValueError(f"reader must be 'auto', 'fd' or 'thread', got {reader!r}")
         self.bus = bus
         self.counters = BusCounters(bitrate)
+        self._send_timeout = _send_timeout(bus)
         self.owns_bus = owns_bus
         self._reader_choice = reader
         self._poll = poll_interval
         self._max_batch = max_batch
-        self._max_pending = max_pending_batches
 
         udp = _is_udp_multicast(bus)
         if drop_own_echoes is None:
@@ -246,7 +266,8 @@ class FramePump:
         self._fd = _bus_fileno(self.bus)
         choice = self._reader_choice
         if choice == "auto":
-            choice = "fd" if type(self.bus).__name__ in _FD_READER_BUSES else "thread"
+            names = {c.__name__ for c in type(self.bus).__mro__}
+            choice = "fd" if names & _FD_READER_BUSES else "thread"
         if choice == "fd" and self._fd is None:
             raise RuntimeError(f"reader='fd' but {type(self.bus).__name__} has no usable fileno()")
         if choice == "fd":
@@ -616,6 +637,7 @@ class FramePump:
         True: the interface took it. False: it waits in the backlog (the transmit queue
         was full, counted in ``tx_queue_full``), or it failed (``tx_errors``), or the pump
         is closed (``tx_dropped``). ``node`` attributes it to that node's counters.
+        A backlogged frame is kept by reference: do not mutate a message after sending it.
         """
         nc = self.counters.node(node) if node is not None else None
         if self._closed:
@@ -664,11 +686,11 @@ class FramePump:
                 old = msg.channel
                 msg.channel = tag
                 try:
-                    bus.send(msg, timeout=0)
+                    bus.send(msg, timeout=self._send_timeout)
                 finally:
                     msg.channel = old
             else:
-                bus.send(msg, timeout=0)
+                bus.send(msg, timeout=self._send_timeout)
         except Exception as exc:  # noqa: BLE001 - classified below, never propagated
             if isinstance(exc, (can.CanError, OSError)) and _busy_error(exc):
                 return _BUSY

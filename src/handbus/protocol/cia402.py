@@ -83,8 +83,8 @@ def decode_state(statusword: int) -> PowerState:
     for mask, value, state in STATUSWORD_STATES:
         if statusword & mask == value:
             return state
-    # Every 7-bit pattern not listed is "not ready" by the table's first row's mask; unreachable.
-    return PowerState.NOT_READY_TO_SWITCH_ON  # pragma: no cover
+    # Patterns no row matches (e.g. 0x0001) are not a valid state: report "not ready".
+    return PowerState.NOT_READY_TO_SWITCH_ON
 
 
 class Command(IntEnum):
@@ -137,6 +137,8 @@ def decode_command(controlword: int, state: PowerState) -> str | None:
     ``disable_voltage``, ``quick_stop`` or None (no state change requested). Fault reset
     is edge-triggered and handled by the caller, which keeps the previous controlword.
     """
+    if controlword & 0x80:
+        return None  # every device-control command has bit 7 clear; bit 7 is the fault reset
     cw = controlword & 0x8F
     if cw & 0x02 == 0:
         return "disable_voltage"

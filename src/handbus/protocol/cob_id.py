@@ -67,6 +67,8 @@ SYNC_ID = 0x080
 
 def cob_id(function: Function, node_id: int) -> int:
     """Identifier of ``function`` for ``node_id``, checking the id fits that function's range."""
+    if function in (Function.NMT, Function.SYNC):
+        raise ValueError(f"{function.name} is a broadcast identifier; it takes no node id")
     limit = MAX_CUSTOM_NODE_ID if function in _CUSTOM else MAX_CANOPEN_NODE_ID
     if not 1 <= node_id <= limit:
         raise ValueError(f"node id {node_id} out of range 1..{limit} for {function.name}")

@@ -75,7 +75,9 @@ class ResponseFrame(NamedTuple):
 
 
 def encode_sample_half(c0: int, c1: int, c2: int, sequence: int, status: int) -> bytes:
-    return _SAMPLE.pack(c0, c1, c2, sequence & 0xFF, status)
+    if not (0 <= c0 <= ADC_MAX and 0 <= c1 <= ADC_MAX and 0 <= c2 <= ADC_MAX):
+        raise ValueError(f"F/T counts {c0}, {c1}, {c2} outside the 12-bit ADC range 0..{ADC_MAX}")
+    return _SAMPLE.pack(c0, c1, c2, sequence & 0xFF, status & 0xFF)
 
 
 def decode_sample_half(data: bytes) -> SampleHalf:
@@ -88,7 +90,10 @@ def decode_sample_half(data: bytes) -> SampleHalf:
 
 
 def encode_command(command: int, argument: int = 0, value: int = 0) -> bytes:
-    return _COMMAND.pack(command, argument, value)
+    try:
+        return _COMMAND.pack(command, argument, value)
+    except struct.error:
+        raise ValueError(f"F/T command fields out of range: command {command} (u8), argument {argument} (u8), value {value} (u16)") from None
 
 
 def decode_command(data: bytes) -> CommandFrame:
@@ -98,7 +103,10 @@ def decode_command(data: bytes) -> CommandFrame:
 
 
 def encode_response(command: int, result: int, argument: int = 0, value: int = 0) -> bytes:
-    return _RESPONSE.pack(command, result, argument, value)
+    try:
+        return _RESPONSE.pack(command, result, argument, value)
+    except struct.error:
+        raise ValueError(f"F/T response fields out of range: command {command}, result {result}, argument {argument} (u8), value {value} (u32)") from None
 
 
 def decode_response(data: bytes) -> ResponseFrame:

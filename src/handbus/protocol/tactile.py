@@ -24,6 +24,10 @@ class Segment(NamedTuple):
 
 
 def encode_segment(image_counter: int, index: int, taxels: bytes) -> bytes:
+    if not 0 <= index < SEGMENTS_PER_IMAGE:
+        raise ValueError(f"tactile segment index {index} out of range 0..{SEGMENTS_PER_IMAGE - 1}")
+    if len(taxels) > TAXELS_PER_SEGMENT:
+        raise ValueError(f"a tactile segment carries at most {TAXELS_PER_SEGMENT} taxels, got {len(taxels)}")
     return _SEGMENT.pack(image_counter & 0xFF, index, taxels.ljust(TAXELS_PER_SEGMENT, b"\x00"))
 
 

@@ -1,0 +1,242 @@
+"""``ServoAmpFirmware``: the DC servo amplifier (harmonic-drive gripper motor), CiA 402 pv/csv/cst.
+
+Modes (0x6502 in servo_amp.eds):
+- 3 profile velocity: target velocity 0x60FF ramped with 0x6083 (speeding up) / 0x6084
+  (slowing down); halt (controlword bit 8) ramps to 0 on 0x6084;
+- 9 cyclic synchronous velocity: 0x60FF is the velocity loop's reference directly;
+- 10 cyclic synchronous torque: 0x6071 (per mille of 0x6076 rated torque) directly.
+Halt is ignored in the cyclic modes (the host owns the trajectory there).
+
+Limits: a target velocity above 0x6080 max motor speed (rpm) is clamped to it; the torque
+is limited to min(0x6072 max torque, 0x6073 max current * torque constant). Either sets
+statusword bit 11 (internal limit) while it applies.
+
+The inner velocity loop (velocity_loop.py, second paper eq. 7) runs at every physics substep.
+Quick stop: the reference ramps to 0 on 0x6085 (0x6084 for options 1/5), then, when the motor
+stands still, switch on disabled (options 1/2) or holding zero speed (5/6). Not operation
+enabled and not quick-stopping: zero torque.
+
+Objects from the plant: 0x6064 position actual and 0x606C velocity actual (increments per
+0x608F, motor side, counted from power-on: an incremental encoder), 0x6077 torque actual
+(per mille of rated torque), 0x6078 current actual = torque / torque constant (per mille of
+0x6075 rated current).
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+from typing import Mapping
+
+from firmware_sim.cia402.drive_node import Cia402Node
+from firmware_sim.cia402.motion_profiles import ramp_toward
+from firmware_sim.cia402.plant import MotorPlant
+from firmware_sim.cia402.velocity_loop import VelocityLoop
+from handbus.errors import ConfigError
+from handbus.protocol import od_index as odi
+from handbus.protocol.cia402 import ControlBit, Mode, PowerState
+
+#: |velocity| below this is "standing still" / "target reached" (pv window), rpm.
+VELOCITY_WINDOW_RPM = 10.0
+#: A quick stop completes at the latest this long after its ramp ended (a load may hold the
+#: motor off zero speed), s.
+STANDSTILL_TIMEOUT_S = 0.2
+
+
+def wrap_int32(value: int) -> int:
+    """Encoder counters roll over like the 32-bit register they are."""
+    return (value + (1 << 31)) % (1 << 32) - (1 << 31)
+
+
+def gear_ratio_overrides(ratio: float) -> dict[tuple[int, int], int]:
+    """0x6091 motor revolutions : shaft revolutions as the closest small fraction."""
+    fraction = Fraction(ratio).limit_denominator(1000)
+    if fraction <= 0:
+        raise ConfigError(f"gear ratio {ratio} must be > 0 (motor revolutions per output revolution)")
+    return {(odi.GEAR_RATIO, 1): fraction.numerator, (odi.GEAR_RATIO, 2): fraction.denominator}
+
+
+class ServoAmpFirmware(Cia402Node):
+    eds_name = "servo_amp.eds"
+
+    def __init__(self, name: str, node_id: int, motor: MotorPlant, *, heartbeat_ms: int | None = None,
+                 torque_constant: float | None = None,
+                 od_overrides: Mapping[tuple[int, int], int] | None = None):
+        """``motor``: the plant (motor side). ``torque_constant`` (N*m/A) defaults to rated
+        torque / rated current. 0x6091 gear ratio comes from ``motor.gear_ratio`` when the plant
+        has one; ``od_overrides`` ({(index, sub): value}) win over everything."""
+        overrides: dict[tuple[int, int], int] = {}
+        if getattr(motor, "gear_ratio", None):
+            overrides.update(gear_ratio_overrides(motor.gear_ratio))
+        overrides.update(od_overrides or {})
+        self.motor = motor
+        self.loop = VelocityLoop(motor.inertia)
+        super().__init__(name, node_id, heartbeat_ms=heartbeat_ms, od_overrides=overrides)
+        rated_torque = self.od[odi.RATED_TORQUE, 0] / 1000.0
+        rated_current = self.od[odi.RATED_CURRENT, 0] / 1000.0
+        # The motor's constant is physics: fixed at construction, whatever 0x6075/0x6076 say later.
+        self.torque_constant = float(torque_constant) if torque_constant else rated_torque / rated_current
+        if self.torque_constant <= 0.0:
+            raise ConfigError(f"{name}: torque constant must be > 0 N*m/A, got {torque_constant}")
+        od = self.od
+        od.on_read(odi.POSITION_ACTUAL, 0, self._position_increments)
+        od.on_read(odi.VELOCITY_ACTUAL, 0, lambda: round(self.motor.velocity() * self._increments_per_rad()))
+        od.on_read(odi.TORQUE_ACTUAL, 0, lambda: round(self.torque / self._rated_torque() * 1000.0))
+        od.on_read(odi.CURRENT_ACTUAL, 0, lambda: round(self.current / self._rated_current() * 1000.0))
+        self.reset_motion()
+
+    # -- units -------------------------------------------------------------------------
+    def _increments_per_rad(self) -> float:
+        od = self.od
+        return od[odi.ENCODER_RESOLUTION, 1] / od[odi.ENCODER_RESOLUTION, 2] / (2.0 * math.pi)
+
+    def _rated_torque(self) -> float:
+        return self.od[odi.RATED_TORQUE, 0] / 1000.0  # mN*m -> N*m
+
+    def _rated_current(self) -> float:
+        return self.od[odi.RATED_CURRENT, 0] / 1000.0  # mA -> A
+
+    def torque_limit(self) -> float:
+        """N*m: the smaller of 0x6072 max torque and 0x6073 max current * torque constant."""
+        od = self.od
+        by_torque = od[odi.MAX_TORQUE, 0] / 1000.0 * self._rated_torque()
+        by_current = od[odi.MAX_CURRENT, 0] / 1000.0 * self._rated_current() * self.torque_constant
+        return min(by_torque, by_current)
+
+    def max_speed(self) -> float:
+        """rad/s from 0x6080 (rpm, motor side)."""
+        return self.od[odi.MAX_MOTOR_SPEED, 0] * 2.0 * math.pi / 60.0
+
+    def _velocity_window(self) -> float:
+        return VELOCITY_WINDOW_RPM * 2.0 * math.pi / 60.0
+
+    def _position_increments(self) -> int:
+        return wrap_int32(round((self.motor.position() - self._zero) * self._increments_per_rad()))
+
+    @property
+    def current(self) -> float:
+        """Motor current in A (the amplifier's current loop is ideal: i = tau / kt)."""
+        return self.torque / self.torque_constant
+
+    # -- motion ------------------------------------------------------------------------
+    def reset_motion(self) -> None:
+        self._zero = self.motor.position()
+        self.loop.reset()
+        self.reference = 0.0          # velocity-loop reference, rad/s
+        self.torque = 0.0             # torque applied, N*m
+        self._velocity_clamped = False
+        self._torque_saturated = False
+        self._stopped = False
+        self._ramp_end_time = None
+        self._time = 0.0
+        self.motor.apply_torque(0.0)
+
+    def output_off(self) -> None:
+        self._set_torque(0.0, False)
+
+    def _set_torque(self, torque: float, saturated: bool) -> None:
+        self.torque = torque
+        self._torque_saturated = saturated
+        self.motor.apply_torque(torque)
+
+    def _target_velocity(self) -> tuple[float, bool]:
+        """0x60FF in rad/s clamped to the max motor speed, and whether it was clamped."""
+        target = self.od[odi.TARGET_VELOCITY, 0] / self._increments_per_rad()
+        limit = self.max_speed()
+        return max(-limit, min(limit, target)), abs(target) > limit
+
+    def _halted(self) -> bool:
+        return bool(self.od[odi.CONTROLWORD, 0] >> ControlBit.HALT & 1)
+
+    def _accel(self, index: int) -> float:
+        return self.od[index, 0] / self._increments_per_rad()  # increments/s^2 -> rad/s^2
+
+    def control(self, dt: float) -> None:
+        self._time += dt
+        omega = self.motor.velocity()
+        state = self.psm.state
+        if state == PowerState.OPERATION_ENABLED:
+            self._operation_enabled_step(omega, dt)
+        elif state == PowerState.QUICK_STOP_ACTIVE:
+            self._quick_stop_step(omega, dt)
+        else:
+            self.reference = omega  # bumpless: a later enable ramps from the present speed
+            self.loop.reset()
+            self._velocity_clamped = False
+            self._set_torque(0.0, False)
+
+    def _operation_enabled_step(self, omega: float, dt: float) -> None:
+        mode = self.mode_display
+        if mode == Mode.PROFILE_VELOCITY:
+            target, self._velocity_clamped = self._target_velocity()
+            if self._halted():
+                target = 0.0
+            self.reference = ramp_toward(self.reference, target, self._accel(odi.PROFILE_ACCELERATION),
+                                         self._accel(odi.PROFILE_DECELERATION), dt)
+            self._run_loop(omega, dt)
+        elif mode == Mode.CYCLIC_SYNC_VELOCITY:
+            self.reference, self._velocity_clamped = self._target_velocity()
+            self._run_loop(omega, dt)
+        elif mode == Mode.CYCLIC_SYNC_TORQUE:
+            limit = self.torque_limit()
+            demanded = self.od[odi.TARGET_TORQUE, 0] / 1000.0 * self._rated_torque()
+            self._velocity_clamped = False
+            self.reference = omega
+            self.loop.reset()
+            self._set_torque(max(-limit, min(limit, demanded)), abs(demanded) > limit)
+        else:  # no mode selected: the power stage is on but commands nothing
+            self.reference = omega
+            self._set_torque(0.0, False)
+
+    def _run_loop(self, omega: float, dt: float) -> None:
+        torque, saturated = self.loop.update(self.reference, omega, self.torque_limit(), dt)
+        self._set_torque(torque, saturated)
+
+    def _quick_stop_step(self, omega: float, dt: float) -> None:
+        option = self.psm.quick_stop_option
+        decel_index = odi.PROFILE_DECELERATION if option in (1, 5) else odi.QUICK_STOP_DECELERATION
+        decel = self._accel(decel_index)
+        self._velocity_clamped = False
+        self.reference = ramp_toward(self.reference, 0.0, decel, decel, dt)
+        self._run_loop(omega, dt)
+        if self.reference == 0.0 and not self._stopped:
+            if self._ramp_end_time is None:
+                self._ramp_end_time = self._time
+            if abs(omega) <= self._velocity_window() or self._time - self._ramp_end_time >= STANDSTILL_TIMEOUT_S:
+                self._stopped = True
+                self.psm.quick_stop_complete()
+                if self.psm.state != PowerState.QUICK_STOP_ACTIVE:
+                    self._set_torque(0.0, False)
+
+    def on_power_state(self, old: PowerState, new: PowerState, number: int) -> None:
+        if new == PowerState.QUICK_STOP_ACTIVE:
+            self._stopped = False
+            self._ramp_end_time = None
+            self.reference = self.motor.velocity()  # the stop ramp starts from the present speed
+        if new == PowerState.OPERATION_ENABLED and old != PowerState.QUICK_STOP_ACTIVE:
+            self.loop.reset()
+            self.reference = self.motor.velocity()
+        if new not in (PowerState.OPERATION_ENABLED, PowerState.QUICK_STOP_ACTIVE):
+            self._set_torque(0.0, False)
+
+    def on_mode_change(self, old: Mode, new: Mode) -> None:
+        if new != Mode.CYCLIC_SYNC_TORQUE and old == Mode.CYCLIC_SYNC_TORQUE:
+            self.loop.reset()
+            self.reference = self.motor.velocity()
+
+    # -- statusword --------------------------------------------------------------------
+    def motion_status(self) -> dict[str, bool]:
+        state, mode = self.psm.state, self.mode_display
+        window = self._velocity_window()
+        omega = self.motor.velocity()
+        status = {"internal_limit": self._velocity_clamped or self._torque_saturated}
+        if state == PowerState.QUICK_STOP_ACTIVE:
+            status["target_reached"] = self._stopped
+        elif state == PowerState.OPERATION_ENABLED:
+            if mode == Mode.PROFILE_VELOCITY:
+                target = 0.0 if self._halted() else self._target_velocity()[0]
+                status["target_reached"] = self.reference == target and abs(omega - target) <= window
+                status["op_specific_12"] = abs(omega) <= window            # pv: speed = 0
+            elif mode in (Mode.CYCLIC_SYNC_VELOCITY, Mode.CYCLIC_SYNC_TORQUE):
+                status["op_specific_12"] = True                            # drive follows the command
+        return status
