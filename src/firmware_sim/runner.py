@@ -223,6 +223,11 @@ class NodeHost:
             rx.join(timeout=2.0)
             self._threads = []
 
+    @property
+    def stop_event(self) -> threading.Event:
+        """Set it (e.g. from a signal handler) to make run_forever() return."""
+        return self._stop
+
     def node(self, name: str):
         for n in self.nodes:
             if n.name == name:

@@ -107,6 +107,7 @@ class FakeDrive:
         self.sdo_requests: list[tuple[str, int, int]] = []
         self.sdo_aborts_received: list[tuple[int, int, int]] = []
         self.syncs = 0
+        self.log: list[tuple[str, int]] = []   # ("rpdo1", controlword) / ("tpdo1", statusword)
         self._setpoint_ack = False
         self._pp_target: int | None = None
         self._homing_left: int | None = None
@@ -263,6 +264,7 @@ class FakeDrive:
 
     def _on_rpdo1(self, data: bytes) -> None:
         rp = decode_rpdo1(data)
+        self.log.append(("rpdo1", rp.controlword))
         previous = self.controlword
         self.controlword = rp.controlword
         self.mode = rp.mode
@@ -306,7 +308,9 @@ class FakeDrive:
                         self.position = 0
         if self.nmt != NmtState.OPERATIONAL or self.pdo_silent:
             return
-        self.send(Function.TPDO1, encode_tpdo1(self.statusword(), self.mode, self.velocity))
+        statusword = self.statusword()
+        self.log.append(("tpdo1", statusword))
+        self.send(Function.TPDO1, encode_tpdo1(statusword, self.mode, self.velocity))
         self.send(Function.TPDO2, encode_tpdo2(self.position, self.current, self.torque))
 
 

@@ -7,6 +7,7 @@ tests construct with handbus.protocol.ft_board; the host side is the real FrameP
 from __future__ import annotations
 
 import asyncio
+import struct
 import uuid
 from pathlib import Path
 from types import SimpleNamespace
@@ -376,7 +377,8 @@ async def test_malformed_frames_are_counted_and_do_not_stop_the_pump(streaming):
     board, peer = streaming.board, streaming.peer
     a_id, b_id = cob_id(Function.FT_SAMPLE_A, NODE), cob_id(Function.FT_SAMPLE_B, NODE)
     peer.send_raw(a_id, encode_sample_half(1, 2, 3, 0, 0)[:7])           # DLC 7
-    peer.send_raw(a_id, encode_sample_half(0x1000, 2, 3, 1, 0))           # count beyond 12 bits
+    # a count beyond 12 bits: the encoder refuses to make one, so pack it by hand
+    peer.send_raw(a_id, struct.pack("<HHHBB", 0x1000, 2, 3, 1, 0))
     peer.send_raw(b_id, b"")                                              # DLC 0
     peer.send_sample([2050] * 6, sequence=2)
     await until(lambda: board.latest is not None, "the good sample")
@@ -450,3 +452,16 @@ async def test_tare_says_why_when_samples_stop_or_are_all_saturated(streaming):
                 await board.tare(n=5, progress=False, timeout_s=0.2)
     finally:
         saturated.cancel()
+
+
+async def test_a_second_driver_on_the_same_node_is_refused_and_leaves_the_first_working(rig):
+    with pytest.raises(ValueError, match="already owned"):
+        FtBoard(rig.pump, NODE, name="ft_again", calibration=REFERENCE)
+    assert await rig.board.read_serial() == 10001
+    # the refused driver took nothing with it: its ids are free again once the first closes
+    rig.board.close()
+    other = FtBoard(rig.pump, NODE, name="ft_again", calibration=REFERENCE)
+    try:
+        assert await other.read_serial() == 10001
+    finally:
+        other.close()

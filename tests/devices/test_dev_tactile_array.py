@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import random
+import struct
 import uuid
 from types import SimpleNamespace
 
@@ -20,7 +21,7 @@ from devices.interfaces import PressureImage, TactileSensor
 from handbus.bus import FramePump
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult, decode_command, encode_response
-from handbus.protocol.tactile import TACTILE_COMMANDS, encode_segment, split_image
+from handbus.protocol.tactile import TACTILE_COMMANDS, split_image
 from handbus.protocol.tactile_layout import TAXEL_COUNT, TAXEL_ROW_COL
 
 NODE = 9
@@ -271,8 +272,9 @@ async def test_malformed_segments_are_counted_and_do_not_stop_the_pump(streaming
     good = split_image(42, single_taxel(5, 9))
     peer.send_raw(peer.segment_id, good[0])
     peer.send_raw(peer.segment_id, good[1][:7])                      # DLC 7
-    peer.send_raw(peer.segment_id, encode_segment(42, 15, b"\x01" * 6))  # index 15
-    peer.send_raw(peer.segment_id, encode_segment(42, 255, b"\x01" * 6))
+    # indices 15 and 255: the encoder refuses to make them, so pack them by hand
+    peer.send_raw(peer.segment_id, struct.pack("<BB6s", 42, 15, b"\x01" * 6))
+    peer.send_raw(peer.segment_id, struct.pack("<BB6s", 42, 255, b"\x01" * 6))
     for payload in good[1:]:
         peer.send_raw(peer.segment_id, payload)
     await until(lambda: array.counters.images == 1)

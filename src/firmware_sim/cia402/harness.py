@@ -25,8 +25,7 @@ class DriveHarness:
         self.wall_time = 0.0
         self.sim_time = 0.0
         node.attach(self._capture)
-        if boot:
-            self.tick(0.0)
+        self.boot_frames = self.tick(0.0) if boot else []
 
     def _capture(self, arbitration_id: int, data: bytes) -> None:
         self.sent.append((arbitration_id, bytes(data)))

@@ -1,0 +1,81 @@
+"""Build the emulated rig from a rig file: the MuJoCo world, one firmware node per [[nodes]]
+entry bound to the joint/site/pad the rig file names, and the NodeHost that runs them."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import can
+
+from handbus.bus import BusConfig, open_bus
+from handbus.errors import ConfigError
+from handbus.ft_calibration import find_calibration, load_calibration
+from handbus.rig_file import NodeSpec, RigSpec
+from firmware_sim.cia402.ball_screw_table import BallScrewTableFirmware
+from firmware_sim.cia402.plant import WorldMotor, WorldTable
+from firmware_sim.cia402.servo_amp import ServoAmpFirmware
+from firmware_sim.clock import make_clock
+from firmware_sim.faults import FaultInjector
+from firmware_sim.ft_board import FtBoardFirmware
+from firmware_sim.runner import NodeHost
+from firmware_sim.sensor_sources import WorldPressure, WorldWrench
+from firmware_sim.tactile_array import TactileArrayFirmware
+from firmware_sim.world import World
+
+MODELS_DIR = Path(str(resources.files("firmware_sim").joinpath("models")))
+
+_SIM_KEYS = {
+    "servo_amp": {"joint", "torque_constant", "reduction"},
+    "ball_screw_table": {"joint"},
+    "ft_board": {"site", "noise_counts"},
+    "tactile_array": {"pad", "noise_pa"},
+}
+
+
+def build_world(spec: RigSpec, **overrides) -> World:
+    sim = spec.sim
+    kw = dict(physics_dt=sim.physics_dt, object_mass=sim.object_mass, object_friction=sim.object_friction, seed=sim.seed)
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    return World.from_file(spec.model_path(MODELS_DIR), **kw)
+
+
+def _sim(node: NodeSpec, spec: RigSpec) -> dict:
+    unknown = set(node.sim) - _SIM_KEYS[node.kind]
+    if unknown:
+        raise ConfigError(f"{spec.source}: node '{node.name}': unknown sim key(s) {', '.join(sorted(unknown))} "
+                          f"(a {node.kind} knows {', '.join(sorted(_SIM_KEYS[node.kind]))})")
+    return node.sim
+
+
+def build_node(node: NodeSpec, spec: RigSpec, world: World, index: int):
+    sim = _sim(node, spec)
+    seed = spec.sim.seed * 1000 + index  # distinct, reproducible noise per node
+    if node.kind == "servo_amp":
+        motor = WorldMotor(world, sim.get("joint", "motor"), reduction=float(sim.get("reduction", 1.0)))
+        return ServoAmpFirmware(node.name, node.node_id, motor, heartbeat_ms=node.heartbeat_ms,
+                                torque_constant=sim.get("torque_constant"))
+    if node.kind == "ball_screw_table":
+        return BallScrewTableFirmware(node.name, node.node_id, WorldTable(world), heartbeat_ms=node.heartbeat_ms)
+    if node.kind == "ft_board":
+        cal = load_calibration(node.calibration) if node.calibration else find_calibration(spec.calibration_dir, node.serial)
+        serial = node.serial if node.serial is not None else cal.serial
+        return FtBoardFirmware(node.name, node.node_id, serial, cal, WorldWrench(world, sim.get("site", node.name)),
+                               noise_counts=float(sim.get("noise_counts", 0.3)), seed=seed,
+                               rate_hz=node.rate_hz, heartbeat_ms=node.heartbeat_ms)
+    if node.kind == "tactile_array":
+        return TactileArrayFirmware(node.name, node.node_id, node.serial or 0, WorldPressure(world, sim.get("pad", node.name)),
+                                    noise_pa=float(sim.get("noise_pa", 0.0)), seed=seed, heartbeat_ms=node.heartbeat_ms)
+    raise ConfigError(f"{spec.source}: node '{node.name}': no emulator for kind '{node.kind}'")  # pragma: no cover
+
+
+def build_emulated_rig(spec: RigSpec, *, bus: can.BusABC | None = None, world: World | None = None,
+                       faults: FaultInjector | None = None, bus_config: BusConfig | None = None) -> NodeHost:
+    """Everything `hand-sim` runs. ``bus`` defaults to the rig's [bus]; the caller owns it either way
+    through ``host.bus`` (shut it down after ``host.stop()``)."""
+    world = world or build_world(spec)
+    nodes = [build_node(n, spec, world, i) for i, n in enumerate(spec.nodes)]
+    if bus is None:
+        bus = open_bus(bus_config or BusConfig.from_mapping(spec.bus, source=str(spec.source)))
+    clock = make_clock(spec.clock.mode, spec.clock.period_s, world.physics_dt)
+    return NodeHost(bus, world, nodes, clock, faults=faults if faults is not None else FaultInjector(seed=spec.sim.seed))
