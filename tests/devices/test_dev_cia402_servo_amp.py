@@ -27,6 +27,8 @@ T_LIMIT_RAW = 600                                # min(0.04, 1.5 A * 0.02) = 0.0
 
 def make_amp(pump, **kwargs) -> ServoAmp:
     kwargs.setdefault("limits", LIMITS)
+    # generous: a loaded CI machine must not lose heartbeats the tests did not mean to lose
+    kwargs.setdefault("heartbeat_timeout_s", 1.5)
     return ServoAmp(pump, NODE, name="finger_motor", **kwargs)
 
 
@@ -36,8 +38,8 @@ async def first_feedback(pump, amp) -> None:
 
 
 async def enabled_amp(pump, peer, mode=Mode.CYCLIC_SYNC_VELOCITY, *,
-                      max_cycles: int = 100) -> tuple[ServoAmp, LockStep]:
-    amp = make_amp(pump)
+                      max_cycles: int = 100, **amp_kwargs) -> tuple[ServoAmp, LockStep]:
+    amp = make_amp(pump, **amp_kwargs)
     await amp.configure()
     await first_feedback(pump, amp)
     clock = LockStep(pump, amp, max_cycles=max_cycles)
@@ -64,7 +66,7 @@ async def test_configure_reads_factors_and_writes_limits():
                                        Mode.CYCLIC_SYNC_TORQUE}
         assert amp.factors["encoder_increments"] == 16000
         assert amp.factors["rated_current_ma"] == 2000
-        assert peer.values[(odi.PRODUCER_HEARTBEAT, 0)] == 100
+        assert peer.values[(odi.PRODUCER_HEARTBEAT, 0)] == 100      # a third of 0.3 s
         assert peer.values[(odi.WATCHDOG_MS, 0)] == 50
         assert peer.values[(odi.MAX_CURRENT, 0)] == 750        # 1.5 A of 2 A rated
         assert peer.values[(odi.MAX_TORQUE, 0)] == T_LIMIT_RAW
@@ -194,7 +196,7 @@ async def test_disable_quick_stop_and_fault_reset():
 
 async def test_heartbeat_timeout_faults_the_drive_and_calls_listeners():
     async with bus_with_peer(NODE) as (pump, peer):
-        amp, _ = await enabled_amp(pump, peer)
+        amp, _ = await enabled_amp(pump, peer, heartbeat_timeout_s=0.3)
         lost = asyncio.Event()
         amp.add_fault_listener(lambda drive, reason: lost.set())
         peer.go_silent()

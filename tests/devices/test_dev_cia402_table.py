@@ -23,7 +23,7 @@ LIMITS = TableLimits(min_position=-0.12, max_position=0.005, max_velocity=0.5,
 
 
 def make_table(pump, limits=LIMITS) -> BallScrewTable:
-    return BallScrewTable(pump, NODE, name="table", limits=limits)
+    return BallScrewTable(pump, NODE, name="table", limits=limits, heartbeat_timeout_s=1.5)
 
 
 async def enabled_table(pump, mode=Mode.PROFILE_POSITION) -> tuple[BallScrewTable, LockStep]:

@@ -80,6 +80,8 @@ class HeartbeatConsumer:
         """Start the timeout clock now (call from inside the running event loop)."""
         loop = asyncio.get_running_loop()
         self._monitoring = True
+        if self._timer is not None:
+            self._timer.cancel()
         if self.last_seen is None:
             self._last_loop_time = loop.time()
         self._arm(loop)

@@ -31,7 +31,7 @@ class DriveHarness:
         self.sent.append((arbitration_id, bytes(data)))
 
     def take(self) -> list[tuple[int, bytes]]:
-        """The frames sent since the last take."""
+        """The frames sent and not yet returned by send/sync/tick, since the last take."""
         frames, self.sent = self.sent, []
         return frames
 
@@ -40,11 +40,12 @@ class DriveHarness:
 
     # -- input -------------------------------------------------------------------------
     def send(self, arbitration_id: int, data: bytes) -> list[tuple[int, bytes]]:
-        """Deliver one frame; returns what the node sent in answer."""
-        self.take()
+        """Deliver one frame; returns what the node sent in answer (earlier frames are kept)."""
+        before = len(self.sent)
         msg = can.Message(arbitration_id=arbitration_id, data=bytes(data), is_extended_id=False)
         self.node.on_frame(msg, self.wall_time)
-        return self.take()
+        answers, self.sent = self.sent[before:], self.sent[:before]
+        return answers
 
     def nmt(self, command: NmtCommand, node_id: int | None = None) -> list[tuple[int, bytes]]:
         return self.send(NMT_ID, encode_nmt(command, self.node.node_id if node_id is None else node_id))
@@ -53,10 +54,12 @@ class DriveHarness:
         return self.send(self.id_of(Function.SDO_REQUEST), payload)
 
     def _single_answer(self, answers) -> sdo.SdoFrame:
-        assert len(answers) == 1, f"expected exactly one SDO answer, got {answers}"
-        arbitration_id, data = answers[0]
-        assert arbitration_id == self.id_of(Function.SDO_RESPONSE)
-        return sdo.decode_response(data)
+        """The one SDO response among ``answers``; other frames (EMCY...) stay in ``sent``."""
+        response_id = self.id_of(Function.SDO_RESPONSE)
+        responses = [data for arbitration_id, data in answers if arbitration_id == response_id]
+        self.sent.extend(frame for frame in answers if frame[0] != response_id)
+        assert len(responses) == 1, f"expected exactly one SDO answer, got {answers}"
+        return sdo.decode_response(responses[0])
 
     def sdo_read(self, index: int, sub: int = 0) -> sdo.SdoFrame:
         return self._single_answer(self.sdo_request(sdo.encode_read(index, sub)))
@@ -92,18 +95,21 @@ class DriveHarness:
         return self.send(self.id_of(Function.RPDO2), encode_rpdo2(target_position, target_torque))
 
     def sync(self, counter: int | None = None) -> list[tuple[int, bytes]]:
-        """A SYNC frame as the runner delivers it: on_frame, then on_sync."""
-        self.take()
-        msg = can.Message(arbitration_id=SYNC_ID, data=encode_sync(counter), is_extended_id=False)
-        self.node.on_frame(msg, self.wall_time)
+        """A SYNC frame as the runner delivers it: on_frame, then on_sync; returns the answers."""
+        answers = self.send(SYNC_ID, encode_sync(counter))
+        before = len(self.sent)
         self.node.on_sync(counter, self.sim_time)
-        return self.take()
+        answers += self.sent[before:]
+        del self.sent[before:]
+        return answers
 
     def tick(self, wall_time: float) -> list[tuple[int, bytes]]:
-        self.take()
+        """One wall-clock tick at ``wall_time`` (s); returns what the node sent."""
+        before = len(self.sent)
         self.wall_time = wall_time
         self.node.on_wall_tick(wall_time)
-        return self.take()
+        answers, self.sent = self.sent[before:], self.sent[:before]
+        return answers
 
     def enable(self, mode: int | None = None) -> None:
         """Select ``mode`` and walk the power state machine to operation enabled over SDO."""
