@@ -10,6 +10,7 @@ import can
 
 from handbus.bus import BusConfig, open_bus
 from handbus.errors import ConfigError
+from handbus.protocol import od_index as odi
 from handbus.ft_calibration import find_calibration, load_calibration
 from handbus.rig_file import NodeSpec, RigSpec
 from firmware_sim.cia402.ball_screw_table import BallScrewTableFirmware
@@ -22,6 +23,10 @@ from firmware_sim.runner import NodeHost
 from firmware_sim.sensor_sources import WorldPressure, WorldWrench
 from firmware_sim.tactile_array import TactileArrayFirmware
 from firmware_sim.world import World
+
+#: N*m/A of the gripper's DC motor (a ~20 W motor with Kt^2/R matching the plant's damping,
+#: see docs/rig_model.md) when the rig file does not say.
+DEFAULT_TORQUE_CONSTANT = 0.023
 
 MODELS_DIR = Path(str(resources.files("firmware_sim").joinpath("models")))
 
@@ -53,8 +58,14 @@ def build_node(node: NodeSpec, spec: RigSpec, world: World, index: int):
     seed = spec.sim.seed * 1000 + index  # distinct, reproducible noise per node
     if node.kind == "servo_amp":
         motor = WorldMotor(world, sim.get("joint", "motor"), reduction=float(sim.get("reduction", 1.0)))
+        # The motor's ratings come from the model (rated torque gives the rated grasp force),
+        # so the drive reports what the simulated motor is, not the EDS's generic defaults.
+        kt = float(sim.get("torque_constant", DEFAULT_TORQUE_CONSTANT))
+        rated_torque = world.grasp_geometry().rated_torque
+        overrides = {(odi.RATED_TORQUE, 0): max(1, round(rated_torque * 1000)),
+                     (odi.RATED_CURRENT, 0): max(1, round(rated_torque / kt * 1000))}
         return ServoAmpFirmware(node.name, node.node_id, motor, heartbeat_ms=node.heartbeat_ms,
-                                torque_constant=sim.get("torque_constant"))
+                                torque_constant=kt, od_overrides=overrides)
     if node.kind == "ball_screw_table":
         return BallScrewTableFirmware(node.name, node.node_id, WorldTable(world), heartbeat_ms=node.heartbeat_ms)
     if node.kind == "ft_board":

@@ -91,7 +91,7 @@ class Cia402Node(EmulatedNode):
         self.rpdo_length_errors = 0
         self.rejected_pdo_values = 0
         self.watchdog_trips = 0
-        self.mode_display = Mode.NONE
+        self.mode_display = Mode(self.od[odi.MODES_OF_OPERATION, 0])
         self._register_objects()
         self.od.check_overrides()
         self._reset_communication_runtime()
@@ -304,7 +304,7 @@ class Cia402Node(EmulatedNode):
         self.pdos.invalidate()
         self.errors.reset()
         self.heartbeat_ms = self.od[odi.PRODUCER_HEARTBEAT, 0]
-        self.mode_display = Mode(self.od[odi.MODES_DISPLAY, 0])
+        self.mode_display = Mode(self.od[odi.MODES_OF_OPERATION, 0])  # the power-on mode
         self.psm.reset()
         self._reset_communication_runtime()
         self.reset_motion()

@@ -1,0 +1,104 @@
+"""Bring up the reference rig over a chosen transport, emulator on the far side of the wire.
+
+- virtual: emulator in this process (its own threads), one python-can virtual channel.
+- udp_multicast: `hand-sim` in a separate process, a free UDP port isolates the bus.
+- slcan: emulated USB-CAN adapter on a pty (firmware_sim.slcan_adapter), host on the pty slave.
+- socketcan: vcan0 (only inside the QEMU guest, see scripts/vcan-guest.sh).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import can
+
+from handbus.rig_file import load_rig
+
+ROOT = Path(__file__).resolve().parents[2]
+REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("", 0))
+        return s.getsockname()[1]
+
+
+def start_hand_sim(rig_path: Path, *extra: str) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_sim.cli", "--rig", str(rig_path), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stdout:
+        if line.strip() == "ready":
+            return proc
+    proc.wait(10)
+    raise RuntimeError(f"hand-sim exited with {proc.returncode}: {proc.stderr.read()[-3000:]}")
+
+
+def stop_process(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
+
+
+@contextlib.contextmanager
+def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **world_overrides):
+    """Yields (spec for the host, host bus or None, emulator NodeHost or None)."""
+    spec = load_rig(rig_path)
+    if transport == "virtual":
+        from firmware_sim.assembly import build_emulated_rig, build_world
+        channel = f"test-{uuid.uuid4()}"
+        spec = spec.with_bus(interface="virtual", channel=channel, options={})
+        host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel),
+                                  world=build_world(spec, **world_overrides))
+        host.start()
+        try:
+            yield spec, can.Bus(interface="virtual", channel=channel), host
+        finally:
+            host.stop()
+            host.bus.shutdown()
+    elif transport == "udp_multicast":
+        port = free_udp_port()
+        extra = ["--interface", "udp_multicast", "--port", str(port)]
+        for key, flag in (("object_mass", "--object-mass"), ("object_friction", "--object-friction")):
+            if key in world_overrides:
+                extra += [flag, str(world_overrides[key])]
+        proc = start_hand_sim(rig_path, *extra)
+        try:
+            yield spec.with_bus(interface="udp_multicast", options={"port": port}), None, None
+        finally:
+            stop_process(proc)
+    elif transport == "slcan":
+        from firmware_sim.assembly import build_emulated_rig, build_world
+        from firmware_sim.slcan_adapter import SlcanAdapterBus, open_pty
+        master, slave = open_pty()
+        spec = spec.with_bus(interface="slcan", channel=slave, options={})
+        host = build_emulated_rig(spec, bus=SlcanAdapterBus(master), world=build_world(spec, **world_overrides))
+        host.start()
+        try:
+            yield spec, None, host
+        finally:
+            host.stop()
+            host.bus.shutdown()
+    elif transport == "socketcan":
+        from firmware_sim.assembly import build_emulated_rig, build_world
+        channel = os.environ.get("HANDBUS_VCAN", "vcan0")
+        spec = spec.with_bus(interface="socketcan", channel=channel, options={})
+        host = build_emulated_rig(spec, bus=can.Bus(interface="socketcan", channel=channel),
+                                  world=build_world(spec, **world_overrides))
+        host.start()
+        try:
+            yield spec, None, host
+        finally:
+            host.stop()
+            host.bus.shutdown()
+    else:
+        raise ValueError(transport)
