@@ -270,3 +270,12 @@ def test_powered_off_node_is_silent_and_reboots():
     assert h.tick(1.0) == [] and h.sdo_request(b"\x40\x00\x10\x00\0\0\0\0") == []
     h.node.power(True)
     assert h.tick(1.1) == [(HEARTBEAT, b"\x00")]
+
+
+def test_a_stream_of_bad_rpdos_sends_one_emcy_until_a_good_one():
+    h = operational_enabled()
+    frames = [f for _ in range(10) for f in h.send(RPDO1, b"\1\2")]
+    assert [e.code for e in emcys(frames)] == [0x8210]
+    assert h.node.rpdo_length_errors == 10
+    assert [e.code for e in emcys(h.rpdo1(0x0F, 9, 0))] == [0]
+    assert [e.code for e in emcys(h.send(RPDO1, b"\1\2"))] == [0x8210]

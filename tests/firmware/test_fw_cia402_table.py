@@ -29,15 +29,18 @@ class Recorder:
         self.samples: list[tuple[float, float]] = []
         plant, original = h.plant, h.plant.command
 
-        def command(position, velocity=0.0):
-            self.samples.append((position, velocity))
-            original(position, velocity)
+        def command(position, velocity=0.0, acceleration=0.0):
+            self.samples.append((position, velocity, acceleration))
+            original(position, velocity, acceleration)
 
         plant.command = command
 
     def arrays(self):
         data = np.array(self.samples)
         return data[:, 0], data[:, 1]
+
+    def accelerations(self):
+        return np.array(self.samples)[:, 2]
 
 
 def bit(word: int, b: int) -> bool:
@@ -113,6 +116,7 @@ def test_move_down_accelerates_at_the_commanded_acceleration(accel_si):
     t = (moving + 1) * dt
     np.testing.assert_allclose(x[moving], -0.5 * accel_si * t ** 2, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(v[moving], -accel_si * t, rtol=1e-6)
+    np.testing.assert_allclose(rec.accelerations()[moving], -accel_si, rtol=1e-6)  # feed-forward
     # It accelerated to the end: the last moving sample is within one step of the target
     # and at the speed sqrt(2 a d) the whole distance gives.
     assert x[moving[-1]] == pytest.approx(-distance, abs=accel_si * t[-1] * dt)
@@ -272,11 +276,11 @@ def test_world_table_adapter():
         def table_velocity(self):
             return -0.1
 
-        def set_table_target(self, position, velocity=0.0):
-            self.target = (position, velocity)
+        def set_table_target(self, position, velocity=0.0, acceleration=0.0):
+            self.target = (position, velocity, acceleration)
 
     world = FakeWorld()
     h = DriveHarness(BallScrewTableFirmware("table", 9, WorldTable(world)))
-    assert world.target == (0.25, 0.0)                     # holds where it is
+    assert world.target == (0.25, 0.0, 0.0)                # holds where it is
     assert h.read_value(0x6064) == 0                        # counts from power-on
     assert h.read_value(0x606C) == round(-0.1 / M_PER_INC)

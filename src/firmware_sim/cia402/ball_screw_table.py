@@ -2,7 +2,8 @@
 
 Units: increments of 0x608F per motor revolution, through the gear 0x6091 to the screw,
 whose feed 0x6092 (um per screw revolution) makes metres. The profile generator runs at
-every physics substep and sends the TablePlant a position + velocity set-point in metres;
+every physics substep and sends the TablePlant a position set-point in metres with its
+velocity and acceleration (the acceleration of that step) as feed-forward;
 0x6064 / 0x606C are read back from the plant (counted from power-on, an incremental
 encoder, until homing sets them).
 
@@ -150,6 +151,7 @@ class BallScrewTableFirmware(Cia402Node):
     # -- control -----------------------------------------------------------------------
     def control(self, dt: float) -> None:
         state = self.psm.state
+        previous_velocity = self.demand_velocity
         if state == PowerState.OPERATION_ENABLED:
             if self.mode_display == Mode.PROFILE_VELOCITY:
                 self._profile_velocity_step(dt)
@@ -170,7 +172,9 @@ class BallScrewTableFirmware(Cia402Node):
             return
         mpi = self.metres_per_increment()
         self._hold = self._zero + self.demand_position * mpi
-        self.table.command(self._hold, self.demand_velocity * mpi)
+        # The acceleration of this step, fed forward so the table servo does not lag the profile.
+        acceleration = (self.demand_velocity - previous_velocity) / dt if dt > 0.0 else 0.0
+        self.table.command(self._hold, self.demand_velocity * mpi, acceleration * mpi)
 
     def _advance_profile(self, dt: float) -> None:
         if self.profile is None:

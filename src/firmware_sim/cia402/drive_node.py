@@ -6,8 +6,8 @@ On top of EmulatedNode (NMT slave + heartbeat) it adds:
 - RPDO reception per the mapping objects, applied on reception (transmission type 254/255)
   or at the next SYNC (0..240); the objects of one RPDO are written in mapping order except
   the controlword, which goes last so it acts on the targets and mode that came with it.
-  A wrong DLC -> EMCY 0x8210, the frame is ignored; the error resets (EMCY 0x0000) with
-  the next good RPDO. A value the drive refuses (unsupported mode...) is dropped alone and
+  A wrong DLC -> EMCY 0x8210 (once, while the error lasts), the frame is ignored; the
+  error resets (EMCY 0x0000) with the next good RPDO. A value the drive refuses (unsupported mode...) is dropped alone and
   counted in ``rejected_pdo_values``;
 - TPDO1 then TPDO2 on each SYNC (``on_sync``) while NMT operational;
 - EMCY producer (not in NMT stopped) with error register 0x1001 and error code 0x603F;

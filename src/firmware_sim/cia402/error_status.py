@@ -63,8 +63,11 @@ class ErrorStatus:
         return any(not fault for fault in self.active.values())
 
     def raise_error(self, code: int, *, fault: bool, manufacturer: bytes = b"") -> None:
-        """Record an error and send its EMCY (again, if it was already active)."""
-        self.active.pop(code, None)
+        """Record an error; its EMCY goes out when it becomes active (CiA 301: an EMCY marks
+        a change of error state, so a stream of bad frames does not flood the bus)."""
+        if code in self.active:
+            self.active[code] = self.active[code] or fault
+            return
         self.active[code] = fault
         self._emit(code, manufacturer)
 

@@ -3,8 +3,8 @@
 A drive firmware never touches the MuJoCo world directly; it reads and commands a plant:
 - ``MotorPlant`` (servo amplifier): motor-side angle and speed, motor torque in, and the
   motor-side inertia the velocity-loop gains scale with;
-- ``TablePlant`` (ball-screw table): table position/velocity in metres, and a position +
-  velocity set-point out (the table's own position servo follows it).
+- ``TablePlant`` (ball-screw table): table position/velocity in metres, and a position
+  set-point with velocity and acceleration feed-forward out (the table's own servo follows).
 
 ``WorldMotor``/``WorldTable`` bind them to firmware_sim.world.World; ``NumpyMotorPlant`` /
 ``NumpyTablePlant`` are exact, dependency-free plants for unit tests and benchmarks. All
@@ -42,8 +42,9 @@ class TablePlant(Protocol):
     def velocity(self) -> float:
         """Table velocity, m/s."""
 
-    def command(self, position: float, velocity: float = 0.0) -> None:
-        """Position set-point (m) with its feed-forward velocity (m/s), held until the next call."""
+    def command(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
+        """Position set-point (m) with its feed-forward velocity (m/s) and acceleration
+        (m/s^2), held until the next call."""
 
 
 # ---- MuJoCo world adapters --------------------------------------------------------------
@@ -101,8 +102,8 @@ class WorldTable:
     def velocity(self) -> float:
         return self.world.table_velocity()
 
-    def command(self, position: float, velocity: float = 0.0) -> None:
-        self.world.set_table_target(position, velocity)
+    def command(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
+        self.world.set_table_target(position, velocity, acceleration)
 
 
 # ---- numpy plants -----------------------------------------------------------------------
@@ -154,6 +155,7 @@ class NumpyTablePlant:
     def __init__(self, position: float = 0.0):
         self._position = float(position)
         self._velocity = 0.0
+        self.acceleration = 0.0  # last feed-forward acceleration commanded, m/s^2
         self.commands = 0
 
     def position(self) -> float:
@@ -162,8 +164,9 @@ class NumpyTablePlant:
     def velocity(self) -> float:
         return self._velocity
 
-    def command(self, position: float, velocity: float = 0.0) -> None:
-        if not (math.isfinite(position) and math.isfinite(velocity)):
-            raise ValueError(f"table command must be finite, got {position}, {velocity}")
+    def command(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
+        if not (math.isfinite(position) and math.isfinite(velocity) and math.isfinite(acceleration)):
+            raise ValueError(f"table command must be finite, got {position}, {velocity}, {acceleration}")
         self._position, self._velocity = float(position), float(velocity)
+        self.acceleration = float(acceleration)
         self.commands += 1

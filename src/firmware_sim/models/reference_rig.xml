@@ -71,9 +71,12 @@
   <default>
     <!-- everything is visual unless it says otherwise -->
     <geom contype="0" conaffinity="0" density="0" group="1"/>
+    <!-- pads: frictionless MuJoCo contacts (condim 1, priority over the object); the
+         Coulomb friction of pad and object is added by firmware_sim.world.friction -->
     <default class="pad">
       <geom type="box" size="0.015 0.0135 0.001" contype="0" conaffinity="1" group="0"
-            friction="0.4 0.005 0.0001" rgba="0.2 0.2 0.25 1"/>
+            priority="2" condim="1" solref="0.0006 1" solimp="0.99 0.99 0.001 0.5 2"
+            rgba="0.2 0.2 0.25 1"/>
     </default>
   </default>
 
@@ -118,7 +121,7 @@
         <inertial pos="0 0 0.02" mass="0.05" diaginertia="2e-5 2e-5 5e-6"/>
         <geom type="box" size="0.006 0.012 0.03" pos="0 0 0.02" rgba="0.4 0.4 0.45 1"/>
         <body name="tip_left" pos="0.012 0 0">
-          <joint name="tip_left" type="slide" axis="1 0 0" stiffness="4.04e5" damping="20"/>
+          <joint name="tip_left" type="slide" axis="1 0 0" stiffness="4.05e5" damping="20"/>
           <inertial pos="0.004 0 0" mass="0.005" diaginertia="1e-7 1e-7 1e-7"/>
           <!-- sensor frame: z from the object into the fingertip (-x world), x down (-z world) -->
           <site name="ft_left" pos="0 0 0" xyaxes="0 0 -1 0 -1 0" size="0.004"/>
@@ -135,7 +138,7 @@
         <inertial pos="0 0 0.02" mass="0.05" diaginertia="2e-5 2e-5 5e-6"/>
         <geom type="box" size="0.006 0.012 0.03" pos="0 0 0.02" rgba="0.4 0.4 0.45 1"/>
         <body name="tip_right" pos="-0.012 0 0">
-          <joint name="tip_right" type="slide" axis="-1 0 0" stiffness="4.04e5" damping="20"/>
+          <joint name="tip_right" type="slide" axis="-1 0 0" stiffness="4.05e5" damping="20"/>
           <inertial pos="-0.004 0 0" mass="0.005" diaginertia="1e-7 1e-7 1e-7"/>
           <site name="ft_right" pos="0 0 0" xyaxes="0 0 -1 0 1 0" size="0.004"/>
           <geom type="cylinder" size="0.01 0.003" pos="-0.003 0 0" euler="0 1.5708 0" rgba="0.7 0.7 0.75 1"/>

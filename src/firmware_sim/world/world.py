@@ -33,6 +33,9 @@ import numpy as np
 
 from handbus.errors import ConfigError, HandbusError
 
+from handbus.protocol.tactile_layout import PAD_HEIGHT_M, PAD_WIDTH_M
+
+from .friction import PadFriction, PadFrictionSet, bristle_gains
 from .tactile_projection import pressure_from_contacts
 
 __all__ = ["World", "GraspGeometry", "PhysicsError", "PreStepHook"]
@@ -139,6 +142,24 @@ class World:
         self._slip_ref: dict[str, np.ndarray] = {}
         self._bind_names()
         self._geometry = self._compute_geometry()
+        inertia = float(np.min(model.body_inertia[self._object_body]))
+        gains = bristle_gains(self.object_mass, inertia, PAD_WIDTH_M, PAD_HEIGHT_M, self._dt)
+        self._pads = {
+            s: PadFriction(
+                pad_geom=self._pad_geom[s],
+                pad_site=self._pad_site[s],
+                tip_body=int(model.geom_bodyid[self._pad_geom[s]]),
+            )
+            for s in _SIDES
+        }
+        self._friction = PadFrictionSet(
+            model,
+            [self._pads[s] for s in _SIDES],
+            object_geom=self._object_geom,
+            object_body=self._object_body,
+            gains=gains,
+            mu=self.object_friction,
+        )
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -418,19 +439,18 @@ class World:
         m, d = self.model, self.data
         bad = mujoco.mjtWarning.mjWARN_BADQACC
         before = d.warning[bad].number
-        if not self._hooks:
-            mujoco.mj_step(m, d, n)
-            self._steps += n
-        else:
-            dt = self._dt
-            for _ in range(n):
-                for hook in tuple(self._hooks):
-                    hook(self, dt)
-                mujoco.mj_step(m, d)
-                self._steps += 1
-                self._fresh = False
-                if d.warning[bad].number != before:
-                    break
+        dt = self._dt
+        friction = self._friction
+        for _ in range(n):
+            for hook in tuple(self._hooks):
+                hook(self, dt)
+            self._pad_friction(commit=True)
+            mujoco.mj_step(m, d)
+            friction.record(d)
+            self._steps += 1
+            self._fresh = False
+            if d.warning[bad].number != before:
+                break
         d.time = self._steps * self._dt
         self._fresh = False
         if d.warning[bad].number != before:
@@ -445,16 +465,30 @@ class World:
         with self._lock:
             mujoco.mj_resetData(self.model, self.data)
             self.data.qfrc_applied[:] = 0.0
+            self.data.xfrc_applied[:] = 0.0
             self.data.ctrl[:] = 0.0
             self._steps = 0
             self._requested = Fraction(0)
             self.rng = np.random.default_rng(self._seed)
+            self._friction.reset()
             mujoco.mj_forward(self.model, self.data)
+            self._friction.record(self.data)
             self._fresh = True
             self.mark_slip_reference()
 
+    def _pad_friction(self, *, commit: bool) -> None:
+        """Pad friction for the current state into xfrc_applied (see friction.py)."""
+        m, d, f = self.model, self.data, self._friction
+        if f.in_contact:
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_comVel(m, d)
+        f.apply(d, self._dt, commit=commit)
+
     def _sync(self) -> None:
         if not self._fresh:
+            # the friction a step from here would apply, so that sensors see it (pure)
+            self._pad_friction(commit=False)
             mujoco.mj_forward(self.model, self.data)
             self._fresh = True
 
@@ -528,8 +562,34 @@ class World:
                 j = self._joint[name]
                 d.qpos[m.jnt_qposadr[j]] = q
                 d.qvel[m.jnt_dofadr[j]] = 0.0
-            mujoco.mj_forward(m, d)
-            self._fresh = True
+            self._teleported()
+
+    def place_object(self, position: Iterable[float], quaternion: Iterable[float] = (1.0, 0.0, 0.0, 0.0)) -> None:
+        """Teleport the object (test and scenario helper) to a world position (m) and
+        orientation (w, x, y, z), at rest; the slip reference is re-marked."""
+        pos = np.asarray(list(position), dtype=float)
+        quat = np.asarray(list(quaternion), dtype=float)
+        if pos.shape != (3,) or quat.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+            raise ValueError(f"object pose needs 3 finite coordinates and a quaternion of 4, got {position!r}, {quaternion!r}")
+        qn = float(np.linalg.norm(quat))
+        if qn <= 0.0:
+            raise ValueError("object quaternion must not be zero")
+        with self._lock:
+            a, v = self._object_qadr, self._object_dadr
+            self.data.qpos[a : a + 3] = pos
+            self.data.qpos[a + 3 : a + 7] = quat / qn
+            self.data.qvel[v : v + 6] = 0.0
+            self._teleported()
+            self.mark_slip_reference()
+
+    def _teleported(self) -> None:
+        """After a state edit: friction bristles relaxed, contacts of the new state."""
+        m, d = self.model, self.data
+        self._friction.reset()
+        d.xfrc_applied[:] = 0.0
+        mujoco.mj_forward(m, d)
+        self._friction.record(d)
+        self._fresh = False
 
     # ------------------------------------------------------------------ table
     def set_table_target(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
@@ -619,7 +679,8 @@ class World:
     def pad_contacts(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Active contacts of a pad: positions (n, 2) in the pad frame (m), normal forces (n,)
         on the pad (N, compressive positive) and tangential forces (n, 2) exerted by the
-        object on the pad, in the pad frame (N)."""
+        object on the pad, in the pad frame (N; the pad's friction force shared out in
+        proportion to the normal forces)."""
         s = _side(side)
         with self._lock:
             self._sync()
@@ -627,7 +688,7 @@ class World:
             g = self._pad_geom[s]
             i = self._pad_site[s]
             origin, R = d.site_xpos[i], d.site_xmat[i].reshape(3, 3)
-            xy, fn, ft = [], [], []
+            xy, fn = [], []
             f6 = np.zeros(6)
             for k in range(d.ncon):
                 c = d.contact[k]
@@ -637,14 +698,23 @@ class World:
                 frame = c.frame.reshape(3, 3)  # rows: normal (geom1 -> geom2), tangent1, tangent2
                 f_on_geom2 = frame.T @ f6[:3]
                 f_on_pad = f_on_geom2 if c.geom2 == g else -f_on_geom2
-                local_f = R.T @ f_on_pad
-                local_p = R.T @ (c.pos - origin)
-                xy.append(local_p[:2])
-                fn.append(-local_f[2])  # the object pushes the pad along -z (into the pad)
-                ft.append(local_f[:2])
+                xy.append((R.T @ (c.pos - origin))[:2])
+                fn.append(-(R.T @ f_on_pad)[2])  # the object pushes the pad along -z (into it)
             if not xy:
                 return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
-            return np.asarray(xy), np.asarray(fn), np.asarray(ft)
+            fn_a = np.asarray(fn)
+            total = fn_a.sum()
+            friction_on_pad = -self._pads[s].force
+            share = fn_a / total if total > 0 else np.full(len(fn_a), 1.0 / len(fn_a))
+            return np.asarray(xy), fn_a, share[:, None] * friction_on_pad[None, :]
+
+    def friction_force(self, side: str) -> np.ndarray:
+        """Friction force (N) of the object on the pad, pad frame (x, y); the held object's
+        weight pulls the pads down: y < 0."""
+        s = _side(side)
+        with self._lock:
+            self._sync()
+            return -self._pads[s].force.copy()
 
     def contact_normal_force(self, side: str) -> float:
         """Total normal force (N) between the pad and what it touches (grasp force F)."""
