@@ -8,10 +8,12 @@
 - ``error_status``: error register 0x1001, error code 0x603F and the EMCY frames.
 - ``motion_profiles``: velocity ramp and trapezoidal position profile generators.
 - ``drive_node``: ``Cia402Node``, the communication side shared by both drive kinds.
+- ``velocity_loop``: the servo amplifier's PI velocity loop (second paper, eq. 7).
 - ``servo_amp``: ``ServoAmpFirmware``, DC servo amplifier (pv, csv, cst) with its
   inner velocity loop.
 - ``ball_screw_table``: ``BallScrewTableFirmware``, table drive (pp, pv, homing).
 - ``plant``: the bindings to the physics (MuJoCo world adapters and numpy test plants).
+- ``harness``: drive one node directly (frames in, captured frames out) for tests/benchmarks.
 """
 
 from firmware_sim.cia402.ball_screw_table import BallScrewTableFirmware
