@@ -12,7 +12,6 @@ world steps; NodeHost (runner.py) decides what a frame does.
 
 from __future__ import annotations
 
-import queue
 import time
 from dataclasses import dataclass
 
@@ -53,10 +52,7 @@ class LockStepClock:
         next_tick = time.monotonic()
         while not stop.is_set():
             timeout = max(0.0, next_tick - time.monotonic())
-            try:
-                msg = host.inbox.get(timeout=timeout)
-            except queue.Empty:
-                msg = None
+            msg = host.next_frame(timeout)
             if msg is not None:
                 host.deliver(msg)
                 if msg.arbitration_id == SYNC_ID and not msg.is_error_frame and not msg.is_remote_frame:
@@ -88,10 +84,7 @@ class FreeRunningClock:
             now = time.perf_counter()
             if now < due:
                 # Wait for frames until the next substep is due; handle what arrives.
-                try:
-                    msg = host.inbox.get(timeout=due - now)
-                except queue.Empty:
-                    msg = None
+                msg = host.next_frame(due - now)
                 if msg is not None:
                     host.deliver(msg)
                     if msg.arbitration_id == SYNC_ID and not msg.is_error_frame:

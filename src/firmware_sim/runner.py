@@ -1,16 +1,20 @@
 """NodeHost: runs emulated nodes and their world against a python-can bus.
 
-Two threads: a receiver that only moves frames from the bus into ``inbox``, and the
-simulation thread that owns the world and every node (so node code is single-threaded)
-and runs the clock's loop. Frames leave through the fault injector; on udp_multicast the
-bus hands our own frames back, and those echoes are dropped here.
+The simulation thread owns the world and every node (so node code is single-threaded)
+and runs the clock's loop. Where the bus has a pollable file descriptor (socketcan,
+udp_multicast) that thread also reads the bus itself, select() then drain: no thread
+hand-off per frame, which is what bounds the lock-step cycle time. Elsewhere (virtual,
+slcan) a receiver thread moves frames into ``inbox``. Frames leave through the fault
+injector; on udp_multicast the bus hands our own frames back, and those echoes are dropped.
 """
 
 from __future__ import annotations
 
+import collections
 import errno
 import logging
 import queue
+import select
 import threading
 import time
 from collections import Counter
@@ -22,6 +26,17 @@ from handbus.protocol.cob_id import SYNC_ID
 from handbus.protocol.nmt import decode_sync
 
 log = logging.getLogger(__name__)
+
+
+def _pollable_fd(bus: can.BusABC) -> int | None:
+    """A file descriptor select() can wait on, for the interfaces whose recv(0) is cheap."""
+    if type(bus).__name__ not in ("SocketcanBus", "UdpMulticastBus"):
+        return None
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError, OSError):
+        return None
+    return fd if isinstance(fd, int) and fd >= 0 else None
 
 
 class EchoFilter:
@@ -85,6 +100,8 @@ class NodeHost:
             drop_own_echoes = type(bus).__name__ == "UdpMulticastBus"
         self.echoes = EchoFilter(drop_own_echoes)
         self.inbox: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._fd = _pollable_fd(bus)
+        self._ready: collections.deque[can.Message] = collections.deque()
         self.frames_in = 0
         self.frames_out = 0
         self.tx_errors = 0
@@ -140,6 +157,34 @@ class NodeHost:
                 continue
             self.inbox.put(msg)
 
+    def next_frame(self, timeout: float) -> can.Message | None:
+        """The next received frame (own echoes dropped), waiting at most ``timeout`` s."""
+        if self._fd is None:
+            try:
+                return self.inbox.get(timeout=timeout)
+            except queue.Empty:
+                return None
+        if not self._ready:
+            try:
+                readable, _, _ = select.select([self._fd], [], [], max(0.0, timeout))
+            except (OSError, ValueError):
+                return None
+            if readable:
+                self._drain()
+        return self._ready.popleft() if self._ready else None
+
+    def _drain(self) -> None:
+        for _ in range(512):
+            try:
+                msg = self.bus.recv(0)
+            except (can.CanError, OSError, ValueError) as exc:
+                log.warning("receive error: %s", exc)
+                return
+            if msg is None:
+                return
+            if not self.echoes.is_echo(msg):
+                self._ready.append(msg)
+
     # -- called by the clock on the simulation thread ----------------------------------
     def deliver(self, msg: can.Message) -> None:
         now = time.monotonic()
@@ -192,9 +237,10 @@ class NodeHost:
         if self._threads:
             return
         self._stop.clear()
-        rx = threading.Thread(target=self._receive_loop, name="hand-sim-rx", daemon=True)
         sim = threading.Thread(target=self._sim_loop, name="hand-sim-physics", daemon=True)
-        self._threads = [rx, sim]
+        self._threads = [sim]
+        if self._fd is None:
+            self._threads.append(threading.Thread(target=self._receive_loop, name="hand-sim-rx", daemon=True))
         for t in self._threads:
             t.start()
 
@@ -212,15 +258,18 @@ class NodeHost:
         self._threads = []
 
     def run_forever(self) -> None:
-        """Run on the calling thread (hand-sim): the receiver gets its own thread."""
-        rx = threading.Thread(target=self._receive_loop, name="hand-sim-rx", daemon=True)
-        self._threads = [rx]
-        rx.start()
+        """Run on the calling thread (hand-sim); a receiver thread only where the bus has no fd."""
+        self._threads = []
+        if self._fd is None:
+            self._threads.append(threading.Thread(target=self._receive_loop, name="hand-sim-rx", daemon=True))
+        for t in self._threads:
+            t.start()
         try:
             self.clock.run(self, self._stop)
         finally:
             self._stop.set()
-            rx.join(timeout=2.0)
+            for t in self._threads:
+                t.join(timeout=2.0)
             self._threads = []
 
     @property

@@ -80,7 +80,7 @@ def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **wor
         from firmware_sim.assembly import build_emulated_rig, build_world
         from firmware_sim.slcan_adapter import SlcanAdapterBus, open_pty
         master, slave = open_pty()
-        spec = spec.with_bus(interface="slcan", channel=slave, options={})
+        spec = spec.with_bus(interface="slcan", channel=slave, options={"sleep_after_open": 0})
         host = build_emulated_rig(spec, bus=SlcanAdapterBus(master), world=build_world(spec, **world_overrides))
         host.start()
         try:

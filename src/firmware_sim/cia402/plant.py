@@ -78,6 +78,9 @@ class WorldMotor:
         self.reduction = float(reduction)
         geometry = world.grasp_geometry() if inertia is None or gear_ratio is None else None
         self.inertia = float(inertia) if inertia is not None else geometry_value(geometry, "J")
+        # The plant's viscous damping is the motor's back-EMF (Kt*Ke/R): the amplifier needs it
+        # to tell winding current from drive output (servo_amp.py).
+        self.damping = geometry_value(world.grasp_geometry(), "B")
         self.gear_ratio = float(gear_ratio) if gear_ratio is not None else geometry_value(geometry, "gear_ratio")
 
     def position(self) -> float:

@@ -71,6 +71,7 @@ class ServoAmpFirmware(Cia402Node):
         overrides.update(od_overrides or {})
         self.motor = motor
         self.loop = VelocityLoop(motor.inertia)
+        self.back_emf_damping = float(getattr(motor, "damping", 0.0))
         super().__init__(name, node_id, heartbeat_ms=heartbeat_ms, od_overrides=overrides)
         rated_torque = self.od[odi.RATED_TORQUE, 0] / 1000.0
         rated_current = self.od[odi.RATED_CURRENT, 0] / 1000.0
@@ -115,8 +116,14 @@ class ServoAmpFirmware(Cia402Node):
 
     @property
     def current(self) -> float:
-        """Motor current in A (the amplifier's current loop is ideal: i = tau / kt)."""
+        """Winding current in A: i = tau / kt, tau the electromagnetic torque."""
         return self.torque / self.torque_constant
+
+    def _back_emf(self, omega: float) -> float:
+        """The plant's damping B*w is the motor's back-EMF (B = Kt*Ke/R), not friction: the
+        drive output u must exceed it to drive current, i = (u - B*w)/kt. This is what lets
+        the motor run fast at a small current, and what the current limit really bounds."""
+        return self.back_emf_damping * omega
 
     # -- motion ------------------------------------------------------------------------
     def reset_motion(self) -> None:
@@ -134,10 +141,13 @@ class ServoAmpFirmware(Cia402Node):
     def output_off(self) -> None:
         self._set_torque(0.0, False)
 
-    def _set_torque(self, torque: float, saturated: bool) -> None:
+    def _set_torque(self, torque: float, saturated: bool, omega: float | None = None) -> None:
+        """Electromagnetic torque ``torque`` on the shaft; the drive output applied to the
+        plant adds the back-EMF term so the net torque is ``torque - B*w`` as in eq. 7's plant."""
         self.torque = torque
         self._torque_saturated = saturated
-        self.motor.apply_torque(torque)
+        emf = 0.0 if omega is None else self._back_emf(omega)
+        self.motor.apply_torque(torque + emf)
 
     def _target_velocity(self) -> tuple[float, bool]:
         """0x60FF in rad/s clamped to the max motor speed, and whether it was clamped."""
@@ -183,14 +193,16 @@ class ServoAmpFirmware(Cia402Node):
             self._velocity_clamped = False
             self.reference = omega
             self.loop.reset()
-            self._set_torque(max(-limit, min(limit, demanded)), abs(demanded) > limit)
+            # Current mode: the current loop overcomes the back-EMF, the shaft gets the demand.
+            self._set_torque(max(-limit, min(limit, demanded)), abs(demanded) > limit, omega)
         else:  # no mode selected: the power stage is on but commands nothing
             self.reference = omega
             self._set_torque(0.0, False)
 
     def _run_loop(self, omega: float, dt: float) -> None:
-        torque, saturated = self.loop.update(self.reference, omega, self.torque_limit(), dt)
-        self._set_torque(torque, saturated)
+        emf = self._back_emf(omega)
+        output, saturated = self.loop.update(self.reference, omega, self.torque_limit(), dt, offset=emf)
+        self._set_torque(output - emf, saturated, omega)
 
     def _quick_stop_step(self, omega: float, dt: float) -> None:
         option = self.psm.quick_stop_option

@@ -30,8 +30,11 @@ class VelocityLoop:
     def reset(self) -> None:
         self.integral = 0.0
 
-    def update(self, reference: float, measured: float, torque_limit: float, dt: float) -> tuple[float, bool]:
-        """Torque (N*m) for the next ``dt`` and whether it is clipped at ``torque_limit``.
+    def update(self, reference: float, measured: float, torque_limit: float, dt: float,
+               offset: float = 0.0) -> tuple[float, bool]:
+        """Drive output (N*m) for the next ``dt`` and whether it is clipped to
+        ``offset +- torque_limit`` (the back-EMF term ``offset`` = B*w shifts the window the
+        current limit allows, see servo_amp.py).
 
         Anti-windup: while the output is clipped the integral only moves in the direction
         that leads out of saturation, so a long current-limited acceleration does not
@@ -39,11 +42,11 @@ class VelocityLoop:
         """
         error = reference - measured
         unclipped = self.kp * error + self.ki * self.integral
-        saturated = abs(unclipped) > torque_limit
-        if not saturated or error * unclipped < 0.0:
+        lo, hi = offset - torque_limit, offset + torque_limit
+        saturated = not lo <= unclipped <= hi
+        if not saturated or error * (unclipped - offset) < 0.0:
             self.integral += error * dt
-        # The integral term alone never needs more than the limit (steady state <= limit).
-        bound = torque_limit / self.ki
+        # The integral term alone never needs more than the window (steady state inside it).
+        bound = (abs(offset) + torque_limit) / self.ki
         self.integral = min(max(self.integral, -bound), bound)
-        torque = min(max(unclipped, -torque_limit), torque_limit)
-        return torque, saturated
+        return min(max(unclipped, lo), hi), saturated

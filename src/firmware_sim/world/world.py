@@ -596,9 +596,9 @@ class World:
         """Setpoint of the ball-screw table servo (m, m/s, m/s^2; up positive, 0 = home).
 
         The servo is kp (position - z) + kv (velocity - zdot) + m_table * acceleration with
-        kp = 1e6 N/m, kv = 2000 N s/m, gravity compensated: with a consistent velocity the
-        tracking error is below 3 um at 2 m/s^2 (below 0.2 um if the acceleration is fed
-        forward too), see docs/rig_model.md.
+        kp = 1e6 N/m, kv = 2000 N s/m, the table's weight compensated. Measured tracking error
+        of a constant-acceleration descent with consistent velocity: below 2.6 um at 2 m/s^2,
+        of which 2 um is the static sag under the 0.2 kg object (docs/rig_model.md).
         """
         p, v, a = float(position), float(velocity), float(acceleration)
         if not (math.isfinite(p) and math.isfinite(v) and math.isfinite(a)):
