@@ -30,9 +30,14 @@ from handbus.rig_file import RigSpec, load_rig
 from devices.rig import Rig
 
 GRAVITY = 9.81
-#: Proportional force servo over the velocity-mode amp (second paper: Kp = 0.25 with
-#: Kx = 80 N/rad gives a 20 rad/s force loop); used here only to hold the object still.
+#: Proportional force servo over the velocity-mode amp: v = Kp (F_target - F). With the
+#: finger stiffness Kx = 80 N/rad (second paper) the force loop's bandwidth is Kp*Kx; Kp = 0.25
+#: (the second paper's gain) gives 20 rad/s, a 50 ms time constant. Only a demo hold, not one of
+#: the papers' controllers (those live in `controllers`).
 FORCE_GAIN_RAD_S_PER_N = 0.25
+#: Closing speed, motor rad/s (5 mm/s at the fingers): slow enough that the contact impact
+#: stays far below the F/T range.
+APPROACH_RAD_S = 25.0
 
 
 @dataclass
@@ -92,7 +97,7 @@ async def hold_force(rig: Rig, target_n: float, seconds: float, trace: Trace, t0
         fl, fr = rig.ft("ft_left").latest_valid, rig.ft("ft_right").latest_valid
         if fl and fr:
             grasp = 0.5 * (fl.wrench[2] + fr.wrench[2])
-            gripper.command_velocity(FORCE_GAIN_RAD_S_PER_N * (target_n - grasp) / rig.period_s * 0.001 * 20)
+            gripper.command_velocity(FORCE_GAIN_RAD_S_PER_N * (target_n - grasp))
         await rig.step()
         t0[0] += rig.period_s
         trace.add(t0[0], rig)
@@ -121,7 +126,7 @@ async def run_demo(spec: RigSpec, *, grasp_force: float, acceleration: float, di
             fl, fr = rig.ft("ft_left").latest_valid, rig.ft("ft_right").latest_valid
             if fl and fr and min(fl.wrench[2], fr.wrench[2]) > 0.2:
                 break
-            gripper.command_velocity(60.0)
+            gripper.command_velocity(APPROACH_RAD_S)
             await rig.step()
             clock[0] += rig.period_s
             trace.add(clock[0], rig)
@@ -169,21 +174,19 @@ def _mean(xs):
 def summarise(trace: Trace, contact_t, move_start, move_end, spec: RigSpec) -> dict:
     def window(a, b, series):
         return [v for t, v in zip(trace.t, series) if a <= t < b]
-    held = (move_start - 0.3, move_start)
-    after = (move_end - 0.3, move_end)
-    friction = _mean(window(*held, trace.friction))
+    on_table = (move_start - 0.3, move_start)
+    hanging = (move_end - 0.3, move_end)
+    weight = _mean(window(*hanging, trace.friction))
     return {
-        "contact_at_s": round(contact_t, 4),
-        "grasp_force_left_N": round(_mean(window(*held, trace.grasp_left)), 4),
-        "grasp_force_right_N": round(_mean(window(*held, trace.grasp_right)), 4),
-        "weight_felt_N": round(friction, 4),
-        "mass_from_weight_kg": round(friction / GRAVITY, 4),
-        "object_mass_kg (sim)": spec.sim.object_mass,
-        "tactile_force_left_N": round(_mean(window(*held, trace.tactile_left)), 4),
-        "tactile_force_right_N": round(_mean(window(*held, trace.tactile_right)), 4),
-        "table_travel_m": round(trace.table_z[-1] - trace.table_z[0], 4),
-        "weight_felt_after_move_N": round(_mean(window(*after, trace.friction)), 4),
-        "peak_current_A": round(max(abs(c) for c in trace.motor_current), 4),
+        "contact after [s]": round(contact_t, 3),
+        "grasp force F left / right [N]": f"{_mean(window(*hanging, trace.grasp_left)):.3f} / {_mean(window(*hanging, trace.grasp_right)):.3f}",
+        "tactile total force left / right [N]": f"{_mean(window(*hanging, trace.tactile_left)):.3f} / {_mean(window(*hanging, trace.tactile_right)):.3f}",
+        "friction f on the table (F/T Fx sum) [N]": round(_mean(window(*on_table, trace.friction)), 4),
+        "friction f hanging = weight felt [N]": round(weight, 4),
+        "mass from the weight felt [kg]": round(weight / GRAVITY, 4),
+        "object mass in the emulator [kg]": spec.sim.object_mass,
+        "table travel [m]": round(trace.table_z[-1] - trace.table_z[0], 4),
+        "peak motor current [A]": round(max(abs(c) for c in trace.motor_current), 4),
     }
 
 
@@ -245,9 +248,12 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(k) for k in summary)
     for key, value in summary.items():
         print(f"  {key:<{width}}  {value}")
-    bus = counters.get("bus", {})
+    bus, load = counters.get("bus", {}), counters.get("cycle_load", {})
     if bus:
-        print(f"  {'bus':<{width}}  {json.dumps({k: bus[k] for k in list(bus)[:6]}, default=str)[:300]}")
+        print(f"  {'frames in / out':<{width}}  {bus.get('frames_in')} / {bus.get('frames_out')}")
+    if load:
+        print(f"  {'bus bits per control period':<{width}}  {load['bits_per_cycle']:.0f} of {load['capacity_bits_per_cycle']:.0f} "
+              f"at {load['period_s'] * 1000:g} ms ({load['load_at_period']:.0%} of the bit rate)")
     return 0
 
 

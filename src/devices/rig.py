@@ -348,8 +348,19 @@ class Rig:
     async def __aexit__(self, *exc):
         await self.close()
 
+    def cycle_load(self) -> dict:
+        """Bits on the wire per control period, as a fraction of what the bit rate carries in
+        one period. In lock-step this is the load the same traffic would put on a real bus at
+        this period (wall-time bus load means little when the world waits for SYNC)."""
+        c = self.pump.counters
+        syncs = max(1, self.sync_stats.syncs)
+        bits = (c.bits_in + c.bits_out) / syncs
+        capacity = c.bitrate * self.period_s
+        return {"bits_per_cycle": round(bits, 1), "capacity_bits_per_cycle": round(capacity, 1),
+                "load_at_period": round(bits / capacity, 3), "period_s": self.period_s}
+
     def counters(self) -> dict:
-        out = {"bus": self.pump.counters.snapshot(), "sync": {"syncs": self.sync_stats.syncs,
+        out = {"bus": self.pump.counters.snapshot(), "cycle_load": self.cycle_load(), "sync": {"syncs": self.sync_stats.syncs,
                "step_timeouts": self.sync_stats.step_timeouts, "late_syncs": self.sync_stats.late_syncs}}
         for name, drv in self.drivers.items():
             c = getattr(drv, "counters", None)

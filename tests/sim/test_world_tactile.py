@@ -27,16 +27,24 @@ def test_random_patches_conserve_force_and_centre_of_pressure():
         assert p.shape == (86,) and np.all(p >= 0.0)
         assert p.sum() * TAXEL_AREA_M2 == pytest.approx(f.sum(), rel=1e-9)
         cop = f @ xy / f.sum()
-        assert np.linalg.norm(centre_of_pressure(p) - cop) < 0.5 * PITCH_M
+        # exact for point, line and regular patches; skinny triangles: within 0.5 mm
+        assert np.linalg.norm(centre_of_pressure(p) - cop) < 0.2 * PITCH_M
 
 
 def test_face_contact_is_uniform_and_point_contact_is_local():
     corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [PAD_WIDTH_M / 2, PAD_HEIGHT_M / 2]
     p = pressure_from_contacts(corners, np.full(4, 2.5))
     np.testing.assert_allclose(p, 10.0 / (86 * TAXEL_AREA_M2))
-    # a point between four taxel centres spreads over exactly those four
-    p = pressure_from_contacts([[0.0, 0.0]], [1.0])
+    # a point between four taxel centres spreads over exactly those four, centre kept
+    p = pressure_from_contacts([[0.0, 0.5 * PITCH_M]], [1.0])
     assert np.count_nonzero(p) == 4
+    np.testing.assert_allclose(centre_of_pressure(p), [0.0, 0.5 * PITCH_M], atol=1e-12)
+    p = pressure_from_contacts([[0.0011, -0.0023]], [2.0])
+    np.testing.assert_allclose(centre_of_pressure(p), [0.0011, -0.0023], atol=1e-12)
+    # a line contact (cylinder on the pad): one column pair, uniform along the line
+    p = pressure_from_contacts([[0.0, -PAD_HEIGHT_M / 2], [0.0, PAD_HEIGHT_M / 2]], [1.0, 1.0])
+    on_line = np.abs(TAXEL_XY[:, 0]) < PITCH_M
+    assert np.all(p[~on_line] == 0.0) and np.all(p[on_line] > 0.0)
     np.testing.assert_allclose(centre_of_pressure(p), [0.0, 0.0], atol=1e-12)
     # a point on the removed corner of the array still lands on the nearest taxel
     p = pressure_from_contacts([[PAD_WIDTH_M / 2, PAD_HEIGHT_M / 2]], [1.0])
@@ -77,3 +85,17 @@ def test_divergence_raises_physics_error():
     w.set_joint_torque("tip_left", 1e30)
     with pytest.raises(PhysicsError, match="diverged"):
         w.advance(0.01)
+
+
+def test_physics_refuses_to_run_inside_an_event_loop_but_runs_in_a_worker_thread():
+    import asyncio
+
+    w = World.reference()
+
+    async def main():
+        with pytest.raises(RuntimeError, match="asyncio"):
+            w.advance(0.001)
+        await asyncio.to_thread(w.advance, 0.01)
+
+    asyncio.run(main())
+    assert w.substeps == round(0.01 / w.physics_dt)

@@ -53,7 +53,8 @@ async def test_velocity_command_moves_the_motor(rig):
     await rig.enable(gripper, Mode.CYCLIC_SYNC_VELOCITY)
     assert gripper.power_state == PowerState.OPERATION_ENABLED
     start = gripper.position
-    for _ in range(300):
+    steps = round(0.3 / rig.period_s)
+    for _ in range(steps):
         gripper.command_velocity(5.0)
         await rig.step()
     assert gripper.velocity == pytest.approx(5.0, rel=0.05)
@@ -65,8 +66,7 @@ async def test_sensors_stream_whole_samples_and_images(rig):
     left = rig.ft("ft_left")
     async with rig.ticking():
         await left.tare(50)
-    for _ in range(200):
-        await rig.step()
+    await rig.run_for(0.2)
     sample = left.latest_valid
     assert sample is not None and sample.valid
     assert np.all(np.abs(sample.wrench[:3]) < 0.05)  # tared, fingers open: no load

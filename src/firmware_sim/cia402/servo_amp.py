@@ -14,12 +14,18 @@ statusword bit 11 (internal limit) while it applies.
 The inner velocity loop (velocity_loop.py, second paper eq. 7) runs at every physics substep.
 Quick stop: the reference ramps to 0 on 0x6085 (0x6084 for options 1/5), then, when the motor
 stands still, switch on disabled (options 1/2) or holding zero speed (5/6). Not operation
-enabled and not quick-stopping: zero torque.
+enabled and not quick-stopping (or no mode selected): zero current, the motor is free to rotate.
+
+The plant's viscous damping B*w (B = 119.2*J, eq. 7) is the motor's back-EMF (B = Kt*Ke/R),
+not friction: the drive output u (voltage, in torque units) reaches the plant, which applies
+-B*w itself; the winding current is i = (u - B*w)/kt and the electromagnetic torque
+tau = u - B*w is what 0x6077/0x6078 report and the current limit bounds. Zero current thus
+means u = B*w, and cst (an ideal current loop) applies u = tau_target + B*w.
 
 Objects from the plant: 0x6064 position actual and 0x606C velocity actual (increments per
 0x608F, motor side, counted from power-on: an incremental encoder), 0x6077 torque actual
-(per mille of rated torque), 0x6078 current actual = torque / torque constant (per mille of
-0x6075 rated current).
+(per mille of rated torque: the electromagnetic torque tau), 0x6078 current actual =
+tau / torque constant (per mille of 0x6075 rated current).
 """
 
 from __future__ import annotations
@@ -130,24 +136,33 @@ class ServoAmpFirmware(Cia402Node):
         self._zero = self.motor.position()
         self.loop.reset()
         self.reference = 0.0          # velocity-loop reference, rad/s
-        self.torque = 0.0             # torque applied, N*m
+        self.torque = 0.0             # electromagnetic torque tau = u - B*w, N*m
         self._velocity_clamped = False
-        self._torque_saturated = False
         self._stopped = False
         self._ramp_end_time = None
         self._time = 0.0
-        self.motor.apply_torque(0.0)
+        self._set_torque(0.0, False)
 
     def output_off(self) -> None:
         self._set_torque(0.0, False)
 
     def _set_torque(self, torque: float, saturated: bool, omega: float | None = None) -> None:
-        """Electromagnetic torque ``torque`` on the shaft; the drive output applied to the
-        plant adds the back-EMF term so the net torque is ``torque - B*w`` as in eq. 7's plant."""
+        """Electromagnetic torque ``torque`` (N*m) on the shaft at speed ``omega`` (rad/s, read
+        from the motor when not given). The plant applies -B*w itself, so it gets the drive
+        output u = torque + B*w. Zero torque is zero current: the motor is free to rotate, the
+        back-EMF drives no current (u = 0 would short the winding and brake it at -B*w while
+        0x6078 said 0)."""
+        if omega is None:
+            omega = self.motor.velocity()
         self.torque = torque
         self._torque_saturated = saturated
-        emf = 0.0 if omega is None else self._back_emf(omega)
-        self.motor.apply_torque(torque + emf)
+        self.motor.apply_torque(torque + self._back_emf(omega))
+
+    def _bumpless_loop(self, omega: float) -> None:
+        """Velocity loop restarted at the present speed: reference = w and an integral that
+        already supplies the back-EMF, so the first output is zero current, not a brake."""
+        self.reference = omega
+        self.loop.reset(self._back_emf(omega))
 
     def _target_velocity(self) -> tuple[float, bool]:
         """0x60FF in rad/s clamped to the max motor speed, and whether it was clamped."""
@@ -173,7 +188,7 @@ class ServoAmpFirmware(Cia402Node):
             self.reference = omega  # bumpless: a later enable ramps from the present speed
             self.loop.reset()
             self._velocity_clamped = False
-            self._set_torque(0.0, False)
+            self._set_torque(0.0, False, omega)
 
     def _operation_enabled_step(self, omega: float, dt: float) -> None:
         mode = self.mode_display
@@ -195,9 +210,9 @@ class ServoAmpFirmware(Cia402Node):
             self.loop.reset()
             # Current mode: the current loop overcomes the back-EMF, the shaft gets the demand.
             self._set_torque(max(-limit, min(limit, demanded)), abs(demanded) > limit, omega)
-        else:  # no mode selected: the power stage is on but commands nothing
+        else:  # no mode selected: the power stage is on but commands nothing (zero current)
             self.reference = omega
-            self._set_torque(0.0, False)
+            self._set_torque(0.0, False, omega)
 
     def _run_loop(self, omega: float, dt: float) -> None:
         emf = self._back_emf(omega)
@@ -218,7 +233,7 @@ class ServoAmpFirmware(Cia402Node):
                 self._stopped = True
                 self.psm.quick_stop_complete()
                 if self.psm.state != PowerState.QUICK_STOP_ACTIVE:
-                    self._set_torque(0.0, False)
+                    self._set_torque(0.0, False, omega)
 
     def on_power_state(self, old: PowerState, new: PowerState, number: int) -> None:
         if new == PowerState.QUICK_STOP_ACTIVE:
@@ -226,15 +241,13 @@ class ServoAmpFirmware(Cia402Node):
             self._ramp_end_time = None
             self.reference = self.motor.velocity()  # the stop ramp starts from the present speed
         if new == PowerState.OPERATION_ENABLED and old != PowerState.QUICK_STOP_ACTIVE:
-            self.loop.reset()
-            self.reference = self.motor.velocity()
+            self._bumpless_loop(self.motor.velocity())  # the motor may still be coasting
         if new not in (PowerState.OPERATION_ENABLED, PowerState.QUICK_STOP_ACTIVE):
             self._set_torque(0.0, False)
 
     def on_mode_change(self, old: Mode, new: Mode) -> None:
         if new != Mode.CYCLIC_SYNC_TORQUE and old == Mode.CYCLIC_SYNC_TORQUE:
-            self.loop.reset()
-            self.reference = self.motor.velocity()
+            self._bumpless_loop(self.motor.velocity())
 
     # -- statusword --------------------------------------------------------------------
     def motion_status(self) -> dict[str, bool]:

@@ -1,12 +1,12 @@
 """The servo amplifier's inner velocity loop: PI with conditional-integration anti-windup.
 
-Gains scale with the motor-side inertia J so that, on a plant J*w' = tau - B*w with
-B = 119.2*J, the closed loop is the measured plant of the second paper (A Study of Human
-Grasping Ability..., eq. 7):
+Gains scale with the motor-side inertia J so that, on a plant J*w' = u - B*w with
+B = 119.2*J (u the drive output, B*w the motor's back-EMF, see servo_amp.py), the closed
+loop is the measured plant of the second paper (A Study of Human Grasping Ability..., eq. 7):
 
     Theta_m(s) / Omega_r(s) = (99.16 s + 11919.6) / (s (s^2 + 218.36 s + 11919.6))
 
-since with tau = Kp*e + Ki*int(e): Omega/Omega_r = (Kp s + Ki) / (J s^2 + (B + Kp) s + Ki),
+since with u = Kp*e + Ki*int(e): Omega/Omega_r = (Kp s + Ki) / (J s^2 + (B + Kp) s + Ki),
 i.e. Kp/J = 99.16 1/s, Ki/J = 11919.6 1/s^2 and (B + Kp)/J = 218.36 1/s.
 """
 
@@ -27,8 +27,10 @@ class VelocityLoop:
         self.ki = KI_PER_INERTIA * inertia   # N*m per rad
         self.integral = 0.0                  # rad (integral of the velocity error)
 
-    def reset(self) -> None:
-        self.integral = 0.0
+    def reset(self, output: float = 0.0) -> None:
+        """Forget the past; the integral term alone then gives ``output`` (N*m), so a restart
+        at speed can begin from the back-EMF the motor needs instead of braking."""
+        self.integral = output / self.ki
 
     def update(self, reference: float, measured: float, torque_limit: float, dt: float,
                offset: float = 0.0) -> tuple[float, bool]:

@@ -4,50 +4,51 @@
   Two parallel fingers driven by one DC motor through a harmonic drive (N = 50) and a
   rack-and-pinion (pinion radius r = 10 mm): each finger moves k2 = r/N = 2.0e-4 m per motor
   radian, closing toward the object. An F/T sensor sits between each finger carriage and its
-  fingertip; the fingertip carries a 30 x 27 mm tactile pad. The object (box, 50 x 50 x 80 mm,
-  0.2 kg, mu 0.4 by default) stands on a ball-screw table that moves on the vertical slide
-  `table_z`. Read docs/rig_model.md for the full derivation; firmware_sim.world.World reads
-  every number it needs from this file (custom numerics below), nothing is hard-coded there.
+  fingertip; the fingertip carries a 30 x 27 mm tactile pad. The object (box 50 x 50 x 80 mm,
+  0.2 kg, mu 0.4 by default) stands on a ball-screw table on the vertical slide `table_z`.
+  firmware_sim.world.World reads every constant it needs from this file (custom numerics
+  below). Full derivation and measurements: docs/rig_model.md.
 
-  Parameters and where they come from
-  - Motor: hinge `motor`, J_eff = 1.000e-5 kg m^2 (chosen: rotor + harmonic-drive wave generator
-    of a ~20 W DC motor; armature 9.9946e-6 + rotor body 1e-9 + reflected finger masses
-    2 * 0.055 kg * k2^2 = 4.4e-9). Damping B = 119.2 * J_eff = 1.192e-3 N m s/rad (eq. 7: the
-    amplifier's PI over J w' = tau - B w gives (B+Kp)/J = 218.36, Kp/J = 99.16, so B/J = 119.2;
-    physically back-EMF damping Kt^2/R, e.g. Kt = 23 mN m/A, R = 0.45 ohm).
-  - Coupling: equality/joint finger = k2 * motor for both fingers (polycoef). Rigid in intent;
-    with diagexact the measured coupling error is 2.4e-9 m at 3.7 N (0.03 % of the finger
-    spring deflection). Without diagexact the compile-time diagonal of this row is 1/J = 1e5
-    instead of the true ~18 1/kg and the coupling error was 3.7e-5 m (four times the spring
-    deflection): diagexact is required.
-  - Rated torque 8.0 mN m gives 20 N per finger (tau = 2 k2 F, ideal transmission).
-  - Finger stiffness: slide joint `tip_left`/`tip_right` between carriage and fingertip,
-    stiffness 4.04e5 N/m, damping 20 N s/m. Kx = k_tip * k2 = 80.8 N/rad for the spring alone;
-    in series with the (stiff) contact the measured grasp-force slope is Kx = 80.0 N/rad
-    (second paper: Kx = 80 N/rad). The spring joint was chosen over contact softness: a
-    contact-only compliance of the same stiffness works but scales with the number of contact
-    points the collider makes (object-shape dependent) and creeps 4.6x more.
-  - Fingertip below the F/T sensor: 5 g. Its weight (0.049 N along sensor +x) is removed by
+  Parameters (source)
+  - Motor hinge `motor`: J = 1.000e-5 kg m^2 (chosen: rotor + harmonic-drive wave generator of
+    a ~20 W DC motor; armature 9.9946e-6 + rotor body 1e-9 + reflected finger masses
+    2 x 0.055 kg x k2^2 = 4.4e-9). Damping B = 119.2 J = 1.192e-3 N m s/rad (eq. 7: a PI
+    velocity loop over J w' = tau - B w gives Kp/J = 99.16, (B+Kp)/J = 218.36; physically the
+    back-EMF damping Kt^2/R, e.g. Kt = 23 mN m/A, R = 0.45 ohm).
+  - Coupling: equality/joint finger = k2 * motor for both fingers (polycoef), diagexact on.
+    Measured coupling error 1.3e-8 m at 20 N (0.03 % of the finger spring travel). Without
+    diagexact the compile-time diagonal of this row is 1/J = 1e5 instead of ~18 1/kg and the
+    error was 3.7e-5 m, four times the spring travel.
+  - Rated torque 8.0 mN m = 2 k2 x 20 N (second paper: 20 N at the fingers).
+  - Finger stiffness: spring joints `tip_left`/`tip_right` between carriage and fingertip,
+    4.05e5 N/m, 20 N s/m. With the stiff pad contact in series the grasp force rises by
+    Kx = 80.0 N per motor radian (measured 79.98 at 0.2 kg, 80.09 at 0.35 kg; second paper:
+    80 N/rad). Chosen over contact softness, which makes Kx depend on the number of contact
+    points and on the object mass (+16 % from 0.2 to 0.35 kg) and creeps 4.6x more.
+  - Fingertip below the F/T sensor: 5 g; its weight (0.049 N on sensor +x) is removed by
     World.ft_wrench (raw=True keeps it).
 
-  Integrator and contact settings (measured at physics_dt = 0.5 ms; see docs/rig_model.md)
-  - integrator="discrete": the 4.04e5 N/m spring on a 5 g fingertip has w = 9e3 rad/s,
-    w h = 4.5; implicitfast (explicit joint stiffness) diverges within 8 ms unless the tip gets
-    >= ~0.03 kg of fake armature. discrete folds joint stiffness into the solver metric and is
-    stable with the light tip.
-  - cone="elliptic", impratio="30": isotropic Coulomb cone, friction rows 30x harder than the
-    normal row to suppress the regularised model's slow slip.
-  - noslip_iterations="0": NoSlip (2 iterations) removed creep entirely but locked in
-    spurious tangential forces (0.49 N along sensor y, 6 % left/right Fx asymmetry); without it
-    the creep is already 100x below the bound.
-  - diagexact enabled (see coupling).
-  - object geom priority=1 governs all its contacts: condim=3 (point contact with friction,
-    as in the paper; the 4-point face contact resists torsion), friction = object mu,
-    solref="0.0006 1", solimp="0.99 0.99 0.001 0.5 2" (constant impedance: linear contact
-    stiffness, about 3e7 N/m per pad, about 1 % of the finger compliance).
-  Measured: creep at 1.5x the minimum grasp force over 5 s: 0.0006 mm/s (0.2 kg, mu 0.4),
-  0.0009 mm/s (0.35 kg, mu 0.5); bound 0.05 mm/s. Effective friction f/F at slip onset:
-  0.400 / 0.500 (error < 0.1 %); bound 5 %.
+  Settings and why (measured at physics_dt = 0.5 ms)
+  - integrator="discrete": the 4.05e5 N/m spring on a 5 g fingertip has w h = 4.5;
+    implicitfast (explicit stiffness) diverged within 8 ms unless the tip got >= 0.03 kg of
+    fake armature. discrete folds joint stiffness into the solver metric.
+  - Pad contacts are frictionless here (pad class: condim 1, priority 2, solref 0.0006,
+    solimp 0.99 constant, ~3e7 N/m per pad): their Coulomb friction is an elasto-plastic
+    bristle model in firmware_sim/world/friction.py (pad shear 2e4 N/m, limit exactly mu N).
+    Reason: with MuJoCo friction on these contacts (elliptic cone, impratio 30, object
+    solref 0.0006 / solimp 0.99) creep (0.0007 mm/s) and mu at slip onset (0.400) were fine,
+    but sliding makes normal motion in MuJoCo's convex model, which emptied the contact's
+    0.04 um penetration: the grasp force chattered 0 <-> 2x (std 100 %, 40 % of the steps
+    without contact) and the object slid at 0.4 instead of 1.0 m/s^2. solreffriction
+    "0 -3" with impratio 1e5 kept creep at 0.0004 mm/s but still chattered from 0.8 x the
+    minimum force down; NoSlip (2 iterations) stopped creep but locked in 0.49 N of spurious
+    tangential force (6 % left/right asymmetry of Fx).
+  - cone="elliptic", impratio="30", noslip_iterations="0": for the object-table contact
+    (object geom, priority 1, condim 3, friction = object mu).
+  Measured with the final model: creep at 1.5x the minimum grasp force over 5 s: 0 (below
+  1e-15 mm/s; bound 0.05 mm/s); f/F at slip onset: 0.40008 (mu 0.4), 0.50010 (0.5), 0.47009
+  (0.47): +0.02 %; bound 5 %. Sliding at 0.8 x the minimum force: acceleration within 0.2 %
+  of g (1 - 0.8), grasp force std 0.1 %.
 -->
 <mujoco model="reference_rig">
   <compiler angle="radian" autolimits="true"/>

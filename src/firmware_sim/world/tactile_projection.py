@@ -10,22 +10,23 @@ pressure of a flat rigid body on an elastic layer) is fitted to the two things t
 gives exactly: the total normal force and its centre of pressure.
 
 Guarantees (tested): ``sum(p) * TAXEL_AREA_M2 == total normal force`` to rounding, and the
-taxel centre of pressure equals the contact centre of pressure unless the fit had to be
-clipped at zero (a centre of pressure at the very rim of the patch), where it moves inward
-by at most half a pitch.
+taxel centre of pressure equals the contact centre of pressure whenever a non-negative
+linear pressure over the patch can produce it; taxels the fit would make negative are
+dropped and the fit repeated, so a centre of pressure near the rim of the patch (one
+contact point carrying most of the force) concentrates the pressure there.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from handbus.protocol.tactile_layout import PITCH_M, TAXEL_AREA_M2, TAXEL_XY
+from handbus.protocol.tactile_layout import COLUMNS, PITCH_M, ROWS, TAXEL_AREA_M2, TAXEL_ROW_COL, TAXEL_XY
 
 __all__ = ["pressure_from_contacts", "centre_of_pressure"]
 
-#: Default widening of the contact patch: half a pitch, so a point contact between four
-#: taxel centres still reaches all four.
-DEFAULT_PATCH_RADIUS_M = 0.5 * PITCH_M
+#: Default widening of the contact patch (0.75 pitch): a point contact midway between four
+#: taxel centres (2.1 mm from each) still reaches all four.
+DEFAULT_PATCH_RADIUS_M = 0.75 * PITCH_M
 
 
 def _convex_hull(points: np.ndarray) -> np.ndarray:
@@ -105,24 +106,91 @@ def pressure_from_contacts(
         return out
     cop = (fn @ xy) / total
 
+    hull = _convex_hull(xy)
+    if len(hull) <= 2 and taxel_xy is TAXEL_XY:
+        return _splat_segment(hull, xy, fn, cop, total, taxel_area)
     mask = _patch_mask(xy, patch_radius, taxel_xy)
     if not mask.any():
         # contact entirely off the sensing area (corner of the pad): nearest taxel takes it
         mask[int(np.argmin(np.linalg.norm(taxel_xy - cop, axis=1)))] = True
-    pts = taxel_xy[mask]
+    idx = np.flatnonzero(mask)
+    w = _linear_fit(taxel_xy[idx], cop)
+    for _ in range(8):  # drop taxels the fit wants negative and fit again (active set)
+        if np.all(w >= 0.0) or len(idx) <= 1:
+            break
+        keep = w > 0.0
+        if not keep.any():
+            break
+        idx = idx[keep]
+        w = _linear_fit(taxel_xy[idx], cop)
+    if np.any(w < 0.0):
+        w = np.clip(w, 0.0, None)
+        w = w / w.sum() if w.sum() > 0 else np.full(len(w), 1.0 / len(w))
+    out[idx] = total * w / taxel_area
+    return out
+
+
+def _splat_segment(hull: np.ndarray, xy: np.ndarray, fn: np.ndarray, cop: np.ndarray, total: float,
+                   taxel_area: float) -> np.ndarray:
+    """Point or line contact: a linear load along the segment (matching the force and its
+    centre), sampled at a quarter pitch and splatted bilinearly onto the taxel grid, which
+    keeps the force and its first moment (so the centre of pressure) exactly, except at the
+    four removed corner taxels and beyond the outermost taxel centres."""
+    if len(hull) == 1:
+        samples, weights = hull.copy(), np.ones(1)
+    else:
+        a, b = hull
+        L = float(np.linalg.norm(b - a))
+        k = max(2, int(np.ceil(L / (0.25 * PITCH_M))) + 1)
+        s = np.linspace(0.0, 1.0, k)
+        samples = a + s[:, None] * (b - a)
+        sc = float(np.clip((cop - a) @ (b - a) / (L * L), 0.0, 1.0))
+        weights = _linear_fit(s[:, None], np.array([sc]))
+        for _ in range(8):
+            if np.all(weights >= 0.0):
+                break
+            keep = weights > 0.0
+            samples, s = samples[keep], s[keep]
+            weights = _linear_fit(s[:, None], np.array([sc]))
+        weights = np.clip(weights, 0.0, None)
+        weights /= weights.sum()
+    return total * _bilinear_splat(samples, weights) / taxel_area
+
+
+_GRID_INDEX = {(int(r), int(c)): i for i, (r, c) in enumerate(TAXEL_ROW_COL)}
+
+
+def _bilinear_splat(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(TAXEL_XY))
+    col = np.clip((samples[:, 0] / PITCH_M) + (COLUMNS - 1) / 2.0, 0.0, COLUMNS - 1)
+    row = np.clip((ROWS - 1) / 2.0 - samples[:, 1] / PITCH_M, 0.0, ROWS - 1)
+    for c, r, w in zip(col, row, weights):
+        c0, r0 = min(int(c), COLUMNS - 2), min(int(r), ROWS - 2)
+        u, v = c - c0, r - r0
+        corners = (((r0, c0), (1 - u) * (1 - v)), ((r0, c0 + 1), u * (1 - v)),
+                   ((r0 + 1, c0), (1 - u) * v), ((r0 + 1, c0 + 1), u * v))
+        present = [(_GRID_INDEX[rc], f) for rc, f in corners if rc in _GRID_INDEX and f > 0.0]
+        norm = sum(f for _, f in present)
+        if norm <= 0.0:  # sample at a removed corner taxel: nearest taxel takes it
+            d2 = ((TAXEL_XY - samples[0]) ** 2).sum(axis=1)
+            out[int(np.argmin(d2))] += w
+            continue
+        for i, f in present:
+            out[i] += w * f / norm
+    return out
+
+
+def _linear_fit(pts: np.ndarray, cop: np.ndarray) -> np.ndarray:
+    """Weights (sum 1) linear in position over ``pts`` whose first moment is ``cop``
+    (least-norm when the points are collinear)."""
     n = len(pts)
     w = np.full(n, 1.0 / n)
     if n >= 2:
-        centred = pts - pts.mean(axis=0)
-        S = centred.T @ centred
-        rhs = cop - pts.mean(axis=0)
-        grad = np.linalg.pinv(S, rcond=1e-9) @ rhs
+        mean = pts.mean(axis=0)
+        centred = pts - mean
+        grad = np.linalg.pinv(centred.T @ centred, rcond=1e-9) @ (cop - mean)
         w = w + centred @ grad
-        if np.any(w < 0.0):
-            w = np.clip(w, 0.0, None)
-            w /= w.sum()
-    out[mask] = total * w / taxel_area
-    return out
+    return w
 
 
 def centre_of_pressure(pressure: np.ndarray, taxel_xy: np.ndarray = TAXEL_XY) -> np.ndarray:

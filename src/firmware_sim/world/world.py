@@ -14,12 +14,18 @@ Time: the world counts substeps; ``time`` is ``substeps * physics_dt`` (no accum
 drift), and :meth:`advance` keeps an exact running target so that any sequence of durations
 lands on the nearest substep of their exact sum.
 
+Friction: the pads make frictionless MuJoCo contacts; the world adds their Coulomb friction
+(an elasto-plastic bristle model, ``friction.py``) before every substep. The object's contact
+with the table keeps MuJoCo's elliptic-cone friction.
+
 Derived quantities (contacts, sensors, site poses) are recomputed lazily with ``mj_forward``
 when read after a step; that call does not change the trajectory (checked bit for bit).
+Calling ``step``/``advance`` from inside a running asyncio event loop raises RuntimeError.
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
 import threading
 from dataclasses import dataclass
@@ -32,7 +38,6 @@ import mujoco
 import numpy as np
 
 from handbus.errors import ConfigError, HandbusError
-
 from handbus.protocol.tactile_layout import PAD_HEIGHT_M, PAD_WIDTH_M
 
 from .friction import PadFriction, PadFrictionSet, bristle_gains
@@ -391,6 +396,11 @@ class World:
     def grasp_geometry(self) -> GraspGeometry:
         return self._geometry
 
+    @property
+    def pad_friction_gains(self):
+        """Bristle gains of the pad friction model (friction.BristleGains, per pad)."""
+        return self._friction.gains
+
     def min_grasp_force(self) -> float:
         """m g / (2 mu): the smallest grasp force per finger that holds the object (eq. 9)."""
         g = float(np.linalg.norm(self.model.opt.gravity))
@@ -413,6 +423,7 @@ class World:
         """Advance ``n`` physics substeps (pre-step hooks run before each)."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"step count must be a non-negative integer, got {n!r}")
+        self._refuse_event_loop()
         with self._lock:
             self._requested += self._dt_frac * int(n)
             self._run(int(n))
@@ -426,12 +437,24 @@ class World:
         dur = float(duration)
         if not math.isfinite(dur) or dur < 0.0:
             raise ValueError(f"duration must be a finite non-negative number of seconds, got {duration!r}")
+        self._refuse_event_loop()
         with self._lock:
             self._requested += Fraction(dur)
             n = round(self._requested / self._dt_frac) - self._steps
             if n > 0:
                 self._run(n)
             return max(n, 0)
+
+    @staticmethod
+    def _refuse_event_loop() -> None:
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            return
+        raise RuntimeError(
+            "World.step/advance called from inside a running asyncio event loop: physics must "
+            "run on a worker thread (e.g. asyncio.to_thread(world.advance, dt))"
+        )
 
     def _run(self, n: int) -> None:
         if n == 0:
