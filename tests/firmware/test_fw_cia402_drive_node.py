@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
 from firmware_sim.cia402.harness import DriveHarness
+from firmware_sim.cia402.servo_amp import VELOCITY_WINDOW_RPM
 from handbus.protocol.cia402 import PowerState, StatusBit, decode_state
 from handbus.protocol.emcy import decode_emcy
 from handbus.protocol.nmt import NmtCommand, NmtState, decode_heartbeat
@@ -76,6 +79,7 @@ def test_pdos_flow_only_in_operational():
 
 def test_tpdo_contents_follow_the_od():
     h = operational_enabled(mode=9)
+    h.plant.external_torque = -0.010             # a load of 20 % of the 50 mN*m rated torque
     h.rpdo1(0x0F, 9, 16000)                      # 1 rev/s
     h.step(1e-4, 2000)
     t1, t2 = h.sync(1)
@@ -86,7 +90,9 @@ def test_tpdo_contents_follow_the_od():
     assert tp1.velocity_actual == pytest.approx(16000, abs=2)
     assert tp2.position_actual == h.read_value(0x6064)
     assert (tp2.current_actual, tp2.torque_actual) == (h.read_value(0x6078), h.read_value(0x6077))
-    assert tp2.torque_actual != 0                # it holds the speed against the damping
+    # The loop holds the speed against the load; the back-EMF B*w costs no current.
+    assert tp2.torque_actual == pytest.approx(200, abs=1)
+    assert tp2.current_actual == pytest.approx(200, abs=1)   # kt = rated torque / rated current
 
 
 def test_transmission_type_and_valid_bit():
@@ -232,7 +238,9 @@ def test_leaving_operational_while_enabled_quick_stops(command):
     assert h.node.psm.state == PowerState.QUICK_STOP_ACTIVE
     h.step(1e-4, 2000)
     assert h.node.psm.state == PowerState.SWITCH_ON_DISABLED
-    assert abs(h.plant.omega) < 1.0
+    # Stopped to the standstill window, then power off: zero current, the motor is free.
+    assert abs(h.plant.omega) <= VELOCITY_WINDOW_RPM * 2 * math.pi / 60
+    assert h.node.current == 0.0                 # (stopped: no SDO to read 0x6078)
 
 
 @pytest.mark.parametrize("command", [NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION])

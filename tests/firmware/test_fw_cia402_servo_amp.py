@@ -146,38 +146,58 @@ def test_target_above_max_motor_speed_is_clamped_with_internal_limit():
 
 
 def test_cst_applies_target_torque_and_reports_torque_and_current():
+    """The current loop overcomes the back-EMF: a free motor accelerates as J*w' = tau."""
     h = amp()
     h.enable(10)
     h.write_ok(0x6071, 0, 400)        # 40 % of 50 mN*m
-    h.step(1e-4, 10)
-    assert h.plant.torque == pytest.approx(0.020)
+    dt, n = 1e-4, 500
+    h.step(dt, n)
+    accel = 0.020 / J                 # 1000 rad/s^2, no B*w drag
+    # Zero-order hold: the drive cancels B*w at the speed of the step's start, the plant
+    # damps at the present speed, which costs B*dt/(2*J) = 0.6 % of the torque.
+    assert h.plant.omega == pytest.approx(accel * n * dt, rel=0.01)
+    assert h.plant.theta == pytest.approx(0.5 * accel * (n * dt) ** 2, rel=0.01)
+    # The drive output is the torque plus the back-EMF, the reports are the torque only.
+    assert h.plant.torque == pytest.approx(0.020 + B * h.plant.omega, abs=B * accel * dt)
     assert h.read_value(0x6077) == 400
-    # current = 0.020 N*m / (50 mN*m / 2000 mA) = 0.8 A = 400 per mille of 2 A
+    # current = 0.020 N*m / (50 mN*m / 2000 mA) = 0.8 A = 400 per mille of 2 A, at any speed
     assert h.read_value(0x6078) == 400
     sw = h.statusword()
     assert bit(sw, StatusBit.OP_SPECIFIC_12) and not bit(sw, StatusBit.INTERNAL_LIMIT)
     h.write_ok(0x6071, 0, -250)
-    h.step(1e-4)
-    assert h.plant.torque == pytest.approx(-0.0125)
-    assert h.read_value(0x6077) == -250
+    omega0 = h.plant.omega
+    h.step(dt, 200)
+    assert (h.plant.omega - omega0) / (200 * dt) == pytest.approx(-0.0125 / J, rel=0.01)
+    assert h.read_value(0x6077) == -250 and h.read_value(0x6078) == -250
 
 
 def test_cst_torque_limited_by_max_torque_and_by_max_current():
+    """The limits bound the winding current (u - B*w)/kt, not the drive output u: a fast
+    motor gets its full limited torque on top of the back-EMF."""
     h = amp(torque_constant=0.02)     # N*m/A: weaker than rated torque / rated current
+    h.plant.omega = 50.0              # B*w = 0.12 N*m, well above every limit below
     h.enable(10)
+    dt, n = 1e-4, 100
+
+    def acceleration() -> float:
+        omega0 = h.plant.omega
+        h.step(dt, n)
+        return (h.plant.omega - omega0) / (n * dt)
+
     h.write_ok(0x6072, 0, 600)        # 30 mN*m
     h.write_ok(0x6071, 0, 900)
-    h.step(1e-4)
-    assert h.plant.torque == pytest.approx(0.030)
+    assert acceleration() == pytest.approx(0.030 / J, rel=0.01)
+    assert h.read_value(0x6077) == 600
+    assert h.plant.torque > 0.030 + 0.9 * B * h.plant.omega
     assert bit(h.statusword(), StatusBit.INTERNAL_LIMIT)
     h.write_ok(0x6073, 0, 500)        # 1 A * 0.02 N*m/A = 20 mN*m < 30 mN*m
-    h.step(1e-4)
-    assert h.plant.torque == pytest.approx(0.020)
+    assert acceleration() == pytest.approx(0.020 / J, rel=0.01)
     assert h.read_value(0x6077) == 400
     assert h.read_value(0x6078) == 500                     # at the current limit
     h.write_ok(0x6071, 0, -900)
-    h.step(1e-4)
-    assert h.plant.torque == pytest.approx(-0.020)
+    assert acceleration() == pytest.approx(-0.020 / J, rel=0.01)
+    assert h.read_value(0x6077) == -400 and h.read_value(0x6078) == -500
+    assert bit(h.statusword(), StatusBit.INTERNAL_LIMIT)
 
 
 def test_tpdo_contents_in_pv_and_cst():
@@ -190,38 +210,85 @@ def test_tpdo_contents_in_pv_and_cst():
     t1, t2 = h.sync()
     assert decode_tpdo1(t1[1]).mode_display == 10
     assert decode_tpdo2(t2[1]).torque_actual == 300 and decode_tpdo2(t2[1]).current_actual == 300
+    h.plant.external_torque = -0.005  # a load of 10 % of the rated torque
     h.rpdo1(0x0F, 3, 8000)
-    h.step(1e-4, 20000)
+    h.step(1e-4, 5000)
     t1, t2 = h.sync()
-    tp1 = decode_tpdo1(t1[1])
+    tp1, tp2 = decode_tpdo1(t1[1]), decode_tpdo2(t2[1])
     assert tp1.mode_display == 3 and tp1.velocity_actual == pytest.approx(8000, abs=3)
     assert bit(tp1.statusword, StatusBit.TARGET_REACHED)
-    # Steady state: the loop supplies the damping torque B*w.
-    expected = B * 8000 / INC_PER_RAD / 0.050 * 1000
-    assert decode_tpdo2(t2[1]).torque_actual == pytest.approx(expected, abs=1)
+    # Steady state: the current carries the load only; the back-EMF B*w costs none.
+    assert tp2.torque_actual == pytest.approx(100, abs=1)
+    assert tp2.current_actual == pytest.approx(100, abs=1)
+
+
+class BlockableMotor(NumpyMotorPlant):
+    """The numpy motor whose shaft a test can lock (a finger blocked by an object)."""
+
+    blocked = False
+
+    def step(self, dt: float) -> None:
+        if self.blocked:
+            self.omega = 0.0
+            self.time += dt
+        else:
+            super().step(dt)
 
 
 def test_anti_windup_after_an_unreachable_target():
-    """A target beyond what the current limit can hold for 0.3 s, then a reachable one: the
-    loop must settle quickly instead of unwinding a huge integral (a plain PI stays near
-    the top speed for the whole 0.5 s window)."""
-    h = amp()
+    """A locked rotor makes the target unreachable for 0.3 s, then the shaft is free and a
+    reachable target follows: the loop must settle quickly instead of unwinding a huge
+    integral (a plain PI would have integrated 40 rad/s * 0.3 s, i.e. 2.9 N*m of output,
+    and keep pushing at the current limit for ~0.1 s beyond the new target)."""
+    motor = BlockableMotor(J, B, gear_ratio=100)
+    h = DriveHarness(ServoAmpFirmware("amp", 1, motor), motor)
+    motor.blocked = True
     h.enable(9)
     dt = 1e-4
-    h.write_ok(0x60FF, 0, round(40.0 * INC_PER_RAD))   # needs 0.095 N*m, the limit is 0.05
+    h.write_ok(0x60FF, 0, round(40.0 * INC_PER_RAD))
     h.step(dt, 3000)
-    top = 0.050 / B
-    assert h.plant.omega == pytest.approx(top, rel=1e-3)
+    # Stall: the current sits at the limit (50 mN*m = 2 A), none of it is back-EMF.
+    assert h.read_value(0x6077) == 1000 and h.read_value(0x6078) == 1000
+    assert motor.torque == pytest.approx(0.050)
     assert bit(h.statusword(), StatusBit.INTERNAL_LIMIT)
+    motor.blocked = False
     target = 10.0
     h.write_ok(0x60FF, 0, round(target * INC_PER_RAD))
     omega = []
-    for _ in range(5000):
+    for _ in range(3000):
+        h.step(dt)
+        omega.append(motor.omega)
+    outside = np.nonzero(np.abs(np.array(omega) - target) > 0.02 * target)[0]
+    assert (outside[-1] + 1) * dt < 0.05
+    assert max(omega) < 1.02 * target
+    assert omega[-1] == pytest.approx(target, rel=1e-3)
+    assert abs(h.read_value(0x6078)) <= 1                   # no load: no current at speed
+
+
+def test_rated_torque_motor_reaches_a_fast_target_at_almost_no_current():
+    """The gripper motor's rated 8 mN*m (kt 0.023 N*m/A) as the current limit: 100 rad/s
+    needs B*w = 0.24 N*m of drive output, 30 times the limit, yet it is all back-EMF, so
+    the motor gets there (friction-like damping would stall it at 3.4 rad/s)."""
+    rated_torque, kt = 0.008, 0.023
+    rated_current_ma = round(rated_torque / kt * 1000)     # 348 mA
+    h = amp(torque_constant=kt, od_overrides={(0x6076, 0): 8, (0x6075, 0): rated_current_ma})
+    assert h.node.torque_limit() == pytest.approx(rated_torque)
+    h.enable(9)
+    target = 100.0
+    h.write_ok(0x60FF, 0, round(target * INC_PER_RAD))
+    dt = 1e-4
+    omega, limited = [], []
+    for _ in range(4000):
         h.step(dt)
         omega.append(h.plant.omega)
-    outside = np.nonzero(np.abs(np.array(omega) - target) > 0.02 * target)[0]
-    assert (outside[-1] + 1) * dt < 0.1
-    assert omega[-1] == pytest.approx(target, rel=1e-3)
+        limited.append(bit(h.node.statusword(), StatusBit.INTERNAL_LIMIT))
+    # Current-limited start: J*w' = 8 mN*m (less the zero-order hold's 0.6 %).
+    assert omega[999] == pytest.approx(rated_torque / J * 0.1, rel=0.01)
+    assert limited[999]
+    assert omega[-1] == pytest.approx(target, rel=0.02)
+    assert max(omega) < 1.02 * target                       # no wind-up overshoot
+    assert not limited[-1]
+    assert abs(h.read_value(0x6078)) < 50                   # < 5 % of the limit current
 
 
 def test_no_torque_unless_operation_enabled():
@@ -236,9 +303,28 @@ def test_no_torque_unless_operation_enabled():
     h.controlword(0x0F)
     h.step(1e-4)
     assert h.plant.torque == pytest.approx(0.025)
+    assert h.read_value(0x6077) == 500
     h.controlword(0x07)               # disable operation
     h.step(1e-4)
-    assert h.plant.torque == 0.0 and h.node.psm.state == PowerState.SWITCHED_ON
+    assert h.node.psm.state == PowerState.SWITCHED_ON
+    # Zero current: the drive output only balances the back-EMF, the motor is free.
+    assert h.read_value(0x6077) == 0 and h.read_value(0x6078) == 0
+    assert h.plant.torque == pytest.approx(B * h.plant.omega, rel=0.01)
+
+
+def test_disabled_motor_coasts_and_enabling_takes_it_over_without_a_jolt():
+    h = amp()
+    h.plant.omega = 30.0              # spun by the load, the power stage off
+    h.step(1e-4, 500)
+    assert h.plant.omega == pytest.approx(30.0, rel=1e-3)  # open winding: no back-EMF brake
+    assert h.read_value(0x6078) == 0
+    h.write_ok(0x60FF, 0, round(30.0 * INC_PER_RAD))
+    h.enable(9)
+    h.step(1e-4)
+    # The loop starts with the back-EMF in its integral: zero current, not a -B*w brake.
+    assert abs(h.read_value(0x6078)) <= 1
+    h.step(1e-4, 500)
+    assert h.plant.omega == pytest.approx(30.0, rel=1e-3)
 
 
 def test_position_and_velocity_from_the_plant_through_0x608f():

@@ -89,7 +89,7 @@ def test_pi_velocity_loop_reproduces_eq7(step):
     vel_err = np.max(np.abs(np.asarray(vel) - step * w_ref)) / abs(step)
     ang_err = np.max(np.abs(np.asarray(ang) - step * th_ref)) / abs(step * th_ref[-1])
     assert vel_err < 0.03  # measured 0.94 % at physics_dt = 0.5 ms (first order in dt)
-    assert ang_err < 0.03
+    assert ang_err < 0.03  # measured 0.56 %
     # the fingers (free, not yet at the object) follow through the rack-and-pinion
     assert w.joint_position("finger_left") == pytest.approx(g.k2 * w.joint_position("motor"), abs=1e-9)
 

@@ -79,12 +79,21 @@ def test_reading_from_another_thread_while_stepping():
 
 
 def test_divergence_raises_physics_error():
+    import mujoco
+
     from firmware_sim.world import PhysicsError
 
     w = World.reference()
     w.set_joint_torque("tip_left", 1e30)
-    with pytest.raises(PhysicsError, match="diverged"):
-        w.advance(0.01)
+    previous = mujoco.get_mju_user_warning()
+    warnings = []
+    mujoco.set_mju_user_warning(warnings.append)  # keep MuJoCo from writing MUJOCO_LOG.TXT
+    try:
+        with pytest.raises(PhysicsError, match="diverged"):
+            w.advance(0.01)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    assert any("unstable" in m for m in warnings)
 
 
 def test_physics_refuses_to_run_inside_an_event_loop_but_runs_in_a_worker_thread():

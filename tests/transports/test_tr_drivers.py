@@ -81,9 +81,10 @@ async def test_table_homes_and_moves(rig):
     table = rig.table()
     async with rig.ticking():
         await table.enable(Mode.HOMING)
-        await table.home(method=35)
+        await table.home(method=35, timeout_s=60.0)
         assert table.position == pytest.approx(0.0, abs=1e-5)
         await table.enable(Mode.PROFILE_POSITION)
-        await table.move_to(-0.01, velocity=0.1, acceleration=1.0)
+        # wall-clock safety limit: generous, the QEMU guest runs lock-step far below real time
+        await table.move_to(-0.01, velocity=0.1, acceleration=1.0, timeout_s=60.0)
     assert table.position == pytest.approx(-0.01, abs=1e-4)
     assert not math.isnan(table.velocity)

@@ -105,7 +105,6 @@ class PadFrictionSet:
         self.gains = gains
         self.mu = mu
         self._res = np.zeros(6)
-        self._pad_of_geom = {p.pad_geom: p for p in pads}
 
     def reset(self) -> None:
         for p in self.pads:

@@ -264,7 +264,6 @@ class World:
         if missing:
             raise ConfigError(f"{self._path}: not a reference-rig model, missing " + ", ".join(missing))
         self._joint = {m.joint(i).name: i for i in range(m.njnt)}
-        self._motor_dof = int(m.jnt_dofadr[self._id("joint", "motor")])
         self._object_body = self._id("body", "object")
         self._object_geom = self._id("geom", "object")
         self._object_qadr = int(m.jnt_qposadr[self._id("joint", "object")])
