@@ -82,14 +82,20 @@ async def close_on_object(session: Session, force: float, *, on_cycle: Cycle | N
                        f"(grasp force {grasp_force(session):.3f} N, motor at {gripper.position:.3f} rad)")
 
 
-async def hold_with_torque(session: Session, force: float) -> float:
+async def hold_with_torque(session: Session, force: float, *, not_above: bool = False) -> float:
     """Switch the gripper to CST holding ``force`` N per finger (tau = 2 k2 F, bumpless).
-    Returns the torque the drive was commanded (N*m), after the per-mille wire rounding."""
+
+    The torque travels in per mille of the rated torque (8 mN*m: 0.02 N of grasp force per
+    step); the driver rounds to the nearest step, ``not_above`` takes the largest step whose
+    force does not exceed ``force`` instead. Returns the torque commanded (N*m)."""
     rig, gripper = session.rig, session.rig.servo()
     torque = session.world.grasp_geometry().torque_for_grasp_force(force)
+    scale = gripper.scaling.torque
+    if not_above:
+        torque = scale.to_si(scale.limit_raw(torque))
     switching = asyncio.create_task(gripper.enable(Mode.CYCLIC_SYNC_TORQUE))
     await asyncio.sleep(0)  # enable() has sent its RPDOs (mode change, zero torque) ...
     gripper.command_torque(torque)  # ... and this one follows them before the next SYNC
     async with rig.ticking():
         await switching
-    return gripper.scaling.torque.to_si(gripper.target_torque_raw)
+    return scale.to_si(gripper.target_torque_raw)

@@ -65,11 +65,13 @@ class Session:
                 await rig.servo().enable(gripper_mode)
 
 
-def lock_step_virtual(spec: RigSpec, channel: str) -> RigSpec:
-    """The rig file's rig on a private virtual channel, lock-step at its own period, with the
+def lock_step_virtual(spec: RigSpec, channel: str, period_s: float | None = None) -> RigSpec:
+    """The rig file's rig on a private virtual channel, lock-step at its own period (or at
+    ``period_s``: the virtual channel has no bit rate, so the bus budget that sets the rig
+    file's period does not bind here), with the
     gripper's torque constant in the host's limits (cyclic synchronous torque needs a torque
     limit; the reference rig file gives the constant only in the emulator's [sim] table)."""
-    spec = spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step")
+    spec = spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step", period_s)
     nodes = []
     for node in spec.nodes:
         if node.kind == "servo_amp" and "torque_constant" not in node.limits:
@@ -80,15 +82,17 @@ def lock_step_virtual(spec: RigSpec, channel: str) -> RigSpec:
 
 
 @contextlib.asynccontextmanager
-async def emulated_rig(rig_path: Path | str | None = None, *, object_mass: float | None = None,
+async def emulated_rig(rig_path: Path | str | None = None, *, period_s: float | None = None,
+                       object_mass: float | None = None,
                        object_friction: float | None = None) -> AsyncIterator[Session]:
     """Build the emulated rig of ``rig_path`` (default: the reference rig), open the host rig on
-    the same virtual channel, bring it up, yield the session, and tear both down."""
+    the same virtual channel, bring it up, yield the session, and tear both down. ``period_s``
+    overrides the rig file's SYNC period; the object's mass and friction the rig file's [sim]."""
     path = Path(rig_path) if rig_path is not None else REFERENCE_RIG
     if not path.is_file():
         raise ConfigError(f"rig file not found: {path} (pass --rig with the path of a rig TOML file)")
     channel = f"rig-validation-{uuid.uuid4()}"
-    spec = lock_step_virtual(load_rig(path), channel)
+    spec = lock_step_virtual(load_rig(path), channel, period_s)
     world = build_world(spec, object_mass=object_mass, object_friction=object_friction)
     host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel), world=world)
     host.start()

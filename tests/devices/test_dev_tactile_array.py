@@ -14,6 +14,8 @@ from types import SimpleNamespace
 
 import can
 import numpy as np
+
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 import pytest
 
 from devices.tactile import CommandRejected, CommandTimeout, StreamError, TactileArray
@@ -171,11 +173,11 @@ async def test_whole_images_are_assembled_in_any_segment_order(streaming):
     await until(lambda: len(received) == 1)
     image = received[0]
     assert image.counter == 200 and image.codes == codes
-    np.testing.assert_array_equal(image.pressure, np.frombuffer(codes, np.uint8) * 2000.0)
+    np.testing.assert_array_equal(image.pressure, np.frombuffer(codes, np.uint8) * PRESSURE_LSB_PA)
     grid = image.grid()
     assert grid.shape == (9, 10)
     assert grid[0, 0] == grid[0, 9] == grid[8, 0] == grid[8, 9] == 0.0
-    assert grid[0, 1] == codes[0] * 2000.0 and grid[8, 8] == codes[85] * 2000.0
+    assert grid[0, 1] == codes[0] * PRESSURE_LSB_PA and grid[8, 8] == codes[85] * PRESSURE_LSB_PA
     assert array.latest is image
     assert isinstance(array, TactileSensor) and isinstance(image, PressureImage) and not array.faulted
 
@@ -200,19 +202,19 @@ async def test_force_and_centre_of_pressure_of_loaded_taxels(streaming):
     received = []
     array.add_listener(received.append)
     k = taxel_at(0, 1)  # top row, second column
-    peer.send_image(single_taxel(k, 100))  # 100 codes = 200 kPa on one 3 x 3 mm taxel
+    peer.send_image(single_taxel(k, 100))  # 100 codes = 50 kPa on one 3 x 3 mm taxel
     j = taxel_at(4, 7)
     both = bytearray(single_taxel(k, 50))
     both[j] = 150
     peer.send_image(bytes(both))
-    peer.send_image(single_taxel(j, 1))     # 2 kPa on one taxel: 0.018 N, below the CoP threshold
+    peer.send_image(single_taxel(j, 1))     # 0.5 kPa on one taxel: 4.5 mN, below the CoP threshold
     await until(lambda: len(received) == 3)
     one, two, faint = received
-    assert one.total_force == pytest.approx(200e3 * PITCH * PITCH, rel=1e-12)  # 1.8 N
+    assert one.total_force == pytest.approx(100 * PRESSURE_LSB_PA * PITCH * PITCH, rel=1e-12)  # 0.45 N
     xk, yk = (1 - 4.5) * PITCH, (4 - 0) * PITCH      # x along columns, y up, origin at pad centre
     xj, yj = (7 - 4.5) * PITCH, (4 - 4) * PITCH
     assert one.centre_of_pressure == pytest.approx((xk, yk), abs=1e-12)
-    assert two.total_force == pytest.approx(400e3 * PITCH * PITCH, rel=1e-12)
+    assert two.total_force == pytest.approx(200 * PRESSURE_LSB_PA * PITCH * PITCH, rel=1e-12)
     assert two.centre_of_pressure == pytest.approx(((xk + 3 * xj) / 4, (yk + 3 * yj) / 4), abs=1e-12)
     assert tuple(TAXEL_ROW_COL[j]) == (4, 7)
     assert faint.total_force == pytest.approx(0.018, rel=1e-9)
@@ -240,7 +242,7 @@ async def test_baseline_is_captured_from_whole_images_and_subtracted(streaming):
         baseline = await array.capture_baseline(n=6, progress=False)
     finally:
         task.cancel()
-    expected = np.mean([np.frombuffer(image.codes, np.uint8) * 2000.0 for image in whole[:6]], axis=0)
+    expected = np.mean([np.frombuffer(image.codes, np.uint8) * PRESSURE_LSB_PA for image in whole[:6]], axis=0)
     np.testing.assert_allclose(baseline, expected)
     assert all(image.codes in sent[::2] for image in whole[:6])
     np.testing.assert_allclose(array.baseline, baseline)
@@ -252,7 +254,7 @@ async def test_baseline_is_captured_from_whole_images_and_subtracted(streaming):
     peer.send_image(bytes(loaded))
     await until(lambda: array.counters.images > n)
     image = array.latest
-    expected_pressure = np.clip(loaded * 2000.0 - baseline, 0.0, None)
+    expected_pressure = np.clip(loaded * PRESSURE_LSB_PA - baseline, 0.0, None)
     np.testing.assert_allclose(image.pressure, expected_pressure)
     assert image.pressure[20] == 0.0 and image.pressure.min() >= 0.0
     assert image.total_force == pytest.approx(expected_pressure.sum() * PITCH * PITCH)
@@ -280,5 +282,5 @@ async def test_malformed_segments_are_counted_and_do_not_stop_the_pump(streaming
     await until(lambda: array.counters.images == 1)
     assert array.counters.malformed_frames == 3
     assert array.counters.torn_images == 0
-    assert array.latest.counter == 42 and array.latest.pressure[5] == 18000.0
+    assert array.latest.counter == 42 and array.latest.pressure[5] == 9 * PRESSURE_LSB_PA
     assert streaming.pump.counters.callback_errors == 0

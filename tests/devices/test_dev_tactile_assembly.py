@@ -8,6 +8,8 @@ delivered image is always all 15 segments of one counter.
 from __future__ import annotations
 
 import numpy as np
+
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -85,7 +87,7 @@ def test_every_image_ends_in_exactly_one_counter(plan, first_counter):
 def test_force_and_centre_of_pressure_are_the_pressure_weighted_sums(codes, baseline):
     baseline = np.asarray(baseline)
     image = make_image(bytes(codes), 7, 1.5, baseline, cop_min_force_n=0.05)
-    pressure = np.clip(np.asarray(codes) * 2000.0 - baseline, 0, None)
+    pressure = np.clip(np.asarray(codes) * PRESSURE_LSB_PA - baseline, 0, None)
     np.testing.assert_allclose(image.pressure, pressure, rtol=1e-12, atol=1e-9)
     assert np.isclose(image.total_force, pressure.sum() * PITCH_M ** 2, rtol=1e-12)
     if pressure.sum() * TAXEL_AREA_M2 < 0.05:

@@ -149,9 +149,10 @@ def test_segments_carry_taxel_index_segment_times_6_plus_slot():
     np.testing.assert_array_equal(codes, np.arange(TAXEL_COUNT))
 
 
-def test_pressure_is_rounded_to_2_kpa_codes_and_clipped():
+def test_pressure_is_rounded_to_lsb_codes_and_clipped():
+    lsb = PRESSURE_LSB_PA
     pressure = np.zeros(TAXEL_COUNT)
-    pressure[:6] = [-5000.0, 999.0, 1001.0, 2999.0, 254 * 2000.0 + 1100, 1e7]
+    pressure[:6] = [-5000.0, 0.499 * lsb, 0.501 * lsb, 1.499 * lsb, 254 * lsb + 0.55 * lsb, 1e7]
     array = Array(ConstantPressure(pressure))
     array.run(0.03)
     (_, codes, _), = array.images()

@@ -66,5 +66,5 @@ def test_to_grid_places_each_taxel_and_fills_corners():
 
 
 def test_pressure_resolution_and_frame_rate():
-    assert layout.PRESSURE_LSB_PA == 2000.0  # docs: 2 kPa per LSB
+    assert layout.PRESSURE_LSB_PA == 500.0  # docs: 0.5 kPa per LSB
     assert layout.FRAME_RATE_HZ == pytest.approx(38.8)

@@ -18,7 +18,7 @@ class TactileImage:
 
     ``total_force``: N, the sum of pressure x taxel area. ``centre_of_pressure``: (x, y) in
     metres in the pad frame (handbus.protocol.tactile_layout), None when the total force is
-    below the driver's threshold. ``codes``: the 86 raw wire bytes (2 kPa per LSB).
+    below the driver's threshold. ``codes``: the 86 raw wire bytes (0.5 kPa per LSB).
     """
 
     pressure: np.ndarray

@@ -16,7 +16,9 @@ ROWS = 9
 TAXEL_COUNT = 86
 TAXEL_AREA_M2 = PITCH_M * PITCH_M
 #: Pressure code resolution on the wire: one LSB of a taxel byte.
-PRESSURE_LSB_PA = 2000.0
+#: 0.5 kPa: a 4 N grasp spread over the whole pad is ~5 kPa, so a coarser step (2 kPa was
+#: tried) biased the total force by 16 %; 8 bits then span 0..127.5 kPa (20 N on 2 cm^2).
+PRESSURE_LSB_PA = 500.0
 FRAME_RATE_HZ = 38.8
 TAXELS_PER_SEGMENT = 6
 SEGMENTS_PER_IMAGE = -(-TAXEL_COUNT // TAXELS_PER_SEGMENT)  # 15
