@@ -217,7 +217,7 @@ async def test_force_and_centre_of_pressure_of_loaded_taxels(streaming):
     assert two.total_force == pytest.approx(200 * PRESSURE_LSB_PA * PITCH * PITCH, rel=1e-12)
     assert two.centre_of_pressure == pytest.approx(((xk + 3 * xj) / 4, (yk + 3 * yj) / 4), abs=1e-12)
     assert tuple(TAXEL_ROW_COL[j]) == (4, 7)
-    assert faint.total_force == pytest.approx(0.018, rel=1e-9)
+    assert faint.total_force == pytest.approx(PRESSURE_LSB_PA * PITCH * PITCH, rel=1e-9)
     assert faint.centre_of_pressure is None
 
 
