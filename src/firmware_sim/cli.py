@@ -92,7 +92,8 @@ def status(host) -> dict:
     clock = host.clock.stats
     return {"sim_time": round(host.world.time, 6), "syncs": clock.syncs, "substeps": clock.substeps,
             "frames_in": host.frames_in, "frames_out": host.frames_out, "tx_errors": host.tx_errors,
-            "node_errors": host.node_errors, "echoes_dropped": host.echoes.dropped}
+            "node_errors": host.node_errors, "echoes_dropped": host.echoes.dropped,
+            "max_lag_s": round(clock.max_lag_s, 6), "lag_resets": clock.lag_resets}
 
 
 if __name__ == "__main__":

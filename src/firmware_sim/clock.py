@@ -80,16 +80,18 @@ class FreeRunningClock:
         start_sim = host.world.time
         next_tick = time.monotonic()
         while not stop.is_set():
+            # Frames first, every iteration: a world that runs late must still hear the bus.
+            msg = host.next_frame(0.0)
+            while msg is not None:
+                self._handle(host, msg)
+                msg = host.next_frame(0.0)
             due = start_wall + (host.world.time - start_sim)
             now = time.perf_counter()
             if now < due:
-                # Wait for frames until the next substep is due; handle what arrives.
+                # Ahead of wall time: wait for a frame until the next substep is due.
                 msg = host.next_frame(due - now)
                 if msg is not None:
-                    host.deliver(msg)
-                    if msg.arbitration_id == SYNC_ID and not msg.is_error_frame:
-                        self.stats.syncs += 1
-                        host.answer_sync(msg)
+                    self._handle(host, msg)
             else:
                 lag = now - due
                 self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
@@ -102,6 +104,12 @@ class FreeRunningClock:
             if mono >= next_tick:
                 host.wall_tick(mono)
                 next_tick = mono + WALL_TICK_S
+
+    def _handle(self, host, msg) -> None:
+        host.deliver(msg)
+        if msg.arbitration_id == SYNC_ID and not msg.is_error_frame:
+            self.stats.syncs += 1
+            host.answer_sync(msg)
 
 
 def make_clock(mode: str, period_s: float, physics_dt: float):

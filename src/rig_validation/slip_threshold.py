@@ -109,8 +109,7 @@ async def run_case(level: ForceLevel, acceleration: float, *, rig_path=None, per
         for _ in range(round(AFTER_S / session.period_s)):
             await rig.step()
             cycle()
-        case.end_speed_m_s = float(abs(world.object_velocity()[2] - world.table_velocity())
-                                   if case.max_slip > TABLE_DROP_M * 0.9 else abs(world.object_velocity()[2]))
+        case.end_speed_m_s = float(abs(world.object_velocity()[2]))  # the table stands still by now
     return case
 
 
