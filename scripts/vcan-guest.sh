@@ -4,8 +4,8 @@
 # `socketcan` there with the host's Python. Extra arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY=$(command -v "${PYTHON:-python3}")
-PY=$(readlink -f "$PY")
+# The interpreter's own path (a venv's bin/python stays a venv only when called by that path).
+PY=$("${PYTHON:-python3}" -c "import sys; print(sys.executable)")
 KERNEL=$(ls /boot/vmlinuz-* | sort -V | tail -1)
 ARGS="${*:-}"
 # The guest is slow (numpy/mujoco imports take ~15 s): functional tests only, no timing.
