@@ -217,7 +217,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="hand-demo", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--rig", default="rigs/reference.toml", help="rig TOML file (default: rigs/reference.toml)")
-    p.add_argument("--no-spawn", action="store_true", help="do not start hand-sim: use the rig file's bus as it is")
+    p.add_argument("--no-spawn", action="store_true", help="do not start hand-sim: use the rig file's bus (or --interface/--channel)")
+    p.add_argument("--interface", help="with --no-spawn: python-can interface, overrides the rig file")
+    p.add_argument("--channel", help="with --no-spawn: channel, overrides the rig file")
     p.add_argument("--grasp-force", type=float, default=4.0, help="N per finger to hold (default 4.0)")
     p.add_argument("--acceleration", type=float, default=0.3, help="table acceleration downward, m/s^2 (first paper: 0.3 or 2.0)")
     p.add_argument("--distance", type=float, default=0.02, help="table travel down, m (default 0.02)")
@@ -226,7 +228,9 @@ def main(argv: list[str] | None = None) -> int:
     proc = None
     try:
         spec = load_rig(args.rig)
-        if not args.no_spawn:
+        if args.no_spawn:
+            spec = spec.with_bus(interface=args.interface, channel=args.channel)
+        else:
             port = _free_port()
             proc = spawn_sim(spec, port)
             spec = spec.with_bus(interface="udp_multicast", options={"port": port})

@@ -102,7 +102,9 @@ class Rig:
     @classmethod
     async def open(cls, spec: RigSpec, *, bus: can.BusABC | None = None, bus_config: BusConfig | None = None) -> "Rig":
         """Open the rig's bus (or use ``bus``), start the pump, create the drivers (no traffic yet)."""
-        cfg = bus_config or BusConfig.from_mapping(spec.bus, source=str(spec.source))
+        # The rig file's [bus], completed from python-can's own config (CAN_INTERFACE,
+        # CAN_CHANNEL, ~/.canrc) for whatever the file leaves out.
+        cfg = bus_config or BusConfig.resolve(spec.bus, source=str(spec.source))
         owns_bus = bus is None
         bus = bus or open_bus(cfg)
         pump = FramePump(bus, bitrate=cfg.bitrate, owns_bus=owns_bus)
