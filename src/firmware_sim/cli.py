@@ -56,7 +56,11 @@ def main(argv: list[str] | None = None) -> int:
                                 cli_bitrate=args.bitrate, cli_options=options, source=str(spec.source))
         world = build_world(spec, object_mass=args.object_mass, object_friction=args.object_friction)
         bus = open_bus(cfg)
-        host = build_emulated_rig(spec, bus=bus, world=world)
+        try:
+            host = build_emulated_rig(spec, bus=bus, world=world)
+        except BaseException:
+            bus.shutdown()  # else python-can warns on exit: a second line after our one-line error
+            raise
     except HandbusError as exc:
         print(f"hand-sim: {exc}", file=sys.stderr)
         return 2

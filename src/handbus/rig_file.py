@@ -27,6 +27,11 @@ NODE_KINDS = {
 CLOCK_MODES = ("lock-step", "free-running")
 
 _TOP_KEYS = {"rig", "bus", "clock", "sim", "nodes"}
+# Keys of the tables this module reads itself ([bus] is checked by handbus.bus.config): a
+# typo there would otherwise fall back to the default without a word.
+_RIG_KEYS = {"name", "description", "calibration_dir"}
+_CLOCK_KEYS = {"mode", "period_s"}
+_SIM_KEYS = {"model", "physics_dt", "seed", "object_mass", "object_friction"}
 _NODE_KEYS = {"name", "kind", "node_id", "serial", "heartbeat_ms", "heartbeat_timeout_s", "watchdog_ms",
               "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
 
@@ -65,7 +70,6 @@ class SimSpec:
     seed: int = 0
     object_mass: float = 0.2
     object_friction: float = 0.4
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -174,25 +178,35 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
     )
 
 
+def _table(data: dict[str, Any], name: str, known: set[str], source: Path) -> dict[str, Any]:
+    """A copy of the optional table ``[name]``, refusing keys it does not know."""
+    table = data.get(name, {})
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [{name}] must be a table, got {table!r}")
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(f"{source}: [{name}] has unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    return dict(table)
+
+
 def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown table(s) {', '.join(unknown)} (known: {', '.join(sorted(_TOP_KEYS))})")
-    rig = data.get("rig", {})
+    rig = _table(data, "rig", _RIG_KEYS, source)
     bus = data.get("bus")
     if not isinstance(bus, dict):
         raise ConfigError(f"{source}: a [bus] table is required (interface, channel, bitrate)")
-    clock_raw = data.get("clock", {})
+    clock_raw = _table(data, "clock", _CLOCK_KEYS, source)
     clock = ClockSpec(mode=clock_raw.get("mode", "lock-step"), period_s=clock_raw.get("period_s", 0.001))
     _check_clock(clock, source)
-    sim_raw = dict(data.get("sim", {}))
+    sim_raw = _table(data, "sim", _SIM_KEYS, source)
     sim = SimSpec(
         model=str(sim_raw.pop("model", "reference_rig.xml")),
         physics_dt=_number(sim_raw.pop("physics_dt", 0.0005), f"{source}: [sim] physics_dt", positive=True),
         seed=_integer(sim_raw.pop("seed", 0), f"{source}: [sim] seed", 0, 2**63 - 1),
         object_mass=_number(sim_raw.pop("object_mass", 0.2), f"{source}: [sim] object_mass", positive=True),
         object_friction=_number(sim_raw.pop("object_friction", 0.4), f"{source}: [sim] object_friction", positive=True),
-        extra=sim_raw,
     )
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, list) or not nodes_raw:

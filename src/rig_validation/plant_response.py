@@ -143,9 +143,9 @@ def plot(trace: StepTrace, step: float, directory: Path) -> Path:
               label=f"position error, % of eq. 7 travel at {WINDOW_S:g} s")
     for sign in (1, -1):
         ax_e.axhline(sign * 100 * VELOCITY_TOLERANCE, color="C0", ls="--", lw=0.8,
-                     label=f"velocity tolerance +-{100 * VELOCITY_TOLERANCE:g} %" if sign > 0 else None)
+                     label=f"velocity tolerance ±{100 * VELOCITY_TOLERANCE:g} %" if sign > 0 else None)
         ax_e.axhline(sign * 100 * POSITION_TOLERANCE, color="C1", ls="--", lw=0.8,
-                     label=f"position tolerance +-{100 * POSITION_TOLERANCE:g} %" if sign > 0 else None)
+                     label=f"position tolerance ±{100 * POSITION_TOLERANCE:g} %" if sign > 0 else None)
     ax_e.axvspan(0, WINDOW_S * 1000, color="0.93", zorder=0, label=f"checked window (first {WINDOW_S:g} s)")
     ax_e.set_ylabel("measured - eq. 7 [%]")
     ax_e.set_xlabel("time from the step [ms] (SYNC period %g ms)" % ((trace.t[1] - trace.t[0]) * 1000))

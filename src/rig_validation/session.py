@@ -66,11 +66,11 @@ class Session:
 
 
 def lock_step_virtual(spec: RigSpec, channel: str, period_s: float | None = None) -> RigSpec:
-    """The rig file's rig on a private virtual channel, lock-step at its own period (or at
-    ``period_s``: the virtual channel has no bit rate, so the bus budget that sets the rig
-    file's period does not bind here), with the
-    gripper's torque constant in the host's limits (cyclic synchronous torque needs a torque
-    limit; the reference rig file gives the constant only in the emulator's [sim] table)."""
+    """The rig file's rig on a private virtual channel, lock-step at its own period or at
+    ``period_s`` (the virtual channel has no bit rate, so the bus budget behind the rig
+    file's period does not bind here), with the gripper's torque constant in the host's
+    limits: cyclic synchronous torque needs a torque limit, and the reference rig file gives
+    the constant only in the emulator's [sim] table."""
     spec = spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step", period_s)
     nodes = []
     for node in spec.nodes:

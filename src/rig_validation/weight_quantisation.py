@@ -223,7 +223,7 @@ def plot(trace: WeightTrace, directory: Path) -> Path:
     ax_all.plot(t, fr, color="C1", lw=0.8, label="Fx right")
     ax_all.axhline(mg, color="C3", ls="--", lw=1.0, label=f"m g = {mg:.4f} N")
     ax_all.axhspan(mg * (1 - WEIGHT_TOLERANCE), mg * (1 + WEIGHT_TOLERANCE), color="C3", alpha=0.1,
-                   label=f"m g +- {100 * WEIGHT_TOLERANCE:g} %")
+                   label=f"m g ± {100 * WEIGHT_TOLERANCE:g} %")
     ax_all.axvspan(trace.hang_start, t[-1], color="0.92", zorder=0, label="recorded: object hanging")
     ax_z = ax_all.twinx()
     ax_z.plot(t, 1000.0 * np.asarray(trace.table_z), color="C2", lw=1.0, ls=":", label="table position")

@@ -16,26 +16,34 @@ Layout (ISO 11898-1, classic frames)::
 
 A standard 8-byte data frame is 111..135 bits, a standard 0-byte frame 47..55 bits.
 
-Speed: this runs for every frame in and out of the pump, so it is table driven:
+Speed: this runs for every frame in and out of the pump, so it is table driven and the
+tables are small enough to stay in the CPU caches. The first version folded the CRC into
+a 32768-entry table (one lookup per byte, ~1 MB of list and int objects): on the shared
+VM, with other processes evicting it, those lookups were cache misses and the CRC cost
+more than the stuffing. Now:
 
-- CRC-15 (poly 0x4599, init 0) one byte per lookup: the byte is folded into the table
-  index, ``crc = F[crc ^ (byte << 7)]`` over a 32768-entry table. The header is 19
-  (standard) or 39 (extended) bits, not whole bytes; it is padded in front with zero bits
-  to 24/40, which leaves the CRC unchanged because the register starts at zero.
+- CRC-15 (poly 0x4599, init 0) is linear over GF(2) and the register starts at zero, so
+  CRC(header | data) = CRC(header | n zero bytes) ^ CRC(data), and CRC(data) is the XOR
+  of each byte's own contribution, ``b * x^(8 * bytes_after + 15) mod P``. The header
+  part is cached per (id, flags, DLC, n); the data part is one lookup per byte in a
+  256-entry row per byte position (9 x 36 rows, 9216 entries in all) and the lookups do not
+  depend on each other. The header is 19 (standard) or 39 (extended) bits, padded in front
+  with zero bits to 24/40, which leaves the CRC unchanged because the register starts at
+  zero; the cold path computes it with the classic 256-entry byte table.
 - Stuff bits by a DFA over (value of the current run, run length 1..5) x byte. The rows
   also carry the stuff bits counted so far (32 counts x 10 run states), so one lookup
   per byte, ``st = D[st | byte]``, is the whole step and the count is read back once.
   The 15 CRC bits go through the same table (8 bits) and a 7-bit one. For the DFA the
   header is padded with alternating bits ending in 1 instead, so the pad inserts no stuff
   bit and SOF (0) starts a fresh run.
-- Headers (id, RTR, DLC) are cached after first use (standard: at most 2^16 entries;
-  extended: a bounded cache).
+- 8-byte frames (F/T samples, most PDOs) take an unrolled path; other lengths a loop.
+- Headers (id, RTR, DLC, data length) are cached after first use in one bounded dict.
 
 Measured on the development box (CPython 3.11.7, one core of a shared 2-core VM, best of
-5): 1.1-1.3 us per 8-byte standard data frame, 0.4-0.5 us per 0-byte one, 1.2-1.5 us
-per 8-byte extended frame; ``measure_us_per_frame()`` re-measures. For scale: a 1 Mbit/s
-bus carries at most ~9,000 8-byte frames/s, i.e. ~1 % of a core for the bit count. Building the
-tables costs ~20 ms at import.
+9, noisy): 0.55-0.9 us per 8-byte standard data frame (was 1.1-2.6 us with the folded
+table), 0.25-0.4 us per 0-byte one; ``measure_us_per_frame()`` re-measures. For scale: a
+1 Mbit/s bus carries at most ~9,000 8-byte frames/s, i.e. < 1 % of a core for the bit
+count. Building the tables costs ~15 ms at import.
 """
 
 from __future__ import annotations
@@ -48,11 +56,9 @@ FIXED_TAIL_BITS = 13
 _CRC15_POLY = 0x4599  # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1
 
 
-def _build_crc_table() -> list[int]:
-    # T[v] = (v(x) * x^15) mod P for every byte v: the classic byte-wise update is
-    # crc' = ((crc & 0x7F) << 8) ^ T[(crc >> 7) ^ byte]. Folding the byte into the index,
-    # F[crc ^ (byte << 7)] gives the same in one lookup (32768 entries): the high 8 bits
-    # of the index are (crc >> 7) ^ byte, the low 7 bits are crc & 0x7F.
+def _build_crc_byte_table() -> list[int]:
+    """T[v] = (v(x) * x^15) mod P for every byte v: the classic byte-wise update is
+    crc' = ((crc & 0x7F) << 8) ^ T[(crc >> 7) ^ byte] (cold path: headers only)."""
     table = []
     for v in range(256):
         crc = v << 7
@@ -60,7 +66,21 @@ def _build_crc_table() -> list[int]:
             crc = ((crc << 1) ^ _CRC15_POLY) if crc & 0x4000 else (crc << 1)
             crc &= 0x7FFF
         table.append(crc)
-    return [((v & 0x7F) << 8) ^ table[v >> 7] for v in range(1 << 15)]
+    return table
+
+
+def _crc_byte(crc: int, byte: int) -> int:
+    return ((crc & 0x7F) << 8) ^ _CRC_BYTE[(crc >> 7) ^ byte]
+
+
+def _build_crc_position_tables() -> list[list[int]]:
+    """For a data field of n bytes: row i (offset i << 8) holds byte i's CRC contribution
+    b * x^(8 * (n - 1 - i) + 15) mod P, i.e. the CRC of that byte followed by n - 1 - i
+    zero bytes. Index ``[n][(i << 8) | b]``; n = 0..8."""
+    after = [list(_CRC_BYTE)]  # after[j][b]: CRC of byte b followed by j zero bytes
+    for _ in range(7):
+        after.append([_crc_byte(c, 0) for c in after[-1]])
+    return [[c for i in range(n) for c in after[n - 1 - i]] for n in range(9)]
 
 
 # Stuffing DFA. A run state is s = value * 5 + (run_length - 1), 10 states. The table
@@ -110,7 +130,9 @@ def _build_dfa(nbits: int, out_width: int) -> list[int]:
     return table
 
 
-_CRC = _build_crc_table()
+_CRC_BYTE = _build_crc_byte_table()
+_CRC_AT = _build_crc_position_tables()
+_CRC_AT8 = _CRC_AT[8]
 _DFA8 = _build_dfa(8, 256)  # rows of 256, entries point at rows of 256
 _DFA7 = _build_dfa(7, 1)  # rows of 128 (CRC tail), entries are plain row numbers
 
@@ -119,18 +141,35 @@ _DFA7 = _build_dfa(7, 1)  # rows of 128 (CRC tail), entries are plain row number
 _STD_PAD = 0b10101 << 19
 _EXT_PAD = 0b1 << 39
 
-_std_header_cache: dict[int, tuple[int, int]] = {}
-_EXT_CACHE_MAX = 4096
-_ext_header_cache: dict[int, tuple[int, int]] = {}
+# (id, extended, remote, DLC code, data length) -> (header CRC followed by n zero bytes,
+# DFA state after the header, bits of the frame without stuffing). A bus has a few dozen
+# ids, so the bound only matters for fuzzing or a bus full of random extended ids.
+_HEADER_CACHE_MAX = 4096
+_header_cache: dict[int, tuple[int, int, int]] = {}
 
 
-def _header(crc_bits: int, dfa_bits: int, nbytes: int) -> tuple[int, int]:
+def _header(key: int, aid: int, is_extended: bool, is_remote: bool, code: int, n: int) -> tuple[int, int, int]:
+    """Cold path of ``frame_bits``: the cache entry for one header and data length."""
+    if is_extended:
+        # SOF 0, ID-A, SRR 1, IDE 1, ID-B, RTR, r1 0, r0 0, DLC  (39 bits)
+        bits = ((aid >> 18) << 27) | (0b11 << 25) | ((aid & 0x3FFFF) << 7) | (64 if is_remote else 0) | code
+        dfa_bits, nbytes, base = _EXT_PAD | bits, 5, 54
+    else:
+        # SOF 0, ID 11, RTR, IDE 0, r0 0, DLC  (19 bits)
+        bits = (aid << 7) | (64 if is_remote else 0) | code
+        dfa_bits, nbytes, base = _STD_PAD | bits, 3, 34
     crc = 0
     st = 0
     for shift in range(8 * (nbytes - 1), -1, -8):
-        crc = _CRC[crc ^ (((crc_bits >> shift) & 0xFF) << 7)]
+        crc = _crc_byte(crc, (bits >> shift) & 0xFF)
         st = _DFA8[st | ((dfa_bits >> shift) & 0xFF)]
-    return crc, st
+    for _ in range(n):  # the data bytes' own contributions are added per frame
+        crc = _crc_byte(crc, 0)
+    hdr = (crc, st, base + 8 * n + FIXED_TAIL_BITS)
+    if len(_header_cache) >= _HEADER_CACHE_MAX:
+        _header_cache.clear()
+    _header_cache[key] = hdr
+    return hdr
 
 
 def frame_bits(
@@ -149,45 +188,41 @@ def frame_bits(
     """
     if is_remote:
         data = b""
-    elif len(data) > 8:
-        data = data[:8]
-    code = (len(data) if dlc is None else dlc) & 0xF
+        n = 0
+    else:
+        n = len(data)
+        if n > 8:
+            data = data[:8]
+            n = 8
+    code = (n if dlc is None else dlc) & 0xF
     if is_extended:
         aid = arbitration_id & 0x1FFFFFFF
-        key = (aid << 5) | (16 if is_remote else 0) | code
-        hdr = _ext_header_cache.get(key)
-        if hdr is None:
-            # SOF 0, ID-A, SRR 1, IDE 1, ID-B, RTR, r1 0, r0 0, DLC  (39 bits)
-            bits = (
-                ((aid >> 18) << 27)
-                | (0b11 << 25)
-                | ((aid & 0x3FFFF) << 7)
-                | (64 if is_remote else 0)
-                | code
-            )
-            hdr = _header(bits, _EXT_PAD | bits, 5)
-            if len(_ext_header_cache) >= _EXT_CACHE_MAX:
-                _ext_header_cache.clear()
-            _ext_header_cache[key] = hdr
-        base = 54 + FIXED_TAIL_BITS
+        key = (((aid << 6) | 32 | (16 if is_remote else 0) | code) << 4) | n
     else:
-        key = ((arbitration_id & 0x7FF) << 5) | (16 if is_remote else 0) | code
-        hdr = _std_header_cache.get(key)
-        if hdr is None:
-            # SOF 0, ID 11, RTR, IDE 0, r0 0, DLC  (19 bits)
-            bits = ((key >> 5) << 7) | (64 if is_remote else 0) | code
-            hdr = _header(bits, _STD_PAD | bits, 3)
-            _std_header_cache[key] = hdr
-        base = 34 + FIXED_TAIL_BITS
-    crc, st = hdr
-    crc_table, dfa = _CRC, _DFA8
-    for b in data:
-        crc = crc_table[crc ^ (b << 7)]
-        st = dfa[st | b]
+        aid = arbitration_id & 0x7FF
+        key = (((aid << 6) | (16 if is_remote else 0) | code) << 4) | n
+    hdr = _header_cache.get(key)
+    if hdr is None:
+        hdr = _header(key, aid, is_extended, is_remote, code, n)
+    crc, st, base = hdr
+    dfa = _DFA8
+    if n == 8:
+        # unrolled: the common case, and the CRC lookups are independent of each other
+        b0, b1, b2, b3, b4, b5, b6, b7 = data
+        t = _CRC_AT8
+        crc ^= (t[b0] ^ t[256 | b1] ^ t[512 | b2] ^ t[768 | b3]
+                ^ t[1024 | b4] ^ t[1280 | b5] ^ t[1536 | b6] ^ t[1792 | b7])
+        st = dfa[dfa[dfa[dfa[dfa[dfa[dfa[dfa[st | b0] | b1] | b2] | b3] | b4] | b5] | b6] | b7]
+    elif n:
+        t = _CRC_AT[n]
+        i = 0
+        for b in data:
+            crc ^= t[i | b]
+            st = dfa[st | b]
+            i += 256
     # the 15 CRC bits are stuffed too: the top 8 through the byte table, the low 7
     # through the 7-bit table (rows of 128, hence >> 1)
-    row = _DFA7[(dfa[st | (crc >> 7)] >> 1) | (crc & 0x7F)]
-    return base + 8 * len(data) + row // 10
+    return base + _DFA7[(dfa[st | (crc >> 7)] >> 1) | (crc & 0x7F)] // 10
 
 
 def message_bits(msg) -> int:

@@ -1,0 +1,192 @@
+"""A rig file with one thing wrong: every mistake is a ConfigError naming the file, the
+node and the key, through load_rig, the emulator's assembly and the hand-sim command."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import can
+import pytest
+
+from firmware_sim.assembly import build_emulated_rig, build_world
+from handbus.errors import ConfigError
+from handbus.rig_file import NODE_KINDS, load_rig
+from int_fixtures import REFERENCE_RIG, edited, node_entry, reference_data, write_rig
+
+
+def load_broken(tmp_path, edit) -> str:
+    """Write the reference rig with ``edit`` applied, load it, return the error message."""
+    path = write_rig(tmp_path, edited(reference_data(), edit))
+    with pytest.raises(ConfigError) as info:
+        load_rig(path)
+    message = str(info.value)
+    assert str(path) in message, "the message must name the file"
+    return message
+
+
+def test_the_unedited_copy_loads(tmp_path):
+    # The helpers themselves must not break the file, or every test below proves nothing.
+    spec = load_rig(write_rig(tmp_path, reference_data()))
+    assert [n.name for n in spec.nodes] == [n.name for n in load_rig(REFERENCE_RIG).nodes]
+    assert spec.calibration_dir == load_rig(REFERENCE_RIG).calibration_dir
+
+
+def test_unknown_node_kind_lists_the_known_kinds(tmp_path):
+    message = load_broken(tmp_path, lambda d: node_entry(d, "table").update(kind="linear_stage"))
+    assert "node 'table'" in message and "'linear_stage'" in message
+    for kind in NODE_KINDS:
+        assert kind in message
+
+
+def test_duplicate_node_id_names_both_nodes(tmp_path):
+    message = load_broken(tmp_path, lambda d: node_entry(d, "ft_right").update(node_id=3))
+    assert "duplicate node id 3" in message
+    assert "'ft_left'" in message and "'ft_right'" in message
+
+
+def test_duplicate_node_name(tmp_path):
+    def edit(d):
+        node_entry(d, "tactile_right")["name"] = "tactile_left"
+    message = load_broken(tmp_path, edit)
+    assert "duplicate node name 'tactile_left'" in message
+
+
+def test_missing_bus_table(tmp_path):
+    message = load_broken(tmp_path, lambda d: d.pop("bus"))
+    assert "[bus]" in message and "required" in message
+
+
+def test_missing_node_id(tmp_path):
+    message = load_broken(tmp_path, lambda d: node_entry(d, "gripper").pop("node_id"))
+    assert "node 'gripper'" in message and "'node_id' is required" in message
+
+
+@pytest.mark.parametrize("name, node_id, limit", [("ft_left", 32, 31), ("tactile_left", 0, 31),
+                                                  ("gripper", 128, 127)])
+def test_node_id_out_of_range_for_its_kind(tmp_path, name, node_id, limit):
+    message = load_broken(tmp_path, lambda d: node_entry(d, name).update(node_id=node_id))
+    assert f"node '{name}'" in message and "node_id" in message
+    assert f"1..{limit}" in message and str(node_id) in message
+
+
+def test_unknown_node_key_names_the_typo_and_the_known_keys(tmp_path):
+    def edit(d):
+        node_entry(d, "gripper")["watchdg_ms"] = node_entry(d, "gripper").pop("watchdog_ms")
+    message = load_broken(tmp_path, edit)
+    assert "node 'gripper'" in message and "watchdg_ms" in message and "watchdog_ms" in message
+
+
+def test_unknown_top_level_table(tmp_path):
+    message = load_broken(tmp_path, lambda d: d.update(clokc=d.pop("clock")))
+    assert "clokc" in message and "clock" in message
+
+
+@pytest.mark.parametrize("table, typo, known", [("clock", "perod_s", "period_s"),
+                                                ("rig", "calibraton_dir", "calibration_dir"),
+                                                ("sim", "object_mas", "object_mass")])
+def test_unknown_key_in_a_table_is_not_silently_ignored(tmp_path, table, typo, known):
+    def edit(d):
+        d[table][typo] = d[table].pop(known)
+    message = load_broken(tmp_path, edit)
+    assert f"[{table}]" in message and typo in message and known in message
+
+
+@pytest.mark.parametrize("table", ["clock", "rig", "sim"])
+def test_a_table_that_is_not_a_table(tmp_path, table):
+    message = load_broken(tmp_path, lambda d: d.update({table: "lock-step"}))
+    assert f"[{table}]" in message and "table" in message
+
+
+def test_not_valid_toml(tmp_path):
+    path = write_rig(tmp_path, REFERENCE_RIG.read_text() + "\n[[nodes]\nname = 'x'\n")
+    with pytest.raises(ConfigError) as info:
+        load_rig(path)
+    assert str(path) in str(info.value) and "not valid TOML" in str(info.value)
+
+
+def test_rig_file_not_found(tmp_path):
+    with pytest.raises(ConfigError) as info:
+        load_rig(tmp_path / "nosuch.toml")
+    assert "rig file not found" in str(info.value) and "nosuch.toml" in str(info.value)
+
+
+def test_ft_board_without_serial_or_calibration(tmp_path):
+    message = load_broken(tmp_path, lambda d: node_entry(d, "ft_right").pop("serial"))
+    assert "node 'ft_right'" in message and "'serial'" in message and "'calibration'" in message
+
+
+def test_clock_period_must_be_positive(tmp_path):
+    message = load_broken(tmp_path, lambda d: d["clock"].update(period_s=0))
+    assert "[clock] period_s" in message and "> 0" in message
+
+
+# -- what only the emulator reads ----------------------------------------------------------
+def test_missing_mjcf_model_through_build_world(tmp_path):
+    spec = load_rig(write_rig(tmp_path, edited(reference_data(), lambda d: d["sim"].update(model="nowhere.xml"))))
+    with pytest.raises(ConfigError) as info:
+        build_world(spec)
+    message = str(info.value)
+    assert "[sim] model 'nowhere.xml' not found" in message
+    assert str(tmp_path / "nowhere.xml") in message  # where it looked: next to the rig file...
+    assert "models" in message                        # ...and among the packaged models
+
+
+@pytest.mark.parametrize("name, typo", [("ft_left", "noise"), ("gripper", "jiont"), ("tactile_right", "site")])
+def test_unknown_sim_key_for_the_node_kind(tmp_path, name, typo):
+    spec = load_rig(write_rig(tmp_path, edited(reference_data(), lambda d: node_entry(d, name)["sim"].update({typo: 1}))))
+    bus = can.Bus(interface="virtual", channel=f"unused-{tmp_path.name}")
+    try:
+        with pytest.raises(ConfigError) as info:
+            build_emulated_rig(spec, bus=bus)
+    finally:
+        bus.shutdown()
+    message = str(info.value)
+    assert f"node '{name}'" in message and typo in message
+    kind = spec.node(name).kind
+    assert f"a {kind} knows" in message
+
+
+def test_clock_period_not_a_multiple_of_physics_dt(tmp_path):
+    spec = load_rig(write_rig(tmp_path, edited(reference_data(), lambda d: d["clock"].update(period_s=0.00125))))
+    bus = can.Bus(interface="virtual", channel=f"unused-{tmp_path.name}")
+    try:
+        with pytest.raises(ConfigError) as info:
+            build_emulated_rig(spec, bus=bus)
+    finally:
+        bus.shutdown()
+    message = str(info.value)
+    assert "0.00125" in message and "0.0005" in message and "physics_dt" in message
+
+
+# -- hand-sim: exit status 2, one line, no traceback ---------------------------------------
+def hand_sim(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "firmware_sim.cli", *args], capture_output=True,
+                          text=True, timeout=60)
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess) -> str:
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("hand-sim: ") and "Traceback" not in result.stderr
+    assert "ready" not in result.stdout
+    return lines[0]
+
+
+def test_hand_sim_missing_model(tmp_path):
+    path = write_rig(tmp_path, edited(reference_data(), lambda d: d["sim"].update(model="nowhere.xml")))
+    line = assert_one_line_error(hand_sim("--rig", str(path), "--interface", "virtual"))
+    assert "[sim] model 'nowhere.xml' not found" in line
+
+
+def test_hand_sim_period_not_a_multiple_of_physics_dt():
+    line = assert_one_line_error(hand_sim("--rig", str(REFERENCE_RIG), "--interface", "virtual",
+                                          "--period", "0.00125"))
+    assert "0.00125" in line and "physics_dt" in line
+
+
+def test_hand_sim_broken_rig_file(tmp_path):
+    path = write_rig(tmp_path, edited(reference_data(), lambda d: node_entry(d, "table").update(kind="linear_stage")))
+    line = assert_one_line_error(hand_sim("--rig", str(path), "--interface", "virtual"))
+    assert "unknown node kind 'linear_stage'" in line
