@@ -31,6 +31,14 @@ class ClockStats:
     max_lag_s: float = 0.0
 
 
+def is_sync(msg) -> bool:
+    """A well-formed SYNC: id 0x080, DLC 0 or 1 (docs/protocol.md). Anything else on that id
+    is garbage the drives count as malformed; it must not advance the world nor make every
+    node answer as if the host had closed a cycle."""
+    return (msg.arbitration_id == SYNC_ID and not msg.is_error_frame and not msg.is_remote_frame
+            and not msg.is_extended_id and len(msg.data) <= 1)
+
+
 def substeps_per_period(period_s: float, physics_dt: float) -> int:
     n = round(period_s / physics_dt)
     if n < 1 or abs(n * physics_dt - period_s) > 1e-9 * max(1.0, period_s):
@@ -55,7 +63,7 @@ class LockStepClock:
             msg = host.next_frame(timeout)
             if msg is not None:
                 host.deliver(msg)
-                if msg.arbitration_id == SYNC_ID and not msg.is_error_frame and not msg.is_remote_frame:
+                if is_sync(msg):
                     for _ in range(self.substeps):
                         host.substep()
                     self.stats.syncs += 1
@@ -107,7 +115,7 @@ class FreeRunningClock:
 
     def _handle(self, host, msg) -> None:
         host.deliver(msg)
-        if msg.arbitration_id == SYNC_ID and not msg.is_error_frame:
+        if is_sync(msg):
             self.stats.syncs += 1
             host.answer_sync(msg)
 

@@ -62,6 +62,9 @@ class EmulatedNode:
 
     # -- hooks (override; call super for NMT/heartbeat behaviour) -----------------------
     def on_frame(self, msg: can.Message, wall_time: float) -> None:
+        # An error frame (python-can gives it id 0) or a 29-bit id 0 is not an NMT command.
+        if msg.is_error_frame or msg.is_extended_id:
+            return
         if msg.arbitration_id == NMT_ID:
             self._on_nmt(bytes(msg.data))
 

@@ -161,7 +161,7 @@ def test_pressure_is_rounded_to_lsb_codes_and_clipped():
 
 def test_noise_is_reproducible_by_seed():
     def codes(seed):
-        array = Array(ConstantPressure(50_000.0), noise_pa=1500.0, seed=seed)
+        array = Array(ConstantPressure(25 * PRESSURE_LSB_PA), noise_pa=0.75 * PRESSURE_LSB_PA, seed=seed)
         array.run(0.5)
         return np.array([c for _, c, _ in array.images()])
     first, again, other = codes(1), codes(1), codes(2)
@@ -181,7 +181,7 @@ def test_world_pressure_reads_the_bound_pad():
     array = Array(WorldPressure(world, "left_pad"))
     array.run(0.06)
     assert world.asked == ["left_pad", "left_pad"]
-    assert all(np.all(c == 5) for _, c, _ in array.images())
+    assert all(np.all(c == round(10_000.0 / PRESSURE_LSB_PA)) for _, c, _ in array.images())
 
 
 def test_segments_decode_identically_with_cantools():

@@ -21,50 +21,56 @@ def rig_with_bus(tmp_path, bus: dict):
     return write_rig(tmp_path, edited(reference_data(), lambda d: d.update(bus=bus)))
 
 
-async def open_error(path) -> str:
-    """The error of opening the rig file's bus on the host side and on the emulator side;
-    both must say the same thing."""
+async def open_errors(path) -> tuple[str, str]:
+    """The errors of opening the rig file's bus on the host side (Rig.open) and on the
+    emulator side (build_emulated_rig); each must name the rig file."""
     spec = load_rig(path)
     with pytest.raises(ConfigError) as host:
         await Rig.open(spec)
     with pytest.raises(ConfigError) as emulator:
         build_emulated_rig(spec)
-    assert str(host.value) == str(emulator.value)
-    message = str(host.value)
-    assert str(path) in message, "the message must name the rig file"
-    return message
+    for message in (str(host.value), str(emulator.value)):
+        assert str(path) in message, "the message must name the rig file"
+    return str(host.value), str(emulator.value)
 
 
 async def test_unknown_interface(tmp_path):
-    message = await open_error(rig_with_bus(tmp_path, {"interface": "nosuch", "channel": "x"}))
-    assert "unknown CAN interface 'nosuch'" in message
-    for known in ("socketcan", "udp_multicast", "virtual", "slcan"):
-        assert known in message
+    for message in await open_errors(rig_with_bus(tmp_path, {"interface": "nosuch", "channel": "x"})):
+        assert "unknown CAN interface 'nosuch'" in message
+        for known in ("socketcan", "udp_multicast", "virtual", "slcan"):
+            assert known in message
 
 
 @pytest.mark.parametrize("interface, hint", [("socketcan", "'vcan0'"), ("slcan", "'/dev/ttyACM0'")])
 async def test_missing_channel(tmp_path, interface, hint):
-    message = await open_error(rig_with_bus(tmp_path, {"interface": interface}))
-    assert f"{interface} needs" in message and "channel" in message and hint in message
+    for message in await open_errors(rig_with_bus(tmp_path, {"interface": interface})):
+        assert f"{interface} needs" in message and "channel" in message and hint in message
 
 
-async def test_missing_interface(tmp_path):
-    path = rig_with_bus(tmp_path, {"channel": "vcan0"})
-    with pytest.raises(ConfigError) as info:
-        await Rig.open(load_rig(path))
-    assert "missing key 'interface'" in str(info.value) and str(path) in str(info.value)
+async def test_missing_interface(tmp_path, monkeypatch):
+    # The host falls back to python-can's own configuration (CAN_INTERFACE, ~/.canrc), so
+    # make sure there is none; the emulator insists on the rig file's [bus] interface.
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    host, emulator = await open_errors(rig_with_bus(tmp_path, {"channel": "vcan0"}))
+    assert "no CAN interface configured" in host and "CAN_INTERFACE" in host
+    assert "missing key 'interface'" in emulator
 
 
 @pytest.mark.parametrize("port", [70000, 0, "abc", True])
 async def test_udp_multicast_bad_port(tmp_path, port):
-    message = await open_error(rig_with_bus(tmp_path, {"interface": "udp_multicast", "channel": "239.74.163.2",
-                                                       "options": {"port": port}}))
-    assert "udp_multicast port must be an integer 1..65535" in message and repr(port) in message
+    host, emulator = await open_errors(rig_with_bus(tmp_path, {"interface": "udp_multicast", "channel": "239.74.163.2",
+                                                               "options": {"port": port}}))
+    # The host's BusConfig.resolve passes the table through python-can's config loader,
+    # whose own port check words it differently; both name the port.
+    assert "port" in host.lower()
+    assert "udp_multicast port must be an integer 1..65535" in emulator and repr(port) in emulator
 
 
 async def test_udp_multicast_channel_not_a_group(tmp_path):
-    message = await open_error(rig_with_bus(tmp_path, {"interface": "udp_multicast", "channel": "10.1.2.3"}))
-    assert "multicast group" in message and "'10.1.2.3'" in message
+    for message in await open_errors(rig_with_bus(tmp_path, {"interface": "udp_multicast", "channel": "10.1.2.3"})):
+        assert "multicast group" in message and "'10.1.2.3'" in message
 
 
 def test_bus_config_resolve_with_a_cli_interface_nobody_knows():

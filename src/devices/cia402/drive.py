@@ -344,6 +344,11 @@ class Cia402Drive:
                         f"{self.heartbeat_timeout_s:g} s")
 
     def _on_boot_up(self) -> None:
+        # The node restarted in SWITCH_ON_DISABLED: what its TPDO1s said before is history.
+        # Left in place, a walk would start from it (enable() "succeeding" at once on the
+        # OPERATION_ENABLED of before the reboot); cleared, a walk waits for fresh feedback.
+        self.statusword = self.power_state = self.mode_display = None
+        self._controlword = None
         if self.configured:
             self.configured = False
             self._set_fault(f"node {self.node_id} rebooted (boot-up heartbeat) and lost its "
