@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import socket
 import subprocess
@@ -47,6 +48,17 @@ def stop_process(proc: subprocess.Popen) -> None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait(5)
+
+
+def relaxed_timers(spec):
+    """The QEMU guest runs under TCG emulation, many times slower than the host, with the
+    emulator and the host sharing one interpreter: give the communication timers (heartbeat
+    consumer, firmware watchdog) room, so the tests check protocol behaviour, not the
+    guest's speed."""
+    nodes = tuple(dataclasses.replace(n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, 10.0),
+                                      watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, 10000))
+                  for n in spec.nodes)
+    return dataclasses.replace(spec, nodes=nodes)
 
 
 @contextlib.contextmanager
@@ -91,7 +103,7 @@ def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **wor
     elif transport == "socketcan":
         from firmware_sim.assembly import build_emulated_rig, build_world
         channel = os.environ.get("HANDBUS_VCAN", "vcan0")
-        spec = spec.with_bus(interface="socketcan", channel=channel, options={})
+        spec = relaxed_timers(spec.with_bus(interface="socketcan", channel=channel, options={}))
         host = build_emulated_rig(spec, bus=can.Bus(interface="socketcan", channel=channel),
                                   world=build_world(spec, **world_overrides))
         host.start()
