@@ -241,11 +241,13 @@ class Rig:
         """Lock-step: one SYNC; returns when every live drive has answered it with TPDO2."""
         async with self._step_lock:
             loop = asyncio.get_running_loop()
-            waiting = {d.name: loop.create_future() for d in self.drives if not d.faulted}
+            waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
             self._cycle_waiters = dict(waiting)
             self.send_sync()
             if not waiting:
-                await asyncio.sleep(0)
+                # Nothing closes the cycle: pace SYNC at the period rather than flood the
+                # emulator with SYNCs it can only work off long after this step "ended".
+                await asyncio.sleep(self.period_s)
                 return
             done, pending = await asyncio.wait(waiting.values(), timeout=timeout_s)
             if pending:
@@ -253,6 +255,16 @@ class Rig:
                 late = [n for n, f in waiting.items() if not f.done()]
                 self._cycle_waiters.clear()
                 raise DeviceTimeout(f"rig '{self.spec.name}': no TPDO2 answer to SYNC within {timeout_s:g} s from {', '.join(late)}")
+
+    @staticmethod
+    def _answers_sync(drive) -> bool:
+        """Whether ``drive`` answers the next SYNC with its TPDOs. An unfaulted drive must. A
+        faulted one still does while its heartbeat says alive and OPERATIONAL (a CiA 402 fault,
+        an EMCY, stops the motor, not the PDOs); one that rebooted (pre-operational) or
+        vanished (heartbeat lost) is not waited for."""
+        if not drive.faulted:
+            return True
+        return drive.heartbeat.alive and drive.heartbeat.state == NmtState.OPERATIONAL
 
     async def run_for(self, seconds: float) -> None:
         """Let ``seconds`` of rig time pass: SYNC steps in lock-step, wall time otherwise."""
@@ -277,13 +289,14 @@ class Rig:
         finally:
             self._ticking -= 1
             if self._ticking == 0 and self._tick_task is not None:
-                self._tick_task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await self._tick_task
-                self._tick_task = None
+                # Let the step in flight finish rather than cancel it: a cancelled step's
+                # TPDO2s still arrive, and would complete the NEXT step one cycle early.
+                task, self._tick_task = self._tick_task, None
+                await task
 
     async def _tick_loop(self) -> None:
-        while True:
+        me = asyncio.current_task()
+        while self._tick_task is me:  # ticking() ends it by letting go of the task
             try:
                 await self.step()
             except DeviceTimeout as exc:

@@ -87,6 +87,6 @@ def build_emulated_rig(spec: RigSpec, *, bus: can.BusABC | None = None, world: W
     world = world or build_world(spec)
     nodes = [build_node(n, spec, world, i) for i, n in enumerate(spec.nodes)]
     if bus is None:
-        bus = open_bus(bus_config or BusConfig.from_mapping(spec.bus, source=str(spec.source)))
+        bus = open_bus(bus_config or BusConfig.resolve(spec.bus, source=str(spec.source)))
     clock = make_clock(spec.clock.mode, spec.clock.period_s, world.physics_dt)
     return NodeHost(bus, world, nodes, clock, faults=faults if faults is not None else FaultInjector(seed=spec.sim.seed))

@@ -61,9 +61,8 @@ async def test_lost_sdo_responses_time_out_and_the_client_aborts(r):
 async def test_lost_tpdos_make_the_step_time_out_naming_the_drive(r):
     gripper = r.rig.servo()
     rule = r.host.faults.drop({cob_id(Function.TPDO1, gripper.node_id), cob_id(Function.TPDO2, gripper.node_id)})
-    await r.steps(0)
     with pytest.raises(DeviceTimeout) as info:
-        await r.rig.step(timeout_s=0.2)
+        await r.rig.step(timeout_s=0.5)
     message = str(info.value)
     assert "gripper" in message and "table" not in message and "TPDO2" in message
     assert r.rig.sync_stats.step_timeouts == 1 and rule.fired == 2

@@ -74,9 +74,9 @@ async def still_works(r, steps: int = 10) -> None:
     boards = [rig.ft(name) for name in ("ft_left", "ft_right")]
     before = [b.counters.samples for b in boards]
     await r.steps(steps)
-    # (a step whose drives are all faulted does not wait for the cycle's frames)
-    await wait_until(lambda: [b.counters.samples for b in boards] == [n + steps for n in before],
-                     "one F/T sample per SYNC from each board")
+    # each step returned once the cycle's TPDO2s were in, so its F/T samples are in too
+    assert [b.counters.samples for b in boards] == [n + steps for n in before], "F/T samples stopped"
+    assert r.host.clock.stats.syncs == rig.sync_stats.syncs
     assert all(b.latest_valid is not None for b in boards)
     for drv in (rig.servo(), rig.table()):
         assert await drv.sdo.read(0x1000) == drv.od.get(0x1000).default
@@ -193,6 +193,7 @@ async def test_random_garbage_at_every_id(r):
     assert increments(before, snapshot(r)) == expected
     # A PDO with the wrong length is reported by the drive itself (EMCY 0x8210, CiA 301), and
     # the host's drive takes an EMCY as a fault: that is how the operator sees it.
+    await wait_until(lambda: all(r.rig.drivers[n].faulted for n in DRIVES), "the drives' EMCY 0x8210")
     for name in DRIVES:
         drv = r.rig.drivers[name]
         assert EmcyCode.PDO_LENGTH in [e.code for _, e in drv.emcy.history], name
@@ -214,6 +215,25 @@ async def test_wrong_length_rpdo_faults_the_host_drive_and_enable_recovers(r):
     gripper.command_velocity(3.0)
     await r.steps(50)
     assert gripper.velocity == pytest.approx(3.0, rel=0.1)
+
+
+async def test_the_rig_stays_in_lock_step_while_every_drive_is_faulted(r):
+    """EMCY-faulted drives still answer SYNC (NMT operational), so a step still waits for
+    their TPDO2: the cycle's inputs are in when it returns, and ticking() does not race
+    ahead of the emulator with SYNCs nobody has answered yet."""
+    rig, board = r.rig, r.rig.ft("ft_left")
+    await r.steps(2)
+    r.send_raw([frame(cob_id(Function.RPDO1, d.node_id), [0x06]) for d in rig.drives])
+    await wait_until(lambda: all(d.faulted for d in rig.drives), "both drives faulted (EMCY 0x8210)")
+    samples = board.counters.samples
+    await r.steps(10)
+    assert board.counters.samples == samples + 10
+    for _ in range(5):
+        async with rig.ticking():
+            await board.tare(10)
+        await rig.step()
+        assert r.host.clock.stats.syncs == rig.sync_stats.syncs
+        assert board.counters.samples - samples == rig.sync_stats.syncs - 2
 
 
 async def test_impossible_power_state_requests_change_nothing(r):

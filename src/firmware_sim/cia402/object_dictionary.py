@@ -14,6 +14,11 @@ Two ways in:
 Hooks: ``on_read`` makes an object live (statusword, actual values are computed at the
 moment they are read); ``on_write`` validates a value (raise ``SdoAbort``) and/or acts on it
 after it is stored (controlword drives the power state machine).
+
+Derived constants: the firmware reads unit factors and limits (0x608F, 0x6075, 0x6072...) at
+every physics substep. ``watch(keys)`` names such objects; ``generation`` then changes
+whenever one of them may have changed (any write path, ``reset``), so the firmware computes
+its constants once per change instead of per substep (``generation`` is cheap to compare).
 """
 
 from __future__ import annotations
@@ -42,13 +47,16 @@ def key_text(index: int, subindex: int) -> str:
     return f"0x{index:04X}:{subindex}"
 
 
-def fit_to_type(entry: Entry, value: int) -> int:
-    """Saturate a live value into the entry's data type range (never fail a TPDO pack)."""
+def _type_range(entry: Entry) -> tuple[int, int]:
     bits = entry.size * 8
     if entry.codec.format[-1] in "bhiq":
-        lo, hi = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
-    else:
-        lo, hi = 0, (1 << bits) - 1
+        return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
+    return 0, (1 << bits) - 1
+
+
+def fit_to_type(entry: Entry, value: int) -> int:
+    """Saturate a live value into the entry's data type range (never fail a TPDO pack)."""
+    lo, hi = _type_range(entry)
     return min(max(int(value), lo), hi)
 
 
@@ -70,6 +78,11 @@ class RuntimeObjectDictionary:
                     f"override {key_text(index, sub)} ({entry.name}) = {value} is outside "
                     f"{lo}..{hi} (EDS limits / data type)")
         self._getters: dict[Key, Getter] = {}
+        # key -> (getter, lo, hi): the getter and its data type range, looked up once per
+        # read instead of fit_to_type's entry/format/limit work (a TPDO pack reads 3-4 of these)
+        self._live: dict[Key, tuple[Getter, int, int]] = {}
+        self._watched: set[Key] = set()
+        self.generation = 0
         self._validators: dict[Key, list[Validator]] = {}
         self._actions: dict[Key, list[Action]] = {}
         self._values: dict[Key, int] = {}
@@ -80,6 +93,7 @@ class RuntimeObjectDictionary:
         """Back to EDS defaults plus the construction overrides (no hooks run)."""
         self._values = self.eds.defaults()
         self._values.update({k: int(v) for k, v in self.overrides.items()})
+        self.generation += 1
 
     def check_overrides(self) -> None:
         """Run the firmware's validators over the overrides (call once hooks are registered)."""
@@ -94,8 +108,17 @@ class RuntimeObjectDictionary:
 
     # -- hooks -------------------------------------------------------------------------
     def on_read(self, index: int, subindex: int, getter: Getter) -> None:
-        self.entry(index, subindex)
+        entry = self.entry(index, subindex)
         self._getters[(index, subindex)] = getter
+        lo, hi = _type_range(entry)
+        self._live[(index, subindex)] = (getter, lo, hi)
+
+    def watch(self, keys) -> None:
+        """Bump ``generation`` whenever one of ``keys`` ((index, sub) pairs) is stored."""
+        for index, sub in keys:
+            self.entry(index, sub)
+            self._watched.add((index, sub))
+        self.generation += 1
 
     def on_write(self, index: int, subindex: int, *, validate: Validator | None = None,
                  action: Action | None = None) -> None:
@@ -120,15 +143,19 @@ class RuntimeObjectDictionary:
 
     # -- firmware path -----------------------------------------------------------------
     def __getitem__(self, key: Key) -> int:
-        getter = self._getters.get(key)
-        if getter is not None:
-            return fit_to_type(self.eds[key], getter())
-        return self._values[key]
+        live = self._live.get(key)
+        if live is None:
+            return self._values[key]
+        getter, lo, hi = live
+        value = int(getter())  # fit_to_type, inlined: the hot path of every TPDO
+        return lo if value < lo else hi if value > hi else value
 
     def __setitem__(self, key: Key, value: int) -> None:
         if key not in self._values:
             raise KeyError(f"{key_text(*key)} not in {self.eds.source}")
         self._values[key] = int(value)
+        if key in self._watched:
+            self.generation += 1
 
     # -- bus path ----------------------------------------------------------------------
     def read(self, index: int, subindex: int) -> int:
@@ -151,5 +178,7 @@ class RuntimeObjectDictionary:
         for validate in self._validators.get(key, ()):
             validate(value)
         self._values[key] = int(value)
+        if key in self._watched:
+            self.generation += 1
         for act in self._actions.get(key, ()):
             act(int(value))

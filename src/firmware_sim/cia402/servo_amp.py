@@ -54,6 +54,40 @@ def wrap_int32(value: int) -> int:
     return (value + (1 << 31)) % (1 << 32) - (1 << 31)
 
 
+#: Objects the unit factors and limits below are derived from (see ``_DriveUnits``).
+UNIT_OBJECTS = (
+    (odi.ENCODER_RESOLUTION, 1), (odi.ENCODER_RESOLUTION, 2), (odi.RATED_TORQUE, 0),
+    (odi.RATED_CURRENT, 0), (odi.MAX_TORQUE, 0), (odi.MAX_CURRENT, 0), (odi.MAX_MOTOR_SPEED, 0),
+    (odi.PROFILE_ACCELERATION, 0), (odi.PROFILE_DECELERATION, 0), (odi.QUICK_STOP_DECELERATION, 0),
+)
+
+
+class _DriveUnits:
+    """Unit factors and limits from the OD, computed once per change of UNIT_OBJECTS.
+
+    The control step needs them at every physics substep (4 per SYNC on the reference rig);
+    reading and dividing 8-10 OD values each time was a third of the drive's cycle cost.
+    """
+
+    __slots__ = ("generation", "torque_constant", "increments_per_rad", "rated_torque",
+                 "rated_current", "torque_limit", "max_speed", "accel")
+
+    def __init__(self, od, torque_constant: float):
+        self.generation = od.generation
+        self.torque_constant = torque_constant
+        self.increments_per_rad = od[odi.ENCODER_RESOLUTION, 1] / od[odi.ENCODER_RESOLUTION, 2] / (2.0 * math.pi)
+        self.rated_torque = od[odi.RATED_TORQUE, 0] / 1000.0  # mN*m -> N*m
+        self.rated_current = od[odi.RATED_CURRENT, 0] / 1000.0  # mA -> A
+        by_torque = od[odi.MAX_TORQUE, 0] / 1000.0 * self.rated_torque
+        by_current = od[odi.MAX_CURRENT, 0] / 1000.0 * self.rated_current * torque_constant
+        self.torque_limit = min(by_torque, by_current)
+        self.max_speed = od[odi.MAX_MOTOR_SPEED, 0] * 2.0 * math.pi / 60.0
+        # increments/s^2 -> rad/s^2
+        self.accel = {index: od[index, 0] / self.increments_per_rad
+                      for index in (odi.PROFILE_ACCELERATION, odi.PROFILE_DECELERATION,
+                                    odi.QUICK_STOP_DECELERATION)}
+
+
 def gear_ratio_overrides(ratio: float) -> dict[tuple[int, int], int]:
     """0x6091 motor revolutions : shaft revolutions as the closest small fraction."""
     fraction = Fraction(ratio).limit_denominator(1000)
@@ -64,6 +98,8 @@ def gear_ratio_overrides(ratio: float) -> dict[tuple[int, int], int]:
 
 class ServoAmpFirmware(Cia402Node):
     eds_name = "servo_amp.eds"
+    _unit_cache: _DriveUnits | None = None
+    _torque_constant = 0.0
 
     def __init__(self, name: str, node_id: int, motor: MotorPlant, *, heartbeat_ms: int | None = None,
                  torque_constant: float | None = None,
@@ -86,6 +122,7 @@ class ServoAmpFirmware(Cia402Node):
         if self.torque_constant <= 0.0:
             raise ConfigError(f"{name}: torque constant must be > 0 N*m/A, got {torque_constant}")
         od = self.od
+        od.watch(UNIT_OBJECTS)
         od.on_read(odi.POSITION_ACTUAL, 0, self._position_increments)
         od.on_read(odi.VELOCITY_ACTUAL, 0, lambda: round(self.motor.velocity() * self._increments_per_rad()))
         od.on_read(odi.TORQUE_ACTUAL, 0, lambda: round(self.torque / self._rated_torque() * 1000.0))
@@ -93,26 +130,38 @@ class ServoAmpFirmware(Cia402Node):
         self.reset_motion()
 
     # -- units -------------------------------------------------------------------------
+    @property
+    def torque_constant(self) -> float:
+        """N*m/A of the motor (physics: fixed at construction unless a test changes it)."""
+        return self._torque_constant
+
+    @torque_constant.setter
+    def torque_constant(self, value: float) -> None:
+        self._torque_constant = value
+        self._unit_cache = None
+
+    def _units(self) -> _DriveUnits:
+        units = self._unit_cache
+        if units is None or units.generation != self.od.generation:
+            units = self._unit_cache = _DriveUnits(self.od, self._torque_constant)
+        return units
+
     def _increments_per_rad(self) -> float:
-        od = self.od
-        return od[odi.ENCODER_RESOLUTION, 1] / od[odi.ENCODER_RESOLUTION, 2] / (2.0 * math.pi)
+        return self._units().increments_per_rad
 
     def _rated_torque(self) -> float:
-        return self.od[odi.RATED_TORQUE, 0] / 1000.0  # mN*m -> N*m
+        return self._units().rated_torque
 
     def _rated_current(self) -> float:
-        return self.od[odi.RATED_CURRENT, 0] / 1000.0  # mA -> A
+        return self._units().rated_current
 
     def torque_limit(self) -> float:
         """N*m: the smaller of 0x6072 max torque and 0x6073 max current * torque constant."""
-        od = self.od
-        by_torque = od[odi.MAX_TORQUE, 0] / 1000.0 * self._rated_torque()
-        by_current = od[odi.MAX_CURRENT, 0] / 1000.0 * self._rated_current() * self.torque_constant
-        return min(by_torque, by_current)
+        return self._units().torque_limit
 
     def max_speed(self) -> float:
         """rad/s from 0x6080 (rpm, motor side)."""
-        return self.od[odi.MAX_MOTOR_SPEED, 0] * 2.0 * math.pi / 60.0
+        return self._units().max_speed
 
     def _velocity_window(self) -> float:
         return VELOCITY_WINDOW_RPM * 2.0 * math.pi / 60.0
@@ -166,15 +215,18 @@ class ServoAmpFirmware(Cia402Node):
 
     def _target_velocity(self) -> tuple[float, bool]:
         """0x60FF in rad/s clamped to the max motor speed, and whether it was clamped."""
-        target = self.od[odi.TARGET_VELOCITY, 0] / self._increments_per_rad()
-        limit = self.max_speed()
+        units = self._units()
+        target = self.od[odi.TARGET_VELOCITY, 0] / units.increments_per_rad
+        limit = units.max_speed
         return max(-limit, min(limit, target)), abs(target) > limit
 
     def _halted(self) -> bool:
         return bool(self.od[odi.CONTROLWORD, 0] >> ControlBit.HALT & 1)
 
     def _accel(self, index: int) -> float:
-        return self.od[index, 0] / self._increments_per_rad()  # increments/s^2 -> rad/s^2
+        units = self._units()
+        accel = units.accel.get(index)  # increments/s^2 -> rad/s^2
+        return accel if accel is not None else self.od[index, 0] / units.increments_per_rad
 
     def control(self, dt: float) -> None:
         self._time += dt

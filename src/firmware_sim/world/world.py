@@ -142,7 +142,11 @@ class World:
         self._dt = float(model.opt.timestep)
         self._dt_frac = Fraction(self._dt)
         self._steps = 0
-        self._requested = Fraction(0)
+        # Requested time = _requested_steps * dt + _requested_extra (exact). step() only adds
+        # whole substeps, so it bumps an int: a Fraction add per substep cost ~10 us, as much
+        # as the physics of the substep. advance() keeps the remainder exact.
+        self._requested_steps = 0
+        self._requested_extra = Fraction(0)
         self._fresh = False
         self._slip_ref: dict[str, np.ndarray] = {}
         self._bind_names()
@@ -294,6 +298,7 @@ class World:
         self._pad_geom = {s: self._id("geom", f"pad_{s}") for s in _SIDES}
         self._pad_site = {s: self._id("site", f"pad_{s}_surface") for s in _SIDES}
         self._ft_site = {s: self._id("site", f"ft_{s}") for s in _SIDES}
+        self._ft_body = {s: int(m.site_bodyid[self._ft_site[s]]) for s in _SIDES}
         self._ft_adr: dict[str, tuple[int, int]] = {}
         for s in _SIDES:
             force = torque = None
@@ -424,7 +429,7 @@ class World:
             raise ValueError(f"step count must be a non-negative integer, got {n!r}")
         self._refuse_event_loop()
         with self._lock:
-            self._requested += self._dt_frac * int(n)
+            self._requested_steps += int(n)
             self._run(int(n))
 
     def advance(self, duration: float) -> int:
@@ -438,8 +443,8 @@ class World:
             raise ValueError(f"duration must be a finite non-negative number of seconds, got {duration!r}")
         self._refuse_event_loop()
         with self._lock:
-            self._requested += Fraction(dur)
-            n = round(self._requested / self._dt_frac) - self._steps
+            self._requested_extra += Fraction(dur)
+            n = round(self._requested_steps + self._requested_extra / self._dt_frac) - self._steps
             if n > 0:
                 self._run(n)
             return max(n, 0)
@@ -490,7 +495,8 @@ class World:
             self.data.xfrc_applied[:] = 0.0
             self.data.ctrl[:] = 0.0
             self._steps = 0
-            self._requested = Fraction(0)
+            self._requested_steps = 0
+            self._requested_extra = Fraction(0)
             self.rng = np.random.default_rng(self._seed)
             self._friction.reset()
             mujoco.mj_forward(self.model, self.data)
@@ -762,17 +768,34 @@ class World:
             self._sync()
             m, d = self.model, self.data
             fa, ta = self._ft_adr[s]
-            # MuJoCo reports the force of the parent on the child; the load is its opposite
-            load = -np.concatenate([d.sensordata[fa : fa + 3], d.sensordata[ta : ta + 3]])
-            if not raw:
-                i = self._ft_site[s]
-                b = int(m.site_bodyid[i])
-                R = d.site_xmat[i].reshape(3, 3)
-                weight = m.body_subtreemass[b] * m.opt.gravity
-                arm = d.subtree_com[b] - d.site_xpos[i]
-                load[:3] -= R.T @ weight
-                load[3:] -= R.T @ np.cross(arm, weight)
-            return load
+            # MuJoCo reports the force of the parent on the child; the load is its opposite.
+            # Plain float arithmetic on 3-vectors: the F/T boards read this once per sample
+            # (2 kHz on the reference rig) and np.concatenate/np.cross/@ on 3-vectors cost
+            # ~100 us per call in call overhead alone.
+            sensor = d.sensordata
+            fx, fy, fz = sensor[fa : fa + 3].tolist()
+            tx, ty, tz = sensor[ta : ta + 3].tolist()
+            if raw:
+                return np.array((-fx, -fy, -fz, -tx, -ty, -tz))
+            i = self._ft_site[s]
+            b = self._ft_body[s]
+            # R (row-major) has the sensor axes as columns: R.T @ v is the sensor-frame v
+            r0, r1, r2, r3, r4, r5, r6, r7, r8 = d.site_xmat[i].tolist()
+            mass = float(m.body_subtreemass[b])
+            gx, gy, gz = m.opt.gravity.tolist()
+            wx, wy, wz = mass * gx, mass * gy, mass * gz  # weight of the fingertip below
+            cx, cy, cz = d.subtree_com[b].tolist()
+            px, py, pz = d.site_xpos[i].tolist()
+            ax, ay, az = cx - px, cy - py, cz - pz  # lever arm of that weight
+            mx, my, mz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx
+            return np.array((
+                -fx - (r0 * wx + r3 * wy + r6 * wz),
+                -fy - (r1 * wx + r4 * wy + r7 * wz),
+                -fz - (r2 * wx + r5 * wy + r8 * wz),
+                -tx - (r0 * mx + r3 * my + r6 * mz),
+                -ty - (r1 * mx + r4 * my + r7 * mz),
+                -tz - (r2 * mx + r5 * my + r8 * mz),
+            ))
 
     def __repr__(self) -> str:
         return (
