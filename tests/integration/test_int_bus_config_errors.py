@@ -54,18 +54,17 @@ async def test_missing_interface(tmp_path, monkeypatch):
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(var, raising=False)
     host, emulator = await open_errors(rig_with_bus(tmp_path, {"channel": "vcan0"}))
-    assert "no CAN interface configured" in host and "CAN_INTERFACE" in host
-    assert "missing key 'interface'" in emulator
+    for message in (host, emulator):
+        assert "no CAN interface configured" in message and "CAN_INTERFACE" in message
 
 
 @pytest.mark.parametrize("port", [70000, 0, "abc", True])
 async def test_udp_multicast_bad_port(tmp_path, port):
     host, emulator = await open_errors(rig_with_bus(tmp_path, {"interface": "udp_multicast", "channel": "239.74.163.2",
                                                                "options": {"port": port}}))
-    # The host's BusConfig.resolve passes the table through python-can's config loader,
-    # whose own port check words it differently; both name the port.
-    assert "port" in host.lower()
-    assert "udp_multicast port must be an integer 1..65535" in emulator and repr(port) in emulator
+    # Host and emulator resolve the [bus] table the same way: the same message on both sides.
+    for message in (host, emulator):
+        assert "udp_multicast port must be an integer 1..65535" in message and repr(port) in message
 
 
 async def test_udp_multicast_channel_not_a_group(tmp_path):

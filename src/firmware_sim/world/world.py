@@ -65,6 +65,7 @@ _REQUIRED = {
 }
 _SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _FREE_JOINT = int(mujoco.mjtJoint.mjJNT_FREE)
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _OBJ = {
     "joint": mujoco.mjtObj.mjOBJ_JOINT,
     "site": mujoco.mjtObj.mjOBJ_SITE,
@@ -464,23 +465,27 @@ class World:
         if n == 0:
             return
         m, d = self.model, self.data
-        bad = mujoco.mjtWarning.mjWARN_BADQACC
-        before = d.warning[bad].number
+        # a live view of the warning counters: d.warning[i].number builds a wrapper object
+        # per access (~1.3 us, twice per substep), indexing the view costs ~0.1 us
+        warnings = d.warning.number
+        bad = _BADQACC
+        before = int(warnings[bad])
         dt = self._dt
         friction = self._friction
+        step = mujoco.mj_step
         for _ in range(n):
             for hook in tuple(self._hooks):
                 hook(self, dt)
             self._pad_friction(commit=True)
-            mujoco.mj_step(m, d)
+            step(m, d)
             friction.record(d)
             self._steps += 1
             self._fresh = False
-            if d.warning[bad].number != before:
+            if warnings[bad] != before:
                 break
         d.time = self._steps * self._dt
         self._fresh = False
-        if d.warning[bad].number != before:
+        if warnings[bad] != before:
             raise PhysicsError(
                 f"{self._path.name}: simulation diverged at t = {self.time:.6f} s "
                 f"(MuJoCo bad qacc warning; state was reset by MuJoCo)"

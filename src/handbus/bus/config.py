@@ -106,6 +106,9 @@ class BusConfig:
             _check_bitrate(values["bitrate"], origin["bitrate"])
 
         given = {**options, **values}
+        if given.get("interface") == "udp_multicast" and "port" in given:
+            # Check it here, in our words: python-can's loader rejects it with its own.
+            _check_udp(given.get("channel"), given, f" ([bus] options.port in {source})")
         try:
             merged = dict(can.util.load_config(path=can_config_path, config=given, context=context))
         except can.CanInterfaceNotImplementedError:
