@@ -179,6 +179,9 @@ class FaultInjector:
     def egress(self, arbitration_id: int, data: bytes, now: float) -> list[Frame]:
         """A node transmits: the frames to put on the bus now (none, one, or duplicates)."""
         with self._lock:
+            if not self.rules:  # the common case, every frame: nothing to try
+                self.counters.passed += 1
+                return [(arbitration_id, bytes(data))]
             fate = self._apply(arbitration_id, bytes(data), "egress")
             if fate.kind == "drop":
                 return []
@@ -190,6 +193,9 @@ class FaultInjector:
     def ingress(self, msg: can.Message, now: float) -> can.Message | None:
         """A frame from the bus: the message to deliver to the nodes now, or None."""
         with self._lock:
+            if not self.rules:
+                self.counters.passed += 1
+                return msg
             original = bytes(msg.data)
             fate = self._apply(msg.arbitration_id, original, "ingress")
             if fate.kind == "drop":
@@ -203,11 +209,18 @@ class FaultInjector:
 
     def due(self, now: float) -> list[Frame]:
         """Egress frames whose delay has run out by ``now``, oldest release first."""
+        # Called every wall tick (1 kHz); nothing is held almost always. The unlocked look is
+        # safe: a frame being held concurrently is released at the next tick, exactly as if
+        # it had been held just after this call.
+        if not self._held_egress:
+            return []
         with self._lock:
             return _release(self._held_egress, now)
 
     def due_ingress(self, now: float) -> list[can.Message]:
         """Ingress messages whose delay has run out by ``now``, to deliver to the nodes."""
+        if not self._held_ingress:  # see due()
+            return []
         with self._lock:
             return _release(self._held_ingress, now)
 

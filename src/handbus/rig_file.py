@@ -208,6 +208,10 @@ def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
         object_mass=_number(sim_raw.pop("object_mass", 0.2), f"{source}: [sim] object_mass", positive=True),
         object_friction=_number(sim_raw.pop("object_friction", 0.4), f"{source}: [sim] object_friction", positive=True),
     )
+    steps = clock.period_s / sim.physics_dt
+    if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
+        raise ConfigError(f"{source}: [clock] period_s {clock.period_s} s is not a whole number of "
+                          f"[sim] physics_dt {sim.physics_dt} s steps (the lock-step world advances whole steps)")
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, list) or not nodes_raw:
         raise ConfigError(f"{source}: the rig has no [[nodes]]")

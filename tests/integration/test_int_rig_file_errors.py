@@ -148,13 +148,9 @@ def test_unknown_sim_key_for_the_node_kind(tmp_path, name, typo):
 
 
 def test_clock_period_not_a_multiple_of_physics_dt(tmp_path):
-    spec = load_rig(write_rig(tmp_path, edited(reference_data(), lambda d: d["clock"].update(period_s=0.00125))))
-    bus = can.Bus(interface="virtual", channel=f"unused-{tmp_path.name}")
-    try:
-        with pytest.raises(ConfigError) as info:
-            build_emulated_rig(spec, bus=bus)
-    finally:
-        bus.shutdown()
+    # Refused when the rig file is read, before host or emulator touch the bus.
+    with pytest.raises(ConfigError) as info:
+        load_rig(write_rig(tmp_path, edited(reference_data(), lambda d: d["clock"].update(period_s=0.00125))))
     message = str(info.value)
     assert "0.00125" in message and "0.0005" in message and "physics_dt" in message
 

@@ -269,6 +269,11 @@ class World:
         if missing:
             raise ConfigError(f"{self._path}: not a reference-rig model, missing " + ", ".join(missing))
         self._joint = {m.joint(i).name: i for i in range(m.njnt)}
+        # (qpos address, dof address, type) per joint: model constants the drives read at
+        # every substep, looked up once instead of three numpy scalar reads per call
+        self._joint_info = {
+            name: (int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), int(m.jnt_type[j])) for name, j in self._joint.items()
+        }
         self._object_body = self._id("body", "object")
         self._object_geom = self._id("geom", "object")
         self._object_qadr = int(m.jnt_qposadr[self._id("joint", "object")])
@@ -536,9 +541,10 @@ class World:
 
     def joint_position(self, name: str) -> float | np.ndarray:
         """Position of a joint (m or rad); a copy of qpos (7,) for the object's free joint."""
-        j = self._joint_id(name)
-        a = int(self.model.jnt_qposadr[j])
-        t = int(self.model.jnt_type[j])
+        info = self._joint_info.get(name)
+        if info is None:
+            self._joint_id(name)  # raises the ConfigError that lists the joints
+        a, _, t = info
         with self._lock:
             if t in _SCALAR_JOINTS:
                 return float(self.data.qpos[a])
@@ -547,9 +553,10 @@ class World:
 
     def joint_velocity(self, name: str) -> float | np.ndarray:
         """Velocity of a joint (m/s or rad/s); (6,) for a free joint (linear world, angular local)."""
-        j = self._joint_id(name)
-        a = int(self.model.jnt_dofadr[j])
-        t = int(self.model.jnt_type[j])
+        info = self._joint_info.get(name)
+        if info is None:
+            self._joint_id(name)  # raises the ConfigError that lists the joints
+        _, a, t = info
         with self._lock:
             if t in _SCALAR_JOINTS:
                 return float(self.data.qvel[a])
