@@ -176,9 +176,12 @@ async def test_disable_quick_stop_and_fault_reset():
     async with bus_with_peer(NODE) as (pump, peer):
         amp, clock = await enabled_amp(pump, peer)
         clock.start()
+        before = len(controlwords(peer))
         assert amp.quick_stop()
         await until(lambda: amp.power_state == PowerState.QUICK_STOP_ACTIVE)
-        assert controlwords(peer)[3] == 0x02 and peer.rpdo1s()[3].target_velocity == 0
+        # the first word after the quick stop request is the quick stop (how many enable
+        # words preceded it depends on how many SYNCs the peer's timer clock sent meanwhile)
+        assert controlwords(peer)[before] == 0x02 and peer.rpdo1s()[before].target_velocity == 0
         await amp.disable()
         assert amp.power_state == PowerState.SWITCH_ON_DISABLED
         assert controlwords(peer)[-1] == 0x00
