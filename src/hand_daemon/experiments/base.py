@@ -15,16 +15,36 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Awaitable, Callable
 
+from handbus.errors import HandbusError
+
+
+class ExperimentError(HandbusError):
+    """An experiment could not run to its end (the fingers never touched, a controller was
+    stopped): not a failed check, a run that produced nothing to check. The message says why."""
+
 
 @dataclass(frozen=True)
 class Param:
     name: str
-    default: float
+    default: float | None               # None: not set, the experiment decides (default_label says how)
     unit: str
     help: str
     minimum: float | None = None        # inclusive
     maximum: float | None = None        # inclusive
     exclusive_minimum: float | None = None
+    default_label: str = ""             # what `handctl run --list` shows instead of the default
+
+    def describe_default(self) -> str:
+        if self.default_label:
+            return self.default_label
+        return "none" if self.default is None else f"{self.default:g}"
+
+    def describe_range(self) -> str:
+        """The accepted values, e.g. "> 0, <= 2" ("" if any number is)."""
+        bounds = [f"> {self.exclusive_minimum:g}" if self.exclusive_minimum is not None else "",
+                  f">= {self.minimum:g}" if self.minimum is not None else "",
+                  f"<= {self.maximum:g}" if self.maximum is not None else ""]
+        return ", ".join(b for b in bounds if b)
 
     def parse(self, text: str) -> float:
         try:
@@ -34,14 +54,15 @@ class Param:
         return self.check(value)
 
     def check(self, value: float) -> float:
+        unit = f" {self.unit}" if self.unit else ""
         if not math.isfinite(value):
             raise ValueError(f"--param {self.name}: must be finite, got {value}")
         if self.exclusive_minimum is not None and value <= self.exclusive_minimum:
-            raise ValueError(f"--param {self.name}: must be > {self.exclusive_minimum:g} {self.unit}, got {value:g}")
+            raise ValueError(f"--param {self.name}: must be > {self.exclusive_minimum:g}{unit}, got {value:g}")
         if self.minimum is not None and value < self.minimum:
-            raise ValueError(f"--param {self.name}: must be >= {self.minimum:g} {self.unit}, got {value:g}")
+            raise ValueError(f"--param {self.name}: must be >= {self.minimum:g}{unit}, got {value:g}")
         if self.maximum is not None and value > self.maximum:
-            raise ValueError(f"--param {self.name}: must be <= {self.maximum:g} {self.unit}, got {value:g}")
+            raise ValueError(f"--param {self.name}: must be <= {self.maximum:g}{unit}, got {value:g}")
         return value
 
 
@@ -71,7 +92,11 @@ class ExperimentContext:
     progress: Callable[[str, float], None] = lambda phase, fraction: None   # fraction 0..1
     # Builds a brought-up host Rig on an emulated reference rig with these world overrides
     # (object_mass, object_friction ...), lock-step; the caller closes it with `await rig.close()`
-    # and `close_emulator()`. Provided by the runner (hand_daemon/experiments/runner.py).
+    # and `close_emulator()`. Provided by the runner (hand_daemon/experiments/runner.py): it
+    # returns a runner.EmulatedRig, which acts as the Rig (attributes fall through to it) and
+    # has `.rig` (the Rig itself), `.world` (the emulator's ground truth), `.prepare()` (home,
+    # tare, enable), `.bus_budget()`; its `close()` closes the host rig and the emulator both
+    # (`close_emulator()` alone, the emulator; both are idempotent; also `async with`).
     open_rig: Callable[..., Awaitable[Any]] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -83,6 +108,10 @@ class Experiment:
     summary: str
     params: tuple[Param, ...]
     run: Callable[[ExperimentContext, dict[str, float]], Awaitable[ExperimentResult]]
+    # Optional check of the parameters together (e.g. the force a mass needs against what the
+    # gripper can give, gains against the loop's stability check): raises ValueError naming
+    # the parameters at fault and what to change. Runs in resolve(), before anything moves.
+    validate: Callable[[dict[str, float | None]], None] | None = None
 
     def resolve(self, given: dict[str, str]) -> dict[str, float]:
         """Defaults overridden by --param values; unknown names and bad values are refused."""
@@ -94,4 +123,6 @@ class Experiment:
         values = {p.name: p.default for p in self.params}
         for name, text in given.items():
             values[name] = known[name].parse(text)
+        if self.validate is not None:
+            self.validate(values)
         return values

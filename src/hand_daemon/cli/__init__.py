@@ -1,0 +1,1 @@
+"""handctl and the other command-line tools of hand_daemon."""
