@@ -89,7 +89,7 @@ class FtBoardFirmware(EmulatedNode):
         self._stuck = False
         self._forced: dict[int, int] = {}  # channel -> forced count (0 or ADC max)
         self._board_fault = False
-        self._last: tuple[np.ndarray, int] | None = None  # last (counts, saturation bits)
+        self._last: tuple[list[int], int] | None = None  # last (counts, saturation bits)
         self.reset_application()
 
     # -- application state --------------------------------------------------------------
@@ -127,7 +127,9 @@ class FtBoardFirmware(EmulatedNode):
     # -- sampling -----------------------------------------------------------------------
     def on_sim_step(self, sim_time: float) -> None:
         previous, self._sim_time = self._sim_time, sim_time
-        if not (self.alive and self.operational and self.streaming) or self.sync_mode:
+        # sync_mode first: in sync mode (the reference rig) that settles it without the
+        # alive/operational properties, at every substep
+        if self.sync_mode or not (self.alive and self.operational and self.streaming):
             self._clock.stop()
             return
         if not self._clock.running:
@@ -142,8 +144,37 @@ class FtBoardFirmware(EmulatedNode):
 
     def convert(self, wrench: np.ndarray) -> tuple[np.ndarray, int]:
         """One ADC conversion of ``wrench``: (6,) counts and the saturation bits 0-5."""
+        counts, saturation = self._convert(wrench)
+        return np.asarray(counts, dtype=np.int64), saturation
+
+    def _convert(self, wrench: np.ndarray) -> tuple[list[int], int]:
+        """``convert`` with the counts as a list: the ADC step (round, clip, flag) runs on six
+        Python floats, ~4x cheaper than the numpy calls on 6-element arrays it replaces,
+        and gives the same integers (round() rounds half to even like np.rint)."""
         volts = self.calibration.wrench_to_volts(wrench, self.gains)
-        analog = volts / self._lsb_volts + self.noise_counts * self.rng.standard_normal(6)
+        noise = self.rng.standard_normal(6)
+        lsb, sigma, adc_max = self._lsb_volts, self.noise_counts, self._adc_max
+        counts: list[int] = []
+        saturation = 0
+        try:
+            # volts / lsb + sigma * noise, elementwise as numpy would (same IEEE operations)
+            for channel, (v, z) in enumerate(zip(volts.tolist(), noise.tolist())):
+                count = round(v / lsb + sigma * z)
+                if count < 0:
+                    count = 0
+                    saturation |= 1 << channel
+                elif count > adc_max:
+                    count = adc_max
+                    saturation |= 1 << channel
+                counts.append(count)
+        except (ValueError, OverflowError):  # NaN or inf: keep what the numpy chain did
+            return self._convert_numpy(volts / lsb + sigma * noise)
+        for channel, rail in self._forced.items():
+            counts[channel] = rail
+            saturation |= 1 << channel
+        return counts, saturation
+
+    def _convert_numpy(self, analog: np.ndarray) -> tuple[list[int], int]:
         counts = np.rint(analog)
         clipped = (counts < 0) | (counts > self._adc_max)
         counts = np.clip(counts, 0, self._adc_max).astype(np.int64)
@@ -151,16 +182,16 @@ class FtBoardFirmware(EmulatedNode):
             counts[channel] = rail
             clipped[channel] = True
         saturation = int(np.dot(clipped, 1 << np.arange(6)))
-        return counts, saturation
+        return counts.tolist(), saturation
 
     def _send_sample(self, sim_time: float) -> None:
         if self._stuck and self._last is not None:
             counts, saturation = self._last
         else:
-            counts, saturation = self.convert(self.source(sim_time))
+            counts, saturation = self._convert(self.source(sim_time))
             self._last = (counts, saturation)
         status = saturation | (wire.STATUS_SYNC_MODE if self.sync_mode else 0) | (wire.STATUS_FAULT if self._board_fault else 0)
-        c = counts.tolist()
+        c = counts
         self.transmit(self._sample_a_id, wire.encode_sample_half(c[0], c[1], c[2], self.sequence, status))
         self.transmit(self._sample_b_id, wire.encode_sample_half(c[3], c[4], c[5], self.sequence, status))
         self.sequence = (self.sequence + 1) & 0xFF

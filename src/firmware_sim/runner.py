@@ -6,6 +6,11 @@ udp_multicast) that thread also reads the bus itself, select() then drain: no th
 hand-off per frame, which is what bounds the lock-step cycle time. Elsewhere (virtual,
 slcan) a receiver thread moves frames into ``inbox``. Frames leave through the fault
 injector; on udp_multicast the bus hands our own frames back, and those echoes are dropped.
+
+On udp_multicast the host reads and writes datagrams (``handbus.bus.udp_datagrams``): all
+but one of the ~12 frames that arrive per SYNC of the reference rig are our own echoes,
+and dropping those by their bytes, undecoded, cut the receive work per SYNC from ~200 to
+~80 us (hand-sim, thread CPU time); sending skips building a ``can.Message`` per frame.
 """
 
 from __future__ import annotations
@@ -17,13 +22,15 @@ import queue
 import select
 import threading
 import time
-from collections import Counter
 from typing import Iterable
 
 import can
 
+from handbus.bus.udp_datagrams import UdpDatagrams
 from handbus.protocol.cob_id import SYNC_ID
 from handbus.protocol.nmt import decode_sync
+
+from firmware_sim.node import EmulatedNode
 
 log = logging.getLogger(__name__)
 
@@ -44,29 +51,62 @@ class EchoFilter:
 
     CAN gives every identifier one sender, so a frame whose (id, data) we sent and have not
     yet seen back is our own echo: a multiset of pending sends decides exactly, without
-    relying on timestamps (python-can replaces them with the receive time).
+    relying on timestamps (python-can replaces them with the receive time). Where the host
+    sends and receives datagrams (udp_multicast), the multiset holds the datagrams we sent
+    instead: an echo comes back byte for byte, so it is dropped before it is decoded.
     """
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
-        self._pending: Counter[tuple[int, bytes]] = Counter()
+        self._pending: dict[tuple[int, bytes], int] = {}  # plain dict: Counter's += is slower
+        self._datagrams: dict[bytes, int] = {}
         self._lock = threading.Lock()
         self.dropped = 0
 
-    def sent(self, arbitration_id: int, data: bytes) -> None:
+    def sent_datagram(self, datagram: bytes) -> None:
         if self.enabled:
             with self._lock:
-                self._pending[(arbitration_id, data)] += 1
+                pending = self._datagrams
+                pending[datagram] = pending.get(datagram, 0) + 1
+
+    def is_echo_datagram(self, datagram: bytes) -> bool:
+        """Is this received datagram one we sent (and not yet seen back)? Consumes it."""
+        if not self.enabled or not self._datagrams:  # unlocked look: see is_echo
+            return False
+        with self._lock:
+            pending = self._datagrams
+            n = pending.get(datagram)
+            if not n:
+                return False
+            if n == 1:
+                del pending[datagram]
+            else:
+                pending[datagram] = n - 1
+            self.dropped += 1
+            return True
+
+    def sent(self, arbitration_id: int, data: bytes) -> None:
+        if self.enabled:
+            key = (arbitration_id, data)
+            with self._lock:
+                pending = self._pending
+                pending[key] = pending.get(key, 0) + 1
 
     def is_echo(self, msg: can.Message) -> bool:
-        if not self.enabled:
+        # Unlocked look first: with nothing pending no frame can be ours (the host's SYNC,
+        # most of the time). Safe, because sent() runs before the frame goes to the bus, so
+        # an echo can never arrive before its entry exists.
+        if not self.enabled or not self._pending:
             return False
         key = (msg.arbitration_id, bytes(msg.data))
         with self._lock:
-            if self._pending.get(key, 0) > 0:
-                self._pending[key] -= 1
-                if not self._pending[key]:
-                    del self._pending[key]
+            pending = self._pending
+            count = pending.get(key)
+            if count:
+                if count == 1:
+                    del pending[key]
+                else:
+                    pending[key] = count - 1
                 self.dropped += 1
                 return True
         return False
@@ -101,6 +141,8 @@ class NodeHost:
         self.echoes = EchoFilter(drop_own_echoes)
         self.inbox: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
         self._fd = _pollable_fd(bus)
+        # datagram I/O on udp_multicast (None elsewhere, or if python-can is not as expected)
+        self._udp = UdpDatagrams.attach(bus) if self._fd is not None else None
         self._ready: collections.deque[can.Message] = collections.deque()
         self.frames_in = 0
         self.frames_out = 0
@@ -111,25 +153,40 @@ class NodeHost:
             node.attach(self._transmitter(node), world)
             for arb_id in node.rx_ids():
                 self._routes.setdefault(arb_id, []).append(node)
-            if world is not None:
+            # a node that keeps the base class's empty pre_step (F/T boards, tactile arrays)
+            # is not registered: the world calls every hook before every substep
+            if world is not None and getattr(node.pre_step, "__func__", None) is not EmulatedNode.pre_step:
                 world.add_pre_step(node.pre_step)
         self._sync_order = sorted(self.nodes, key=lambda n: n.sync_order)
+        # like pre_step above: nodes that keep the base class's empty on_sim_step (the
+        # drives) are not called after every substep
+        self._sim_step_nodes = [n for n in self.nodes
+                                if getattr(n.on_sim_step, "__func__", None) is not EmulatedNode.on_sim_step]
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
     # -- bus side -----------------------------------------------------------------------
     def _transmitter(self, node):
+        send, monotonic = self._send, time.monotonic
+
         def transmit(arbitration_id: int, data: bytes) -> None:
-            for arb, payload in self.faults.egress(arbitration_id, bytes(data), time.monotonic()):
-                self._send(arb, payload)
+            for arb, payload in self.faults.egress(arbitration_id, bytes(data), monotonic()):
+                send(arb, payload)
         return transmit
 
     def _send(self, arbitration_id: int, data: bytes) -> None:
-        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
-        self.echoes.sent(arbitration_id, bytes(data))
+        udp = self._udp
+        if udp is not None:
+            payload = udp.encode_frame(arbitration_id, data)
+            send = udp.send
+            self.echoes.sent_datagram(payload)
+        else:
+            payload = msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+            send = self.bus.send
+            self.echoes.sent(arbitration_id, data if type(data) is bytes else bytes(data))
         for attempt in range(50):
             try:
-                self.bus.send(msg)
+                send(payload)
                 self.frames_out += 1
                 return
             except can.CanOperationError as exc:
@@ -141,7 +198,11 @@ class NodeHost:
             except OSError:
                 break
         self.tx_errors += 1
-        self.echoes.is_echo(msg)  # it was never sent: forget it
+        # it was never sent: forget it
+        if udp is not None:
+            self.echoes.is_echo_datagram(payload)
+        else:
+            self.echoes.is_echo(msg)
 
     def _receive_loop(self) -> None:
         while not self._stop.is_set():
@@ -174,6 +235,9 @@ class NodeHost:
         return self._ready.popleft() if self._ready else None
 
     def _drain(self) -> None:
+        if self._udp is not None:
+            self._drain_datagrams()
+            return
         for _ in range(512):
             try:
                 msg = self.bus.recv(0)
@@ -184,6 +248,23 @@ class NodeHost:
                 return
             if not self.echoes.is_echo(msg):
                 self._ready.append(msg)
+
+    def _drain_datagrams(self) -> None:
+        """``_drain`` on udp_multicast: our echoes are dropped by their bytes, undecoded."""
+        udp, echoes, ready = self._udp, self.echoes, self._ready
+        for _ in range(512):
+            try:
+                got = udp.receive()
+                if got is None:
+                    return
+                if echoes.is_echo_datagram(got[0]):
+                    continue
+                msg = udp.decode(*got)
+            except (can.CanError, OSError, ValueError) as exc:
+                log.warning("receive error: %s", exc)
+                return
+            if msg is not None:
+                ready.append(msg)
 
     # -- called by the clock on the simulation thread ----------------------------------
     def deliver(self, msg: can.Message) -> None:
@@ -206,7 +287,7 @@ class NodeHost:
     def substep(self) -> None:
         self.world.step(1)
         t = self.world.time
-        for node in self.nodes:
+        for node in self._sim_step_nodes:
             if node.powered:
                 node.on_sim_step(t)
 

@@ -156,3 +156,45 @@ def test_message_bits():
     assert message_bits(err) == 0
     fd = can.Message(arbitration_id=0x101, is_fd=True, data=bytes(64), is_extended_id=False)
     assert message_bits(fd) > 34 + 8 * 64
+
+
+# ------------------------------------------------------------ batch_bits (pump hot path)
+
+_message_kinds = st.fixed_dictionaries({
+    "aid": st.integers(0, 0x1FFFFFFF),
+    "ext": st.booleans(),
+    "remote": st.booleans(),
+    "error": st.booleans(),
+    "data": st.binary(max_size=8) | st.binary(min_size=8, max_size=8),
+    "dlc": st.none() | st.integers(0, 15),
+})
+
+
+def _message(kind) -> can.Message:
+    aid = kind["aid"] if kind["ext"] else kind["aid"] & 0x7FF
+    msg = can.Message(arbitration_id=aid, data=kind["data"], is_extended_id=kind["ext"],
+                      is_remote_frame=kind["remote"], is_error_frame=kind["error"], check=False)
+    if kind["dlc"] is not None:
+        msg.dlc = kind["dlc"]
+    return msg
+
+
+@settings(max_examples=300, deadline=None)
+@given(kinds=st.lists(_message_kinds, max_size=20))
+def test_batch_bits_equals_message_bits_frame_by_frame(kinds):
+    from handbus.bus.frame_bits import batch_bits
+
+    msgs = [_message(k) for k in kinds]
+    # twice: the first pass fills the header caches, the second takes the cached path
+    assert batch_bits(msgs) == [message_bits(m) for m in msgs]
+    assert batch_bits(msgs) == [ref_frame_bits(m.arbitration_id, bytes(m.data), m.is_extended_id,
+                                               m.is_remote_frame, m.dlc) if not m.is_error_frame else 0
+                                for m in msgs]
+
+
+def test_batch_bits_raises_on_something_that_is_not_a_message():
+    import pytest
+    from handbus.bus.frame_bits import batch_bits
+
+    with pytest.raises(AttributeError):
+        batch_bits([can.Message(arbitration_id=1, data=bytes(8), is_extended_id=False), object()])

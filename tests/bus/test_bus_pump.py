@@ -336,3 +336,29 @@ async def test_receive_failures_and_junk_are_counted():
         bus.rx.put(std(0x101))
         await until(lambda: len(got) == 2)
     bus.shutdown()
+
+
+def test_a_batch_with_junk_in_it_still_dispatches_every_frame():
+    # the batch path counts bits for the whole batch at once; one unusable object must not
+    # cost the frames around it (the pump falls back to frame-by-frame for that batch)
+    bus, _other = virtual_pair()
+    try:
+        pump = FramePump(bus)
+        got = []
+        pump.subscribe(0x101, got.append, node="n")
+        good = [std(0x101, bytes(range(8))), std(0x101, b"\x01"), std(0x101, b"\xff" * 8)]
+        odd_stamp = std(0x101)
+        odd_stamp.timestamp = "not a time"  # a Message python-can let through unchecked
+        pump._dispatch_batch([good[0], object(), good[1], odd_stamp, good[2]])
+        assert got == good
+        c = pump.counters
+        assert c.malformed == 2
+        assert c.nodes["n"].frames_in == 3
+        # the odd-stamped frame had been counted before its timestamp failed, as frame by frame
+        assert c.bits_in == sum(message_bits(m) for m in good) + message_bits(odd_stamp)
+        pump._dispatch_batch(good)  # and a clean batch after it takes the batch path
+        assert got == good + good and c.nodes["n"].bits_in == 2 * sum(message_bits(m) for m in good)
+        pump.close()
+    finally:
+        bus.shutdown()
+        _other.shutdown()

@@ -87,6 +87,9 @@ class Cia402Node(EmulatedNode):
         self._sdo_response_id = cob_id(Function.SDO_RESPONSE, node_id)
         self._emcy_id = cob_id(Function.EMCY, node_id)
         self._rpdo_by_id = {self.pdos.cob_id(ch): ch for ch in RECEIVE}
+        # TPDO communication parameters, read at every SYNC: cached per OD generation
+        self.od.watch([(ch.comm_index, sub) for ch in TRANSMIT for sub in (1, 2)])
+        self._tpdo_params: tuple[int, list] = (-1, [])
         # Diagnostics, kept across resets (they describe the emulation, not the device).
         self.rpdo_length_errors = 0
         self.rejected_pdo_values = 0
@@ -256,12 +259,21 @@ class Cia402Node(EmulatedNode):
         pending, self._sync_rpdos = self._sync_rpdos, {}
         for values in pending.values():
             self._apply_rpdo(values)
-        for channel in TRANSMIT:
-            if not self.pdos.valid(channel):
-                continue
-            self._tpdo_sync_count[channel.name] += 1
-            if self._tpdo_sync_count[channel.name] % self.pdos.transmission_type(channel) == 0:
-                self.transmit(self.pdos.cob_id(channel), self.pdos.pack(channel))
+        counts = self._tpdo_sync_count
+        for channel, name, cob, transmission_type in self._valid_tpdos():
+            counts[name] += 1
+            if counts[name] % transmission_type == 0:
+                self.transmit(cob, self.pdos.pack(channel))
+
+    def _valid_tpdos(self) -> list:
+        """(channel, name, COB-ID, transmission type) of each valid TPDO, in TRANSMIT order;
+        recomputed only when a TPDO communication object may have changed."""
+        generation, tpdos = self._tpdo_params
+        if generation != self.od.generation:
+            pdos = self.pdos
+            tpdos = [(ch, ch.name, pdos.cob_id(ch), pdos.transmission_type(ch)) for ch in TRANSMIT if pdos.valid(ch)]
+            self._tpdo_params = (self.od.generation, tpdos)
+        return tpdos
 
     def _send_emcy(self, payload: bytes) -> None:
         if self.powered and self.nmt_state != NmtState.STOPPED:
@@ -282,9 +294,10 @@ class Cia402Node(EmulatedNode):
         if self._comm_pending:
             self._comm_pending = False
             self._last_comm = max(self._last_comm, wall_time)
+        if not self.psm.operation_enabled:  # checked first: the OD read is not needed then
+            return
         timeout_ms = self.od[odi.WATCHDOG_MS, 0]
-        if (timeout_ms and self.psm.operation_enabled
-                and wall_time - self._last_comm > timeout_ms / 1000.0):
+        if timeout_ms and wall_time - self._last_comm > timeout_ms / 1000.0:
             self.watchdog_trips += 1
             log.info("%s: no RPDO/SYNC for %.0f ms (watchdog %d ms): quick stop", self.name,
                      (wall_time - self._last_comm) * 1000.0, timeout_ms)

@@ -304,13 +304,14 @@ class ServoAmpFirmware(Cia402Node):
     # -- statusword --------------------------------------------------------------------
     def motion_status(self) -> dict[str, bool]:
         state, mode = self.psm.state, self.mode_display
-        window = self._velocity_window()
-        omega = self.motor.velocity()
         status = {"internal_limit": self._velocity_clamped or self._torque_saturated}
         if state == PowerState.QUICK_STOP_ACTIVE:
             status["target_reached"] = self._stopped
         elif state == PowerState.OPERATION_ENABLED:
             if mode == Mode.PROFILE_VELOCITY:
+                # read only here: the statusword goes out in TPDO1 at every SYNC
+                window = self._velocity_window()
+                omega = self.motor.velocity()
                 target = 0.0 if self._halted() else self._target_velocity()[0]
                 status["target_reached"] = self.reference == target and abs(omega - target) <= window
                 status["op_specific_12"] = abs(omega) <= window            # pv: speed = 0

@@ -123,10 +123,14 @@ def _positive(name: str, value: object, where: str) -> float:
     return v
 
 
+# every accepted spelling of a side, looked up once (the F/T boards name their site per sample)
+_SIDE_OF = {name: s for s in _SIDES for name in (s, f"pad_{s}", f"ft_{s}", f"tip_{s}", f"finger_{s}")}
+
+
 def _side(name: str) -> str:
-    for s in _SIDES:
-        if name in (s, f"pad_{s}", f"ft_{s}", f"tip_{s}", f"finger_{s}"):
-            return s
+    s = _SIDE_OF.get(name) if isinstance(name, str) else None
+    if s is not None:
+        return s
     raise ConfigError(f"unknown side {name!r}: use 'left' or 'right' (or pad_/ft_ prefixed)")
 
 
@@ -151,6 +155,7 @@ class World:
         self._fresh = False
         self._slip_ref: dict[str, np.ndarray] = {}
         self._bind_names()
+        self._bind_views()
         self._geometry = self._compute_geometry()
         inertia = float(np.min(model.body_inertia[self._object_body]))
         gains = bristle_gains(self.object_mass, inertia, PAD_WIDTH_M, PAD_HEIGHT_M, self._dt)
@@ -319,6 +324,21 @@ class World:
                 raise ConfigError(f"{self._path}: site 'ft_{s}' needs a <force> and a <torque> sensor")
             self._ft_adr[s] = (force, torque)
 
+    def _bind_views(self) -> None:
+        """numpy views of the MjModel/MjData arrays the per-substep accessors use.
+
+        Each ``data.qvel``-style attribute access builds a new array wrapper (0.25-1 us);
+        the views point into the same buffers, which MuJoCo never reallocates for the life
+        of an MjData (mj_resetData included), so they are read once here."""
+        m, d = self.model, self.data
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._qfrc_applied = d.qfrc_applied
+        self._sensordata, self._site_xmat, self._site_xpos = d.sensordata, d.site_xmat, d.site_xpos
+        self._subtree_com = d.subtree_com
+        self._body_subtreemass, self._gravity = m.body_subtreemass, m.opt.gravity
+        self._table_qadr = int(m.jnt_qposadr[self._table_joint])
+        self._table_dadr = int(m.jnt_dofadr[self._table_joint])
+
     def _numeric(self, name: str) -> float:
         i = self._id("numeric", name)
         return float(self.model.numeric_data[self.model.numeric_adr[i]])
@@ -457,9 +477,9 @@ class World:
 
     @staticmethod
     def _refuse_event_loop() -> None:
-        try:
-            asyncio.get_running_loop()
-        except RuntimeError:
+        # asyncio._get_running_loop() (what get_running_loop wraps) returns None instead of
+        # raising: this runs at every substep and the raise/catch cost more than the check
+        if asyncio._get_running_loop() is None:
             return
         raise RuntimeError(
             "World.step/advance called from inside a running asyncio event loop: physics must "
@@ -547,7 +567,7 @@ class World:
         a, _, t = info
         with self._lock:
             if t in _SCALAR_JOINTS:
-                return float(self.data.qpos[a])
+                return float(self._qpos[a])
             n = 7 if t == _FREE_JOINT else 4
             return self.data.qpos[a : a + n].copy()
 
@@ -559,7 +579,7 @@ class World:
         _, a, t = info
         with self._lock:
             if t in _SCALAR_JOINTS:
-                return float(self.data.qvel[a])
+                return float(self._qvel[a])
             n = 6 if t == _FREE_JOINT else 3
             return self.data.qvel[a : a + n].copy()
 
@@ -571,12 +591,16 @@ class World:
         t = float(tau)
         if not math.isfinite(t):
             raise ValueError(f"torque for joint {name!r} must be finite, got {tau!r}")
-        j = self._joint_id(name)
+        info = self._joint_info.get(name)
+        if info is None:
+            self._joint_id(name)  # raises the ConfigError that lists the joints
+        _, dof, jtype = info
         with self._lock:
-            if name in self._torque_ctrl:
-                self.data.ctrl[self._torque_ctrl[name]] = t
-            elif int(self.model.jnt_type[j]) in _SCALAR_JOINTS:
-                self.data.qfrc_applied[self.model.jnt_dofadr[j]] = t
+            ctrl = self._torque_ctrl.get(name)
+            if ctrl is not None:
+                self._ctrl[ctrl] = t
+            elif jtype in _SCALAR_JOINTS:
+                self._qfrc_applied[dof] = t
             else:
                 raise ConfigError(f"joint {name!r} is not a scalar joint; cannot apply a torque")
             self._fresh = False
@@ -645,18 +669,19 @@ class World:
             raise ValueError(f"table target must be finite, got {(position, velocity, acceleration)!r}")
         with self._lock:
             c = self._table_ctrl
-            self.data.ctrl[c] = p
-            self.data.ctrl[c + 1] = v
-            self.data.ctrl[c + 2] = a * float(self.model.body_subtreemass[self._table_body])
+            ctrl = self._ctrl
+            ctrl[c] = p
+            ctrl[c + 1] = v
+            ctrl[c + 2] = a * float(self._body_subtreemass[self._table_body])
             self._fresh = False
 
     def table_position(self) -> float:
         with self._lock:
-            return float(self.data.qpos[self.model.jnt_qposadr[self._table_joint]])
+            return float(self._qpos[self._table_qadr])
 
     def table_velocity(self) -> float:
         with self._lock:
-            return float(self.data.qvel[self.model.jnt_dofadr[self._table_joint]])
+            return float(self._qvel[self._table_dadr])
 
     # ------------------------------------------------------------------ object and fingertips
     def object_position(self) -> np.ndarray:
@@ -778,13 +803,12 @@ class World:
         s = _side(site)
         with self._lock:
             self._sync()
-            m, d = self.model, self.data
             fa, ta = self._ft_adr[s]
             # MuJoCo reports the force of the parent on the child; the load is its opposite.
             # Plain float arithmetic on 3-vectors: the F/T boards read this once per sample
-            # (2 kHz on the reference rig) and np.concatenate/np.cross/@ on 3-vectors cost
-            # ~100 us per call in call overhead alone.
-            sensor = d.sensordata
+            # (2 kHz on the reference rig), and np.concatenate/np.cross/@ on 3-vectors made
+            # it 27 us per call, nearly all numpy call overhead (3 us now, same bits).
+            sensor = self._sensordata
             fx, fy, fz = sensor[fa : fa + 3].tolist()
             tx, ty, tz = sensor[ta : ta + 3].tolist()
             if raw:
@@ -792,12 +816,12 @@ class World:
             i = self._ft_site[s]
             b = self._ft_body[s]
             # R (row-major) has the sensor axes as columns: R.T @ v is the sensor-frame v
-            r0, r1, r2, r3, r4, r5, r6, r7, r8 = d.site_xmat[i].tolist()
-            mass = float(m.body_subtreemass[b])
-            gx, gy, gz = m.opt.gravity.tolist()
+            r0, r1, r2, r3, r4, r5, r6, r7, r8 = self._site_xmat[i].tolist()
+            mass = float(self._body_subtreemass[b])
+            gx, gy, gz = self._gravity.tolist()
             wx, wy, wz = mass * gx, mass * gy, mass * gz  # weight of the fingertip below
-            cx, cy, cz = d.subtree_com[b].tolist()
-            px, py, pz = d.site_xpos[i].tolist()
+            cx, cy, cz = self._subtree_com[b].tolist()
+            px, py, pz = self._site_xpos[i].tolist()
             ax, ay, az = cx - px, cy - py, cz - pz  # lever arm of that weight
             mx, my, mz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx
             return np.array((

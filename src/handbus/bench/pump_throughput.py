@@ -8,7 +8,10 @@ Three pairs of figures, each frames/s on one core:
 - ``dispatch``: the pump's dispatch path fed directly in a tight loop (frame-bit
   counting, counters, O(1) dispatch, precompiled ``struct`` decode in the subscriber),
   against cantools ``decode_message`` alone in the same loop. This is the per-core cost
-  of handling a frame, without any interface.
+  of handling a frame, without any interface. Both are timed in CPU time of the thread
+  (``time.thread_time``), so a preemption by another process on the shared machine does
+  not count against either, and they are measured alternately, best of at least three
+  runs each, so a slow patch of the machine hits both.
 - ``virtual``: end to end on python-can's virtual bus, the receive queue pre-filled with
   ``n_frames`` frames, timed from start until the last one is decoded: FramePump (reader
   thread + batches to the loop) against ``can.Notifier`` + cantools listener. Here
@@ -83,7 +86,7 @@ def _frames(frame_id: int, n: int) -> list[can.Message]:
     return out
 
 
-def _dispatch_rate(frames, frame_id, decode) -> float:
+def _dispatch_rate(frames, frame_id, decode, clock=time.perf_counter) -> float:
     bus = can.Bus(interface="virtual", channel=f"bench-dispatch-{next(_channel_ids)}")
     try:
         pump = FramePump(bus)
@@ -96,10 +99,10 @@ def _dispatch_rate(frames, frame_id, decode) -> float:
         pump.subscribe(frame_id, on_sample, node="ft0")
         batch_size = 512
         batches = [frames[i : i + batch_size] for i in range(0, len(frames), batch_size)]
-        t0 = time.perf_counter()
+        t0 = clock()
         for batch in batches:
             pump._dispatch_batch(batch)
-        dt = time.perf_counter() - t0
+        dt = clock() - t0
         assert count[0] == len(frames)
         pump.close()
         return len(frames) / dt
@@ -107,12 +110,12 @@ def _dispatch_rate(frames, frame_id, decode) -> float:
         bus.shutdown()
 
 
-def _cantools_rate(frames, db) -> float:
+def _cantools_rate(frames, db, clock=time.perf_counter) -> float:
     decode = db.decode_message
-    t0 = time.perf_counter()
+    t0 = clock()
     for msg in frames:
         decode(msg.arbitration_id, msg.data)
-    return len(frames) / (time.perf_counter() - t0)
+    return len(frames) / (clock() - t0)
 
 
 def _prefilled_virtual(frames):
@@ -194,8 +197,10 @@ def measure_pump_throughput(n_frames: int = 50000, repeats: int = 3) -> dict:
     def best(fn, *args) -> float:
         return max(fn(*args) for _ in range(max(1, repeats)))
 
-    dispatch = best(_dispatch_rate, frames, message.frame_id, decode)
-    cantools_only = best(_cantools_rate, frames, db)
+    dispatch = cantools_only = 0.0
+    for _ in range(max(3, repeats)):  # alternately, CPU time: see the module docstring
+        dispatch = max(dispatch, _dispatch_rate(frames, message.frame_id, decode, time.thread_time))
+        cantools_only = max(cantools_only, _cantools_rate(frames, db, time.thread_time))
     pump_virtual = best(_pump_virtual_rate, frames, message.frame_id, decode)
     notifier = best(_notifier_rate, frames, db)
     return {

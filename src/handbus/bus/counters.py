@@ -50,9 +50,13 @@ class BitWindow:
     ``add`` is the hot path: one multiply, one compare, one add in the common case of a
     frame landing in the current bucket. Frames are expected in (roughly) time order; a
     frame older than the current bucket is added to the current bucket.
+
+    The pump inlines that common case (``FramePump._dispatch_batch``): a frame with
+    ``0 <= timestamp * _inv < _cur_end`` belongs to the current bucket (``_cur_end`` is
+    ``_cur + 1`` as a float, so no int() per frame); anything else goes through ``add``.
     """
 
-    __slots__ = ("window", "resolution", "_inv", "_nbuckets", "_cur", "_cur_bits", "_old")
+    __slots__ = ("window", "resolution", "_inv", "_nbuckets", "_cur", "_cur_end", "_cur_bits", "_old")
 
     def __init__(self, window: float = 1.0, resolution: float = 0.01) -> None:
         if window <= 0 or resolution <= 0 or resolution > window:
@@ -62,6 +66,7 @@ class BitWindow:
         self._inv = 1.0 / resolution
         self._nbuckets = max(1, round(window / resolution))
         self._cur = -1  # bucket number of the newest bucket
+        self._cur_end = 0.0  # float(_cur + 1): see the class docstring
         self._cur_bits = 0
         self._old: deque[tuple[int, int]] = deque()  # (bucket, bits), older buckets
 
@@ -77,6 +82,7 @@ class BitWindow:
         if self._cur_bits:
             self._old.append((self._cur, self._cur_bits))
         self._cur = bucket
+        self._cur_end = float(bucket + 1)
         self._cur_bits = 0
         oldest = bucket - self._nbuckets
         old = self._old

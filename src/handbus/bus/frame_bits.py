@@ -16,39 +16,39 @@ Layout (ISO 11898-1, classic frames)::
 
 A standard 8-byte data frame is 111..135 bits, a standard 0-byte frame 47..55 bits.
 
-Speed: this runs for every frame in and out of the pump, so it is table driven and the
-tables are small enough to stay in the CPU caches. The first version folded the CRC into
-a 32768-entry table (one lookup per byte, ~1 MB of list and int objects): on the shared
-VM, with other processes evicting it, those lookups were cache misses and the CRC cost
-more than the stuffing. Now:
+Speed: this runs for every frame in and out of the pump, so it is table driven, and
+shaped for CPython: what costs there is arithmetic on ints above 256 (each result is a new
+object) and Python calls, not table lookups (a lookup returns an existing object).
 
 - CRC-15 (poly 0x4599, init 0) is linear over GF(2) and the register starts at zero, so
   CRC(header | data) = CRC(header | n zero bytes) ^ CRC(data), and CRC(data) is the XOR
-  of each byte's own contribution, ``b * x^(8 * bytes_after + 15) mod P``. The header
-  part is cached per (id, flags, DLC, n); the data part is one lookup per byte in a
-  256-entry row per byte position (9 x 36 rows, 9216 entries in all) and the lookups do not
-  depend on each other. The header is 19 (standard) or 39 (extended) bits, padded in front
-  with zero bits to 24/40, which leaves the CRC unchanged because the register starts at
-  zero; the cold path computes it with the classic 256-entry byte table.
-- Stuff bits by a DFA over (value of the current run, run length 1..5) x byte. The rows
-  also carry the stuff bits counted so far (32 counts x 10 run states), so one lookup
-  per byte, ``st = D[st | byte]``, is the whole step and the count is read back once.
-  The 15 CRC bits go through the same table (8 bits) and a 7-bit one. For the DFA the
-  header is padded with alternating bits ending in 1 instead, so the pad inserts no stuff
-  bit and SOF (0) starts a fresh run.
+  of each byte's own contribution, ``b * x^(8 * bytes_after + 15) mod P``: one lookup in
+  a 256-entry table per byte position (36 tables for n = 1..8) and one XOR. The header
+  part is cached per (id, flags, DLC, n). The header is 19 (standard) or 39 (extended)
+  bits, padded in front with zero bits to 24/40, which leaves the CRC unchanged because
+  the register starts at zero; the cold path computes it with the classic byte table.
+- Stuff bits by a DFA over (value of the current run, run length 1..5) x byte. A state
+  also carries the stuff bits counted so far (32 counts x 10 run states = 320 states), and
+  each state is a list whose entry ``[byte]`` *is* the next state's list, so a byte costs
+  one subscript and no arithmetic: ``state = state[byte]``. ``state[256]`` takes the last
+  7 CRC bits and holds the final stuff count. For the DFA the header is
+  padded with alternating bits ending in 1 instead, so the pad inserts no stuff bit and
+  SOF (0) starts a fresh run.
 - 8-byte frames (F/T samples, most PDOs) take an unrolled path; other lengths a loop.
 - Headers (id, RTR, DLC, data length) are cached after first use in one bounded dict.
+- ``batch_bits`` does a whole receive batch in one call (the pump's hot path).
 
-Measured on the development box (CPython 3.11.7, one core of a shared 2-core VM, best of
-9, noisy): 0.55-0.9 us per 8-byte standard data frame (was 1.1-2.6 us with the folded
-table), 0.25-0.4 us per 0-byte one; ``measure_us_per_frame()`` re-measures. For scale: a
-1 Mbit/s bus carries at most ~9,000 8-byte frames/s, i.e. < 1 % of a core for the bit
-count. Building the tables costs ~15 ms at import.
+Measured with valgrind (instructions per 8-byte standard frame: deterministic, unlike
+wall time on the shared VM): 12.7k per ``frame_bits`` call with the previous version (a
+32768-entry CRC table folded with the byte, an int-offset DFA; also 1.2 last-level cache
+misses per frame, the ~4 MB of tables did not stay cached), 8.1k now, 5.3k per frame
+inside ``batch_bits``. ``measure_us_per_frame()`` gives wall time. For scale: a 1 Mbit/s
+bus carries at most ~9,000 8-byte frames/s. Building the tables costs ~30 ms at import.
 """
 
 from __future__ import annotations
 
-__all__ = ["frame_bits", "message_bits", "measure_us_per_frame", "FIXED_TAIL_BITS"]
+__all__ = ["frame_bits", "message_bits", "batch_bits", "measure_us_per_frame", "FIXED_TAIL_BITS"]
 
 #: CRC delimiter + ACK slot + ACK delimiter + EOF (7) + intermission (3).
 FIXED_TAIL_BITS = 13
@@ -69,24 +69,24 @@ def _build_crc_byte_table() -> list[int]:
     return table
 
 
+_CRC_BYTE = _build_crc_byte_table()
+
+
 def _crc_byte(crc: int, byte: int) -> int:
     return ((crc & 0x7F) << 8) ^ _CRC_BYTE[(crc >> 7) ^ byte]
 
 
-def _build_crc_position_tables() -> list[list[int]]:
-    """For a data field of n bytes: row i (offset i << 8) holds byte i's CRC contribution
-    b * x^(8 * (n - 1 - i) + 15) mod P, i.e. the CRC of that byte followed by n - 1 - i
-    zero bytes. Index ``[n][(i << 8) | b]``; n = 0..8."""
+def _build_crc_position_tables() -> list[list[list[int]]]:
+    """[n][i][b]: byte b's CRC contribution at position i of an n-byte data field, i.e.
+    the CRC of b followed by n - 1 - i zero bytes (n = 0..8)."""
     after = [list(_CRC_BYTE)]  # after[j][b]: CRC of byte b followed by j zero bytes
     for _ in range(7):
         after.append([_crc_byte(c, 0) for c in after[-1]])
-    return [[c for i in range(n) for c in after[n - 1 - i]] for n in range(9)]
+    return [[after[n - 1 - i] for i in range(n)] for n in range(9)]
 
 
-# Stuffing DFA. A run state is s = value * 5 + (run_length - 1), 10 states. The table
-# rows are (stuff bits so far, s), so the running count lives in the row number and one
-# lookup per byte does everything: row r = count * 10 + s, offset r * 256, and the entry
-# is directly the next offset. The count is read back once at the end (row // 10).
+# Stuffing DFA. A run state is s = value * 5 + (run_length - 1), 10 states; with the
+# stuff bits counted so far, state r = count * 10 + s (see the module docstring).
 # Counts are capped at 31; a legal classic frame has at most 29.
 _MAX_COUNT = 31
 
@@ -117,38 +117,42 @@ def _steps(nbits: int) -> list[tuple[int, int]]:
     return out
 
 
-def _build_dfa(nbits: int, out_width: int) -> list[int]:
-    step = _steps(nbits)
-    deltas = [(k * 10 + nxt) * out_width for nxt, k in step]
-    table: list[int] = []
-    for count in range(_MAX_COUNT + 1):
-        if count + 2 <= _MAX_COUNT:  # at most 2 stuff bits per chunk of <= 8 bits
-            row0 = count * 10 * out_width
-            table += [row0 + d for d in deltas]
-        else:
-            table += [(min(count + k, _MAX_COUNT) * 10 + nxt) * out_width for nxt, k in step]
-    return table
+def _build_dfa() -> list[list]:
+    """The 320 DFA states: state[b] = next state after byte b (b < 256); state[256][c] =
+    final stuff count after the last 7 CRC bits c (c < 128; a second subscript is cheaper
+    than computing 256 + c)."""
+    step8, step7 = _steps(8), _steps(7)
+    states: list[list] = [[None] * 257 for _ in range((_MAX_COUNT + 1) * 10)]
+    for r, state in enumerate(states):
+        count, s = divmod(r, 10)
+        for b in range(256):
+            nxt, k = step8[(s << 8) | b]
+            state[b] = states[min(count + k, _MAX_COUNT) * 10 + nxt]
+        state[256] = [min(count + step7[(s << 7) | c][1], _MAX_COUNT) for c in range(128)]
+    return states
 
 
-_CRC_BYTE = _build_crc_byte_table()
 _CRC_AT = _build_crc_position_tables()
-_CRC_AT8 = _CRC_AT[8]
-_DFA8 = _build_dfa(8, 256)  # rows of 256, entries point at rows of 256
-_DFA7 = _build_dfa(7, 1)  # rows of 128 (CRC tail), entries are plain row numbers
-
-# Start state for the DFA pad: "one 0 seen" (value 0, run 1) = row 0; the pads 10101
-# (standard, 5 bits) and 1 (extended, 1 bit) then end in state (1, 1) with no stuffing.
+_DFA = _build_dfa()
+# Start state for the DFA pad: "one 0 seen" (value 0, run 1, no stuff bits) = state 0; the
+# pads 10101 (standard, 5 bits) and 1 (extended, 1 bit) then end in state (1, 1) with no
+# stuffing.
+_DFA_START = _DFA[0]
 _STD_PAD = 0b10101 << 19
 _EXT_PAD = 0b1 << 39
 
-# (id, extended, remote, DLC code, data length) -> (header CRC followed by n zero bytes,
-# DFA state after the header, bits of the frame without stuffing). A bus has a few dozen
-# ids, so the bound only matters for fuzzing or a bus full of random extended ids.
+# (id, extended, remote, DLC code, data length) -> (CRC of the header followed by n zero
+# bytes, DFA state after the header, bits of the frame without stuffing). A bus has a few
+# dozen ids, so the bound only matters for fuzzing or a bus full of random extended ids.
 _HEADER_CACHE_MAX = 4096
-_header_cache: dict[int, tuple[int, int, int]] = {}
+_header_cache: dict[int, tuple[int, list, int]] = {}
+# The same entries for the one shape that is most of the traffic (standard id, data frame,
+# DLC 8, 8 bytes: F/T samples, PDOs), keyed by the arbitration id as given: batch_bits
+# finds them without computing a key.
+_std8_cache: dict[int, tuple[int, list, int]] = {}
 
 
-def _header(key: int, aid: int, is_extended: bool, is_remote: bool, code: int, n: int) -> tuple[int, int, int]:
+def _header(key: int, aid: int, is_extended: bool, is_remote: bool, code: int, n: int) -> tuple[int, list, int]:
     """Cold path of ``frame_bits``: the cache entry for one header and data length."""
     if is_extended:
         # SOF 0, ID-A, SRR 1, IDE 1, ID-B, RTR, r1 0, r0 0, DLC  (39 bits)
@@ -159,16 +163,27 @@ def _header(key: int, aid: int, is_extended: bool, is_remote: bool, code: int, n
         bits = (aid << 7) | (64 if is_remote else 0) | code
         dfa_bits, nbytes, base = _STD_PAD | bits, 3, 34
     crc = 0
-    st = 0
+    state = _DFA_START
     for shift in range(8 * (nbytes - 1), -1, -8):
         crc = _crc_byte(crc, (bits >> shift) & 0xFF)
-        st = _DFA8[st | ((dfa_bits >> shift) & 0xFF)]
+        state = state[(dfa_bits >> shift) & 0xFF]
     for _ in range(n):  # the data bytes' own contributions are added per frame
         crc = _crc_byte(crc, 0)
-    hdr = (crc, st, base + 8 * n + FIXED_TAIL_BITS)
+    hdr = (crc, state, base + 8 * n + FIXED_TAIL_BITS)
     if len(_header_cache) >= _HEADER_CACHE_MAX:
         _header_cache.clear()
     _header_cache[key] = hdr
+    return hdr
+
+
+def _std8_header(arbitration_id: int) -> tuple[int, list, int]:
+    """The header entry of a standard 8-byte data frame with DLC 8, into ``_std8_cache``."""
+    aid = arbitration_id & 0x7FF
+    key = (((aid << 6) | 8) << 4) | 8
+    hdr = _header_cache.get(key) or _header(key, aid, False, False, 8, 8)
+    if len(_std8_cache) >= _HEADER_CACHE_MAX:
+        _std8_cache.clear()
+    _std8_cache[arbitration_id] = hdr
     return hdr
 
 
@@ -204,25 +219,19 @@ def frame_bits(
     hdr = _header_cache.get(key)
     if hdr is None:
         hdr = _header(key, aid, is_extended, is_remote, code, n)
-    crc, st, base = hdr
-    dfa = _DFA8
+    crc, state, base = hdr
     if n == 8:
-        # unrolled: the common case, and the CRC lookups are independent of each other
+        # unrolled: the common case
+        t0, t1, t2, t3, t4, t5, t6, t7 = _CRC_AT[8]
         b0, b1, b2, b3, b4, b5, b6, b7 = data
-        t = _CRC_AT8
-        crc ^= (t[b0] ^ t[256 | b1] ^ t[512 | b2] ^ t[768 | b3]
-                ^ t[1024 | b4] ^ t[1280 | b5] ^ t[1536 | b6] ^ t[1792 | b7])
-        st = dfa[dfa[dfa[dfa[dfa[dfa[dfa[dfa[st | b0] | b1] | b2] | b3] | b4] | b5] | b6] | b7]
+        crc ^= t0[b0] ^ t1[b1] ^ t2[b2] ^ t3[b3] ^ t4[b4] ^ t5[b5] ^ t6[b6] ^ t7[b7]
+        state = state[b0][b1][b2][b3][b4][b5][b6][b7]
     elif n:
-        t = _CRC_AT[n]
-        i = 0
-        for b in data:
-            crc ^= t[i | b]
-            st = dfa[st | b]
-            i += 256
-    # the 15 CRC bits are stuffed too: the top 8 through the byte table, the low 7
-    # through the 7-bit table (rows of 128, hence >> 1)
-    return base + _DFA7[(dfa[st | (crc >> 7)] >> 1) | (crc & 0x7F)] // 10
+        for t, b in zip(_CRC_AT[n], data):
+            crc ^= t[b]
+            state = state[b]
+    # the 15 CRC bits are stuffed too: the top 8 as a byte, the low 7 give the final count
+    return base + state[crc >> 7][256][crc & 0x7F]
 
 
 def message_bits(msg) -> int:
@@ -242,6 +251,34 @@ def message_bits(msg) -> int:
     return frame_bits(
         msg.arbitration_id, msg.data, msg.is_extended_id, msg.is_remote_frame, msg.dlc
     )
+
+
+def batch_bits(messages) -> list[int]:
+    """``message_bits`` of every message of a batch, in one call: the pump's hot path.
+
+    One Python call per batch instead of one per frame, the tables bound to locals once,
+    and the classic data frame with a cached header done inline; everything else (remote,
+    FD, error frames, a header not cached yet, odd data) goes through ``message_bits``.
+    Raises on an object that is not a message (the pump then falls back frame by frame).
+    """
+    out: list[int] = []
+    append = out.append
+    get = _std8_cache.get
+    t0, t1, t2, t3, t4, t5, t6, t7 = _CRC_AT[8]
+    for msg in messages:
+        data = msg.data
+        if (len(data) == 8 and msg.dlc == 8 and not msg.is_extended_id and not msg.is_remote_frame
+                and not msg.is_error_frame and not msg.is_fd):
+            hdr = get(msg.arbitration_id)
+            if hdr is None:
+                hdr = _std8_header(msg.arbitration_id)
+            crc, state, base = hdr  # then the same steps as frame_bits
+            b0, b1, b2, b3, b4, b5, b6, b7 = data
+            crc ^= t0[b0] ^ t1[b1] ^ t2[b2] ^ t3[b3] ^ t4[b4] ^ t5[b5] ^ t6[b6] ^ t7[b7]
+            append(base + state[b0][b1][b2][b3][b4][b5][b6][b7][crc >> 7][256][crc & 0x7F])
+            continue
+        append(message_bits(msg))  # anything else
+    return out
 
 
 def measure_us_per_frame(n: int = 100_000, repeats: int = 5) -> dict[str, float]:

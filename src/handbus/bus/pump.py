@@ -16,6 +16,10 @@ memory. What python-can 4.6 offers per interface:
   timeout (1 ms by default): not something to run in the loop. Thread.
 - anything else: thread, unless ``reader="fd"`` is forced.
 
+On udp_multicast the fd reader takes datagrams straight off python-can's socket
+(``handbus.bus.udp_datagrams``): the same frames, decoded by python-can's own codec, without
+a ``select(0)`` and ``BusABC.recv`` bookkeeping per frame.
+
 Dispatch. One dict lookup by arbitration id (extended ids keyed with CAN_EFF_FLAG so
 0x100 and extended 0x100 differ) to the one subscriber that owns the id; callbacks are
 plain functions run in the loop thread. A raising callback is counted and logged, the
@@ -72,7 +76,8 @@ import can
 from .bus_errors import BusError, decode_error_frame
 from .config import DEFAULT_BITRATE, BusConfig, open_bus
 from .counters import EXTENDED_KEY, BusCounters, NodeCounters
-from .frame_bits import frame_bits, message_bits
+from .frame_bits import batch_bits, frame_bits, message_bits
+from .udp_datagrams import UdpDatagrams
 
 __all__ = ["FramePump"]
 
@@ -220,6 +225,7 @@ class FramePump:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._fd: int | None = None
         self._reader_fd: int | None = None
+        self._udp: UdpDatagrams | None = None
         self._thread: threading.Thread | None = None
         self._stop_event = threading.Event()
         self._pending = threading.BoundedSemaphore(max_pending_batches)
@@ -271,6 +277,9 @@ class FramePump:
         if choice == "fd" and self._fd is None:
             raise RuntimeError(f"reader='fd' but {type(self.bus).__name__} has no usable fileno()")
         if choice == "fd":
+            # udp_multicast: read datagrams straight off python-can's socket (same frames,
+            # no select(0) and BusABC bookkeeping per frame; see udp_datagrams.py)
+            self._udp = UdpDatagrams.attach(self.bus)
             loop.add_reader(self._fd, self._on_readable)
             self._reader_fd = self._fd
         else:
@@ -427,14 +436,23 @@ class FramePump:
     # -------------------------------------------------------------------- receive
 
     def _on_readable(self) -> None:
-        recv = self.bus.recv
+        udp = self._udp
         batch = []
         try:
-            for _ in range(self._max_batch):
-                msg = recv(0)
-                if msg is None:
-                    break
-                batch.append(msg)
+            if udp is not None:
+                recv_datagram = udp.recv
+                for _ in range(self._max_batch):
+                    msg = recv_datagram()
+                    if msg is None:
+                        break
+                    batch.append(msg)
+            else:
+                recv = self.bus.recv
+                for _ in range(self._max_batch):
+                    msg = recv(0)
+                    if msg is None:
+                        break
+                    batch.append(msg)
         except Exception as exc:  # noqa: BLE001 - any interface failure is counted
             self._on_rx_failure(exc)
         if batch:
@@ -513,7 +531,64 @@ class FramePump:
         self._dispatch_batch((msg,))
 
     def _dispatch_batch(self, batch) -> None:
-        # The hot path: everything it touches is bound to locals once per batch.
+        # The hot path. Bit counts for the whole batch in one call (batch_bits: no Python
+        # call per frame), everything else bound to locals once per batch, BitWindow.add's
+        # same-bucket case inlined. F/T samples, valgrind, instructions per frame with the
+        # subscriber's struct decode: 21.7k with a frame_bits call and window.add per frame,
+        # 14.6k now (cantools decode_message alone: 33.6k).
+        try:
+            all_bits = batch_bits(batch)
+        except Exception:  # noqa: BLE001 - something in it is not a frame: go frame by frame
+            self._dispatch_checked(batch)
+            return
+        c = self.counters
+        subs_get = self._subs.get
+        window = c.window
+        inv = window._inv
+        echo_tag = self._echo_tag
+        echo_fp = self._echo_fp
+        taps = self._taps
+        now = time.time
+        for msg, bits in zip(batch, all_bits):
+            try:  # free in CPython 3.11 unless it raises (then exactly as _dispatch_checked)
+                if msg.is_error_frame:
+                    self._on_error_frame(msg)
+                    continue
+                if echo_tag is not None and msg.channel == echo_tag:
+                    c.own_echoes += 1
+                    continue
+                if echo_fp and self._is_fp_echo(msg):
+                    c.own_echoes += 1
+                    continue
+                c.frames_in += 1
+                c.bits_in += bits
+                ts = msg.timestamp or now()
+                if 0.0 <= ts * inv < window._cur_end:  # BitWindow.add's common case, inlined
+                    window._cur_bits += bits
+                else:
+                    window.add(ts, bits)
+                aid = msg.arbitration_id
+                key = aid | EXTENDED_KEY if msg.is_extended_id else aid
+            except Exception:  # noqa: BLE001 - not a frame we can even count: skip it
+                self._on_malformed(msg)
+                continue
+            sub = subs_get(key)
+            if sub is None:
+                self._on_unhandled(key, msg)
+            else:
+                node = sub.node
+                node.frames_in += 1
+                node.bits_in += bits
+                try:
+                    sub.callback(msg)
+                except Exception:  # noqa: BLE001 - a driver bug must not stop the bus
+                    self._callback_failed(sub, msg)
+            if taps:
+                self._run_callbacks(taps, msg, "tap")
+
+    def _dispatch_checked(self, batch) -> None:
+        """The dispatch loop frame by frame, for a batch with something unusable in it:
+        whatever cannot even be counted is dropped and counted as malformed."""
         c = self.counters
         subs_get = self._subs.get
         window_add = c.window.add
