@@ -191,7 +191,8 @@ class Rig:
     def missing_nodes(self) -> list[str]:
         return [n.name for n in self.spec.nodes if not self.presence[n.name].alive]
 
-    async def bring_up(self, *, presence_timeout_s: float = 3.0, start_streams: bool = True) -> None:
+    async def bring_up(self, *, presence_timeout_s: float = 3.0, state_timeout_s: float = 2.0,
+                       start_streams: bool = True) -> None:
         """Presence -> configure every node (drives first) -> NMT start -> streams on."""
         await self.wait_for_nodes(presence_timeout_s)
         self.nmt.enter_pre_operational(0)
@@ -206,7 +207,7 @@ class Rig:
                 raise RigError(f"bringing up {_describe(node)}: {exc}") from exc
         self.nmt.start(0)
         for node in self.spec.nodes:
-            await self.presence[node.name].wait_for_state(NmtState.OPERATIONAL, 2.0)
+            await self.presence[node.name].wait_for_state(NmtState.OPERATIONAL, state_timeout_s)
         if start_streams:
             await self.start_streams()
 

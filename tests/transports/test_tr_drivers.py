@@ -22,7 +22,9 @@ async def rig(request):
     with emulated_reference_rig(request.param) as (spec, bus, _host):
         rig = await Rig.open(spec, bus=bus)
         try:
-            await rig.bring_up(presence_timeout_s=10.0)
+            # the QEMU guest (socketcan) runs under TCG emulation: generous safety limits there
+            slow = request.param == "socketcan"
+            await rig.bring_up(presence_timeout_s=30.0 if slow else 10.0, state_timeout_s=30.0 if slow else 2.0)
             yield rig
         finally:
             await rig.close()
