@@ -59,3 +59,23 @@ def finite_array(name: str, value, shape: tuple[int, ...] | None = None) -> np.n
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be finite, got {array!r}")
     return array
+
+
+def array(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """Like ``finite_array`` but always a copy, so a law may keep it without aliasing the caller's."""
+    return finite_array(name, value, shape).copy()
+
+
+def per_axis(name: str, value, n: int, *, minimum: float | None = None,
+             strict: bool = False, unit: str = "") -> np.ndarray:
+    """A scalar broadcast to ``n`` axes, or an array of length ``n``; each element checked
+    finite and, when ``minimum`` is given, >= minimum (> with ``strict``)."""
+    out = np.broadcast_to(array(name, value), (n,)).copy() if np.ndim(value) == 0 \
+        else array(name, value, (n,))
+    if minimum is not None:
+        bad = out <= minimum if strict else out < minimum
+        if np.any(bad):
+            op = ">" if strict else ">="
+            raise ValueError(f"{name} must be {op} {minimum}{' ' + unit if unit else ''} "
+                             f"for every axis, got {out.tolist()}")
+    return out

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from . import paper3_checks as checks
+from . import _checks as checks
 
 #: The paper's control step, the time base of the per-step increments.
 PAPER_STEP_S = 0.25e-3

@@ -40,7 +40,7 @@ from collections import deque
 
 import numpy as np
 
-from . import paper3_checks as checks
+from . import _checks as checks
 
 #: The paper's sampling time (Table I): 0.25 ms.
 PAPER_PERIOD_S = 0.25e-3

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import paper3_checks as checks
+from . import _checks as checks
 
 #: Assumed phalanx lengths (m): proximal, middle, distal; sum = Table I finger length 162 mm.
 DEFAULT_LINK_LENGTHS_M = (0.065, 0.055, 0.042)

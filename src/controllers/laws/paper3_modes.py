@@ -42,7 +42,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from . import paper3_checks as checks
+from . import _checks as checks
 
 PAPER_K_PP = 50.0      # 1/s
 PAPER_K_VP = 30.0      # N s/m

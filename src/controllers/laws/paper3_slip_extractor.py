@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import paper3_checks as checks
+from . import _checks as checks
 
 #: Table II: threshold h_C (per frame of interval, length_unit) for N = 1, 2, 3.
 PAPER_COP_THRESHOLDS = (0.1, 0.01, 0.005)
