@@ -19,17 +19,14 @@ from __future__ import annotations
 
 import logging
 
-import can
 import numpy as np
 
-from handbus.errors import ProtocolError
 from handbus.ft_calibration import Calibration
 from handbus.protocol import ft_board as wire
 from handbus.protocol.cob_id import SYNC_ID, Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult
-from handbus.protocol.nmt import NmtState
 
-from firmware_sim.node import EmulatedNode
+from firmware_sim.command_node import CommandNode
 from firmware_sim.sensor_sources import SampleClock, WrenchSource
 
 log = logging.getLogger(__name__)
@@ -38,14 +35,11 @@ STREAM_FREE_RUNNING = 0
 STREAM_SYNC = 1
 STATUS_STREAMING = 0x01
 STATUS_SYNC_MODE = 0x02
-#: NMT states in which the board answers commands (CiA 301: STOPPED serves NMT/heartbeat only).
-COMMAND_STATES = (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL)
-
-
-class FtBoardFirmware(EmulatedNode):
+class FtBoardFirmware(CommandNode):
     """F/T amp board. The runner passes the sensor's true calibration and its wrench source."""
 
     sync_order = 1
+    kind = "F/T board"
 
     def __init__(
         self,
@@ -60,25 +54,20 @@ class FtBoardFirmware(EmulatedNode):
         rate_hz: float = 1000.0,
         heartbeat_ms: int = 100,
     ):
-        super().__init__(name, node_id, heartbeat_ms=heartbeat_ms)
-        if not 0 <= serial < 2**32:
-            raise ValueError(f"F/T board {name!r}: serial {serial} does not fit the u32 READ_SERIAL value")
+        super().__init__(name, node_id, serial, command=Function.FT_COMMAND, response=Function.FT_RESPONSE,
+                         heartbeat_ms=heartbeat_ms)
         if calibration.adc_bits != wire.ADC_BITS:
             raise ValueError(f"F/T board {name!r}: calibration {calibration.source} is for a {calibration.adc_bits}-bit ADC; the board has {wire.ADC_BITS} bits")
         if not 1 <= rate_hz <= wire.MAX_RATE_HZ:
             raise ValueError(f"F/T board {name!r}: rate {rate_hz} Hz out of range 1..{wire.MAX_RATE_HZ}")
         if noise_counts < 0:
             raise ValueError(f"F/T board {name!r}: noise_counts must be >= 0, got {noise_counts}")
-        self.serial = serial
         self.calibration = calibration
         self.source = source
         self.noise_counts = float(noise_counts)
         self.power_on_rate_hz = float(rate_hz)
         self.rng = np.random.default_rng(seed)
         self.samples_sent = 0
-        self.ignored_commands = 0
-        self._command_id = cob_id(Function.FT_COMMAND, node_id)
-        self._response_id = cob_id(Function.FT_RESPONSE, node_id)
         self._sample_a_id = cob_id(Function.FT_SAMPLE_A, node_id)
         self._sample_b_id = cob_id(Function.FT_SAMPLE_B, node_id)
         self._lsb_volts = calibration.lsb_volts
@@ -114,15 +103,7 @@ class FtBoardFirmware(EmulatedNode):
     def rx_ids(self):
         # SYNC is listed so the runner knows this node consumes it; the sample itself is
         # taken in on_sync, which the runner calls (node.py hook order).
-        return (*super().rx_ids(), SYNC_ID, self._command_id)
-
-    def on_frame(self, msg: can.Message, wall_time: float) -> None:
-        if not self.alive:
-            return
-        if msg.arbitration_id == self._command_id:
-            self._on_command(bytes(msg.data))
-        else:
-            super().on_frame(msg, wall_time)
+        return (*super().rx_ids(), SYNC_ID)
 
     # -- sampling -----------------------------------------------------------------------
     def on_sim_step(self, sim_time: float) -> None:
@@ -197,20 +178,7 @@ class FtBoardFirmware(EmulatedNode):
         self.sequence = (self.sequence + 1) & 0xFF
         self.samples_sent += 1
 
-    # -- commands -----------------------------------------------------------------------
-    def _on_command(self, data: bytes) -> None:
-        if self.nmt_state not in COMMAND_STATES:
-            self.ignored_commands += 1
-            return
-        try:
-            frame = wire.decode_command(data)
-        except ProtocolError as exc:  # wrong DLC: count it and carry on, a board never crashes on a frame
-            self.malformed_frames += 1
-            log.debug("%s: ignoring malformed command frame %s: %s", self.name, data.hex(), exc)
-            return
-        result, value = self._execute(frame.command, frame.argument, frame.value)
-        self.transmit(self._response_id, wire.encode_response(frame.command, result, frame.argument, value))
-
+    # -- commands (routing and answering: command_node.py) --------------------------------
     def _execute(self, command: int, argument: int, value: int) -> tuple[FtResult, int]:
         if command == FtCommand.START_STREAM:
             if argument not in (STREAM_FREE_RUNNING, STREAM_SYNC):

@@ -16,31 +16,25 @@ from __future__ import annotations
 import logging
 from typing import Iterable
 
-import can
 import numpy as np
 
-from handbus.errors import ProtocolError
-from handbus.protocol import ft_board as command_wire
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult
-from handbus.protocol.nmt import NmtState
 from handbus.protocol.tactile import split_image
 from handbus.protocol.tactile_layout import FRAME_RATE_HZ, PRESSURE_LSB_PA, TAXEL_COUNT
 
-from firmware_sim.node import EmulatedNode
+from firmware_sim.command_node import CommandNode
 from firmware_sim.sensor_sources import PressureSource, SampleClock
 
 log = logging.getLogger(__name__)
 
 CODE_MAX = 255
 STATUS_STREAMING = 0x01
-COMMAND_STATES = (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL)
-
-
-class TactileArrayFirmware(EmulatedNode):
+class TactileArrayFirmware(CommandNode):
     """Tactile array. The runner passes its serial and the pad's pressure source."""
 
     sync_order = 0
+    kind = "tactile array"
 
     def __init__(
         self,
@@ -53,19 +47,14 @@ class TactileArrayFirmware(EmulatedNode):
         seed: int | None = None,
         heartbeat_ms: int = 100,
     ):
-        super().__init__(name, node_id, heartbeat_ms=heartbeat_ms)
-        if not 0 <= serial < 2**32:
-            raise ValueError(f"tactile array {name!r}: serial {serial} does not fit the u32 READ_SERIAL value")
+        super().__init__(name, node_id, serial, command=Function.TACTILE_COMMAND,
+                         response=Function.TACTILE_RESPONSE, heartbeat_ms=heartbeat_ms)
         if noise_pa < 0:
             raise ValueError(f"tactile array {name!r}: noise_pa must be >= 0, got {noise_pa}")
-        self.serial = serial
         self.source = source
         self.noise_pa = float(noise_pa)
         self.rng = np.random.default_rng(seed)
         self.images_sent = 0
-        self.ignored_commands = 0
-        self._command_id = cob_id(Function.TACTILE_COMMAND, node_id)
-        self._response_id = cob_id(Function.TACTILE_RESPONSE, node_id)
         self._segment_id = cob_id(Function.TACTILE_SEGMENT, node_id)
         self._clock = SampleClock(FRAME_RATE_HZ)
         self._sim_time = 0.0  # last simulated time seen; physics starts at 0
@@ -83,18 +72,6 @@ class TactileArrayFirmware(EmulatedNode):
     def status_word(self) -> int:
         return STATUS_STREAMING if self.streaming else 0
 
-
-    # -- wiring -------------------------------------------------------------------------
-    def rx_ids(self):
-        return (*super().rx_ids(), self._command_id)
-
-    def on_frame(self, msg: can.Message, wall_time: float) -> None:
-        if not self.alive:
-            return
-        if msg.arbitration_id == self._command_id:
-            self._on_command(bytes(msg.data))
-        else:
-            super().on_frame(msg, wall_time)
 
     # -- scanning -----------------------------------------------------------------------
     def on_sim_step(self, sim_time: float) -> None:
@@ -128,21 +105,8 @@ class TactileArrayFirmware(EmulatedNode):
         self.image_counter = (self.image_counter + 1) & 0xFF
         self.images_sent += 1
 
-    # -- commands -----------------------------------------------------------------------
-    def _on_command(self, data: bytes) -> None:
-        if self.nmt_state not in COMMAND_STATES:
-            self.ignored_commands += 1
-            return
-        try:
-            frame = command_wire.decode_command(data)
-        except ProtocolError as exc:  # wrong DLC: count it and carry on, never crash on a frame
-            self.malformed_frames += 1
-            log.debug("%s: ignoring malformed command frame %s: %s", self.name, data.hex(), exc)
-            return
-        result, value = self._execute(frame.command, frame.argument)
-        self.transmit(self._response_id, command_wire.encode_response(frame.command, result, frame.argument, value))
-
-    def _execute(self, command: int, argument: int) -> tuple[FtResult, int]:
+    # -- commands (routing and answering: command_node.py) --------------------------------
+    def _execute(self, command: int, argument: int, value: int) -> tuple[FtResult, int]:
         if command == FtCommand.START_STREAM:
             if argument != 0:  # the array free-runs at 38.8 Hz; it has no SYNC mode
                 return FtResult.VALUE_OUT_OF_RANGE, self.status_word
