@@ -9,10 +9,11 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 "$PY" -m pip install -q --disable-pip-version-check -e ".[test]"
 
-# Debian packages: QEMU + a Debian kernel for the vcan guest, can-utils for cansend/candump.
+# Debian packages: QEMU + a Debian kernel for the vcan guest, can-utils for cansend/candump,
+# Mosquitto (broker + mosquitto_pub/sub) for the hand-daemon tests (they start their own brokers).
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
   need=""
-  for p in qemu-system-x86 linux-image-amd64 kmod busybox-static can-utils; do
+  for p in qemu-system-x86 linux-image-amd64 kmod busybox-static can-utils mosquitto mosquitto-clients; do
     dpkg -s "$p" >/dev/null 2>&1 || need="$need $p"
   done
   if [ -n "$need" ]; then

@@ -1,182 +1,66 @@
-"""handctl: run the papers' experiments on the emulated reference rig.
+"""handctl: the command-line tools of handbus (experiments, and the rig's day-to-day tools).
 
-    handctl run --list                                   # the experiments and their parameters
-    handctl run grasp-under-slip                         # first paper, Figs. 8-9, both accelerations
-    handctl run grasp-under-slip --param acceleration 2.0 --param mass 0.3 --out out/heavy
+    handctl run --list                  # the papers' experiments on the emulated rig
+    handctl COMMAND --help              # what each command does
 
-A run shows its progress on stderr, writes metrics.json and the figure (PNG) to --out
-(default out/NAME), prints each check with PASS/FAIL and the wall time against the simulated
-time, and exits 0 only if every check passed (1 if one failed or the run could not finish,
-2 for bad input: an unknown experiment or parameter, a value out of range, found before
-anything moves).
+Each command is a module of hand_daemon/cli/commands/ with NAME, HELP, ORDER (its place in
+this help), add_arguments(parser) and run(args) -> exit status; handctl finds them there, so
+adding a command touches no other file. Exit status: 0 done/passed, 1 failed, 2 bad input
+(said before anything moves), 130 interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import pkgutil
 import sys
-from pathlib import Path
 
 from handbus.errors import HandbusError
-
-EXIT_PASSED, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but usage errors are one line (and exit 2 as argparse does)."""
-
-    def error(self, message: str):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+from hand_daemon.cli import commands as _commands
+from hand_daemon.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, BadInput, Parser
 
 
-def _parser() -> argparse.ArgumentParser:
+def _command_modules() -> list:
+    modules = [importlib.import_module(f"{_commands.__name__}.{info.name}")
+               for info in pkgutil.iter_modules(_commands.__path__) if not info.name.startswith("_")]
+    return sorted(modules, key=lambda m: (getattr(m, "ORDER", 100), m.NAME))
+
+
+def _parser() -> tuple[argparse.ArgumentParser, dict]:
     doc_head, doc_rest = __doc__.split("\n\n", 1)
-    p = _Parser(prog="handctl", description=doc_head, epilog=doc_rest,
-                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    run = sub.add_parser("run", help="run one experiment (or --list them)", description=doc_head,
-                         epilog=doc_rest, formatter_class=argparse.RawDescriptionHelpFormatter)
-    run.add_argument("name", nargs="?", metavar="NAME", help="the experiment (handctl run --list)")
-    run.add_argument("--list", action="store_true", help="list the experiments and their parameters")
-    run.add_argument("--param", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
-                     help="override a parameter (SI units, see --list); repeat for more")
-    run.add_argument("--out", type=Path, help="directory for metrics.json and the figure (default: out/NAME)")
-    run.add_argument("--clock", default="lock-step", choices=("lock-step",),
-                     help="the emulated rig's clock (lock-step: one SYNC = one control period)")
-    return p
-
-
-def describe_experiments(experiments) -> str:
-    lines = []
-    for exp in experiments.values():
-        lines.append(f"{exp.name}  ({exp.paper})")
-        lines.append(f"    {exp.summary}")
-        if exp.params:
-            defaults = [p.describe_default() + (f" {p.unit}" if p.unit and p.default is not None else "")
-                        for p in exp.params]
-            ranges = [p.describe_range() + (f" {p.unit}" if p.unit and p.describe_range() else "")
-                      for p in exp.params]
-            nw, dw, rw = (max(len(x) for x in col) for col in ([p.name for p in exp.params], defaults, ranges))
-            lines.append(f"    {'--param NAME':<{nw + 8}}  {'default':<{dw}}  {'allowed':<{rw}}  meaning")
-            for p, default, allowed in zip(exp.params, defaults, ranges):
-                lines.append(f"    --param {p.name:<{nw}}  {default:<{dw}}  {allowed:<{rw}}  {p.help}")
-        lines.append("")
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def _given(pairs: list[list[str]]) -> dict[str, str]:
-    given: dict[str, str] = {}
-    for name, value in pairs:
-        if name in given:
-            raise ValueError(f"--param {name} given twice ({given[name]} and {value}): give it once")
-        given[name] = value
-    return given
-
-
-def check_table(checks) -> str:
-    rows = [("check", "measured", "expected", "result")]
-    rows += [(c.name, c.measured, c.expected, "PASS" if c.passed else "FAIL") for c in checks]
-    widths = [max(len(r[i]) for r in rows) for i in range(3)]
-    out = []
-    for i, row in enumerate(rows):
-        out.append("  ".join(f"{cell:<{w}}" for cell, w in zip(row[:3], widths)) + "  " + row[3])
-        if i == 0:
-            out.append("  ".join("-" * w for w in widths) + "  ------")
-    return "\n".join(out)
-
-
-class _Progress:
-    """A tqdm bar on stderr over the experiment's progress (fraction 0..1, phase text)."""
-
-    def __init__(self, name: str):
-        from tqdm import tqdm
-        self._name = name
-        self._bar = tqdm(total=100, file=sys.stderr, desc=name, dynamic_ncols=True,
-                         bar_format="{desc:<48}|{bar}| {percentage:3.0f}% [{elapsed}]")
-        self._last = 0.0
-
-    def __call__(self, phase: str, fraction: float) -> None:
-        self._last = min(1.0, max(self._last, fraction))   # never runs backwards
-        self._bar.set_description_str(f"{self._name}: {phase}", refresh=False)
-        self._bar.n = round(100 * self._last, 1)
-        self._bar.refresh()
-
-    def close(self) -> None:
-        self._bar.close()
-
-
-class BadInput(Exception):
-    """What the user asked for cannot run: found before anything is built or moves."""
-
-
-def _checked_request(args):
-    """(experiment, params, out_dir) for a run, or BadInput saying what to fix."""
-    from hand_daemon.experiments import get_experiment
-    from hand_daemon.experiments.runner import resolve_params
-
-    try:
-        if not args.name:
-            raise ValueError("name the experiment to run (handctl run --list shows them)")
-        experiment = get_experiment(args.name)
-        params = resolve_params(experiment, _given(args.param), args.clock)
-    except ValueError as exc:
-        raise BadInput(str(exc)) from None
-    out_dir = args.out if args.out is not None else Path("out") / experiment.name
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BadInput(f"--out {out_dir}: cannot create the directory ({exc.strerror})") from None
-    return experiment, params, out_dir
-
-
-def _run(args) -> int:
-    from hand_daemon.experiments import EXPERIMENTS
-    from hand_daemon.experiments.runner import run_experiment_async
-
-    if args.list:
-        if args.name or args.param:
-            raise BadInput("--list takes no experiment name or --param")
-        sys.stdout.write(describe_experiments(EXPERIMENTS))
-        return EXIT_PASSED
-    experiment, params, out_dir = _checked_request(args)
-
-    import asyncio
-    progress = _Progress(experiment.name)
-    try:
-        outcome = asyncio.run(run_experiment_async(experiment, params, out_dir, progress=progress))
-    finally:
-        progress.close()
-    result = outcome.result
-    print(f"\n{experiment.name} ({experiment.paper})")
-    print(check_table(result.checks))
-    speed = outcome.wall_s / result.simulated_s if result.simulated_s > 0 else float("nan")
-    print(f"\nwall time {outcome.wall_s:.1f} s for {result.simulated_s:.2f} s simulated "
-          f"({speed:.1f} s of wall time per simulated second, lock-step)")
-    print(f"wrote {outcome.metrics_path}" + (f" and {result.figure}" if result.figure is not None else ""))
-    passed = sum(c.passed for c in result.checks)
-    print(f"{passed} of {len(result.checks)} checks passed")
-    return EXIT_PASSED if result.passed and result.checks else EXIT_FAILED
+    p = Parser(prog="handctl", description=doc_head, epilog=doc_rest,
+               formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
+    handlers = {}
+    for module in _command_modules():
+        head, _, rest = (module.__doc__ or module.HELP).partition("\n\n")
+        cmd = sub.add_parser(module.NAME, help=module.HELP, description=head, epilog=rest,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        module.add_arguments(cmd)
+        handlers[module.NAME] = module.run
+    return p, handlers
 
 
 def main(argv: list[str] | None = None) -> int:
+    parser, handlers = _parser()
     try:
-        args = _parser().parse_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:            # --help (0) or a usage error (2, already printed)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
-        if args.command == "run":
-            return _run(args)
+        return handlers[args.command](args)
     except BadInput as exc:
         print(f"handctl: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except HandbusError as exc:          # the rig or the run failed: say what, no traceback
-        # (anything else is a bug in an experiment: its traceback is what to look at)
-        print(f"handctl: {args.name}: {exc}", file=sys.stderr)
+        # (anything else is a bug in a command: its traceback is what to look at)
+        what = getattr(args, "name", None) or args.command
+        print(f"handctl: {what}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("handctl: interrupted", file=sys.stderr)
         return 130
-    return EXIT_BAD_INPUT  # pragma: no cover (argparse requires a command)
 
 
 if __name__ == "__main__":

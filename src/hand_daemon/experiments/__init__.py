@@ -12,7 +12,7 @@ import importlib
 from hand_daemon.experiments.base import Experiment
 
 #: The modules that may define an experiment, in the order `handctl run --list` shows them.
-_MODULES = ("grasp_under_slip", "force_step", "fuzzy_slip")
+_MODULES = ("grasp_under_slip", "handover", "wall_push", "tactile_adaptive_grasp", "force_step", "fuzzy_slip")
 
 
 def _load() -> dict[str, Experiment]:

@@ -1,0 +1,1 @@
+"""hand-daemon's MQTT API: topics (topics.py) and message schemas."""

@@ -1,0 +1,74 @@
+"""The MQTT topic layout of hand-daemon's API, version 1 (docs/mqtt_api.md describes it).
+
+One prefix per rig, so two daemons with different rig ids on one broker never see each
+other's commands; the broker's ACL grants by the same prefix (config/mosquitto/):
+
+    handbus/v1/<rig>/status               retained; the last will sets it to offline
+    handbus/v1/<rig>/telemetry/<device>   decimated samples, each with seq and sample time
+    handbus/v1/<rig>/events/<kind>        fault, emcy, bus_error, overrun, state, recorder
+    handbus/v1/<rig>/cmd/<command>        requests (MQTT v5: response topic + correlation data)
+    handbus/v1/<rig>/reply/<client>       where clients ask their responses to go
+
+Both the daemon and the clients (handctl, tests) build topics here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import re
+
+API_VERSION = 1
+ROOT = f"handbus/v{API_VERSION}"
+
+#: The commands the daemon answers, in the order docs/mqtt_api.md lists them.
+COMMANDS = (
+    "info", "arm", "disarm", "enable", "disable", "select_controller", "grasp", "release",
+    "set_params", "tare", "jog", "record_start", "record_stop", "estop", "reset",
+)
+#: Commands that can move an axis: refused unless the rig is armed, and only accepted from
+#: accounts the broker's ACL lets publish them (the viewer account cannot).
+MOTION_COMMANDS = frozenset({"enable", "grasp", "release", "jog"})
+
+EVENT_KINDS = ("fault", "emcy", "bus_error", "overrun", "state", "recorder")
+
+_RIG_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def check_rig_id(rig: str) -> str:
+    """A rig id is one topic level: letters, digits, '_', '.', '-' (no '/', '+', '#')."""
+    if not _RIG_ID.match(rig):
+        raise ValueError(f"rig id '{rig}' cannot be an MQTT topic level: use letters, digits, "
+                         f"'_', '.', '-' (at most 64, starting with a letter or digit)")
+    return rig
+
+
+def rig_root(rig: str) -> str:
+    return f"{ROOT}/{check_rig_id(rig)}"
+
+
+def status(rig: str) -> str:
+    return f"{rig_root(rig)}/status"
+
+
+def telemetry(rig: str, device: str = "+") -> str:
+    return f"{rig_root(rig)}/telemetry/{device}"
+
+
+def event(rig: str, kind: str = "+") -> str:
+    return f"{rig_root(rig)}/events/{kind}"
+
+
+def command(rig: str, name: str = "+") -> str:
+    return f"{rig_root(rig)}/cmd/{name}"
+
+
+def reply(rig: str, client: str) -> str:
+    return f"{rig_root(rig)}/reply/{client}"
+
+
+def command_name(rig: str, topic: str) -> str | None:
+    """The command a request topic names (None if ``topic`` is not one of ``rig``'s)."""
+    prefix = f"{rig_root(rig)}/cmd/"
+    if not topic.startswith(prefix):
+        return None
+    name = topic[len(prefix):]
+    return name if name and "/" not in name else None

@@ -1,0 +1,1 @@
+"""The handctl commands, one module each (see hand_daemon/cli/handctl.py)."""
