@@ -216,9 +216,11 @@ class BallScrewTable(Cia402Drive):
 
     @staticmethod
     def _estimate_timeout(distance: float, v: float, a: float, d: float) -> float:
-        # Generous bound on a trapezoid's duration; lock-step normally runs faster than this.
+        # A safety net against a drive that never arrives, not a speed check: the timer runs
+        # on wall time, and a lock-step world on a loaded machine may take many times the
+        # trapezoid's duration to simulate it (seen: > 3x at a load average of 14 on 2 cores).
         duration = distance / v + v / a + v / d
-        return 3.0 * duration + 2.0
+        return 20.0 * duration + 10.0
 
     async def _write_profile(self, index: int, value: int) -> None:
         if self._profile_written.get(index) != value:
