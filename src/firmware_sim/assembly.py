@@ -1,8 +1,15 @@
 """Build the emulated rig from a rig file: the MuJoCo world, one firmware node per [[nodes]]
-entry bound to the joint/site/pad the rig file names, and the NodeHost that runs them."""
+entry bound to the joint/site/pad the rig file names, and the NodeHost that runs them.
+
+The world class follows the model (``world_class_for``: the reference rig's World, or the
+three-finger hand's HandWorld). A servo amp on a world that knows its joints' drive trains
+(``world.joint_drive``: the hand) is the geared motor of that joint: reduction, motor-side
+inertia and back-EMF from the model, and its OD reports the motor's ratings, encoder
+resolution and gear ratio; on the reference rig it is the gripper motor as before."""
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 from pathlib import Path
 
@@ -22,7 +29,7 @@ from firmware_sim.ft_board import FtBoardFirmware
 from firmware_sim.runner import NodeHost
 from firmware_sim.sensor_sources import WorldPressure, WorldWrench
 from firmware_sim.tactile_array import TactileArrayFirmware
-from firmware_sim.world import World
+from firmware_sim.world import World, world_class_for
 
 #: N*m/A of the gripper's DC motor (a ~20 W motor with Kt^2/R matching the plant's damping,
 #: see docs/rig_model.md) when the rig file does not say.
@@ -39,10 +46,33 @@ _SIM_KEYS = {
 
 
 def build_world(spec: RigSpec, **overrides) -> World:
+    """The rig's world from its [sim]; ``overrides`` (None values ignored) win, and may carry
+    the world's own options (the hand: object_shape, added_mass)."""
     sim = spec.sim
     kw = dict(physics_dt=sim.physics_dt, object_mass=sim.object_mass, object_friction=sim.object_friction, seed=sim.seed)
     kw.update({k: v for k, v in overrides.items() if v is not None})
-    return World.from_file(spec.model_path(MODELS_DIR), **kw)
+    path = spec.model_path(MODELS_DIR)
+    return world_class_for(path).from_file(path, **kw)
+
+
+def _geared_joint_amp(node: NodeSpec, sim: dict, world) -> ServoAmpFirmware:
+    """A servo amp driving one geared joint of a world that knows its drive trains."""
+    joint = sim.get("joint", node.name)
+    drive = world.joint_drive(joint)
+    reduction = float(sim.get("reduction", drive.gear_ratio))
+    motor = WorldMotor(world, joint, reduction=reduction, inertia=drive.motor_side_inertia,
+                       gear_ratio=reduction, damping=drive.back_emf_damping)
+    kt = float(sim.get("torque_constant", drive.torque_constant))
+    # 0x6076 is whole mN*m: the starting torque rounded up, and 0x6072 (per mille of it) brings
+    # the torque limit back to the starting torque (8.7 mN m = 967 per mille of 9 mN m).
+    rated_mnm = max(1, math.ceil(drive.starting_torque * 1000 - 1e-9))
+    overrides = {(odi.RATED_TORQUE, 0): rated_mnm,
+                 (odi.MAX_TORQUE, 0): round(drive.starting_torque * 1e6 / rated_mnm),
+                 (odi.RATED_CURRENT, 0): max(1, round(rated_mnm / kt)),
+                 (odi.ENCODER_RESOLUTION, 1): drive.encoder_increments,
+                 (odi.ENCODER_RESOLUTION, 2): 1}
+    return ServoAmpFirmware(node.name, node.node_id, motor, heartbeat_ms=node.heartbeat_ms,
+                            torque_constant=kt, od_overrides=overrides)
 
 
 def _sim(node: NodeSpec, spec: RigSpec) -> dict:
@@ -56,6 +86,8 @@ def _sim(node: NodeSpec, spec: RigSpec) -> dict:
 def build_node(node: NodeSpec, spec: RigSpec, world: World, index: int):
     sim = _sim(node, spec)
     seed = spec.sim.seed * 1000 + index  # distinct, reproducible noise per node
+    if node.kind == "servo_amp" and callable(getattr(world, "joint_drive", None)):
+        return _geared_joint_amp(node, sim, world)
     if node.kind == "servo_amp":
         motor = WorldMotor(world, sim.get("joint", "motor"), reduction=float(sim.get("reduction", 1.0)))
         # The motor's ratings come from the model (rated torque gives the rated grasp force),

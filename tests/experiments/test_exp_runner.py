@@ -62,10 +62,13 @@ def _run_cli(args, capsys):
 def test_list_names_every_experiment_with_paper_summary_and_params(capsys):
     status, out, err = _run_cli(["run", "--list"], capsys)
     assert status == 0
+    # Each experiment's block runs from its "NAME  (paper)" line to the next blank line.
+    blocks = {block.splitlines()[0].split()[0]: block for block in out.split("\n\n") if block.strip()}
     for experiment in EXPERIMENTS.values():
         assert experiment.name in out and experiment.paper in out and experiment.summary in out
+        block = blocks[experiment.name]
         for p in experiment.params:
-            row = next(line for line in out.splitlines() if line.strip().startswith(f"--param {p.name} "))
+            row = next(line for line in block.splitlines() if line.strip().startswith(f"--param {p.name} "))
             assert p.describe_default() in row and p.help in row
             if p.unit:
                 assert p.unit in row

@@ -68,19 +68,22 @@ class WorldMotor:
     ``reduction`` is motor radians per joint radian: 1.0 when the joint is the motor rotor,
     the harmonic-drive ratio when the joint is the gear output (torque is scaled by the
     same factor, an ideal gear). ``inertia`` (motor side) defaults to World.grasp_geometry().J,
-    ``gear_ratio`` (reported in 0x6091) to its gear_ratio.
+    ``gear_ratio`` (reported in 0x6091) to its gear_ratio, ``damping`` (the back-EMF, motor
+    side) to its B.
     """
 
     def __init__(self, world, joint: str, *, reduction: float = 1.0, inertia: float | None = None,
-                 gear_ratio: float | None = None):
+                 gear_ratio: float | None = None, damping: float | None = None):
         self.world = world
         self.joint = joint
         self.reduction = float(reduction)
         geometry = world.grasp_geometry() if inertia is None or gear_ratio is None else None
         self.inertia = float(inertia) if inertia is not None else geometry_value(geometry, "J")
         # The plant's viscous damping is the motor's back-EMF (Kt*Ke/R): the amplifier needs it
-        # to tell winding current from drive output (servo_amp.py).
-        self.damping = geometry_value(world.grasp_geometry(), "B")
+        # to tell winding current from drive output (servo_amp.py). ``damping`` (N*m*s/rad,
+        # motor side) for a rig whose motors are not the reference gripper's one motor.
+        self.damping = (float(damping) if damping is not None
+                        else geometry_value(world.grasp_geometry(), "B"))
         self.gear_ratio = float(gear_ratio) if gear_ratio is not None else geometry_value(geometry, "gear_ratio")
 
     def position(self) -> float:

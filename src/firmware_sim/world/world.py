@@ -135,7 +135,27 @@ def _side(name: str) -> str:
 
 
 class World:
-    """The reference rig in MuJoCo. Build with :meth:`from_file` or :meth:`reference`."""
+    """The reference rig in MuJoCo. Build with :meth:`from_file` or :meth:`reference`.
+
+    Other rigs subclass it (``hand_world.HandWorld``): they bind their own names
+    (``_bind_names``/``_bind_views``/``_compute_geometry``), name their pads and F/T sites
+    (``_pad_keys``/``_ft_keys`` and the ``_pad_key``/``_ft_key`` lookups) and keep the
+    rest: stepping, time, hooks, joints, the object, pad friction, tactile images, F/T.
+    """
+
+    #: The pads (pad_<key> geom, pad_<key>_surface site) and F/T sites (ft_<key>) by key.
+    _pad_keys: tuple[str, ...] = _SIDES
+    _ft_keys: tuple[str, ...] = _SIDES
+
+    @staticmethod
+    def _pad_key(name: str) -> str:
+        """The pad key of any accepted spelling of a pad ("left", "pad_left", ...)."""
+        return _side(name)
+
+    @staticmethod
+    def _ft_key(name: str) -> str:
+        """The F/T key of any accepted spelling of an F/T site ("left", "ft_left", ...)."""
+        return _side(name)
 
     def __init__(self, model: mujoco.MjModel, *, path: Path, seed: int = 0) -> None:
         self._path = Path(path)
@@ -144,6 +164,8 @@ class World:
         self._seed = seed
         self._lock = threading.RLock()
         self._hooks: list[PreStepHook] = []
+        # body id -> (6,) world-frame wrench added to xfrc_applied every substep (set_body_wrench)
+        self._body_wrenches: dict[int, np.ndarray] = {}
         self._dt = float(model.opt.timestep)
         self._dt_frac = Fraction(self._dt)
         self._steps = 0
@@ -165,16 +187,17 @@ class World:
                 pad_site=self._pad_site[s],
                 tip_body=int(model.geom_bodyid[self._pad_geom[s]]),
             )
-            for s in _SIDES
+            for s in self._pad_keys
         }
         self._friction = PadFrictionSet(
             model,
-            [self._pads[s] for s in _SIDES],
+            [self._pads[s] for s in self._pad_keys],
             object_geom=self._object_geom,
             object_body=self._object_body,
             gains=gains,
             mu=self.object_friction,
         )
+        self._friction_bodies = frozenset({self._object_body, *(p.tip_body for p in self._pads.values())})
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -188,14 +211,16 @@ class World:
         object_friction: float = 0.4,
         object_size: Iterable[float] | None = None,
         seed: int = 0,
+        **options,
     ) -> "World":
         """Load a reference-rig MJCF file and set the construction-time parameters.
 
         ``object_mass`` (kg) and ``object_friction`` (Coulomb mu of every contact of the
         object: pads and table) override the file; ``object_size`` (full x, y, z extents in
         m, box objects only) optionally resizes the object, which keeps standing on the
-        table. ``seed`` seeds :attr:`rng` (for emulators that add noise). Bad values and
-        missing or broken files raise :class:`handbus.errors.ConfigError`.
+        table. ``seed`` seeds :attr:`rng` (for emulators that add noise). ``options`` are the
+        rig's own construction parameters (see :meth:`_edit_spec`; the reference rig has
+        none). Bad values and missing or broken files raise :class:`handbus.errors.ConfigError`.
         """
         p = Path(path)
         where = str(p)
@@ -218,6 +243,7 @@ class World:
         body, geom = spec.body("object"), spec.geom("object")
         if body is None or geom is None:
             raise ConfigError(f"{where}: the model needs a body and a geom named 'object'")
+        mass = cls._edit_spec(spec, where, mass, options)
         spec.option.timestep = dt
         geom.friction[0] = mu
         if size is not None:
@@ -234,6 +260,16 @@ class World:
         except Exception as exc:
             raise ConfigError(f"{where}: cannot compile MJCF model: {exc}") from exc
         return cls(model, path=p, seed=int(seed))
+
+    @classmethod
+    def _edit_spec(cls, spec, where: str, object_mass: float, options: dict) -> float:
+        """Apply a rig's own construction ``options`` to the model spec before the object is
+        sized and weighed; returns the object mass to use. The reference rig has none."""
+        if options:
+            raise ConfigError(f"{where}: unknown world option(s) {', '.join(sorted(options))} "
+                              f"(the reference rig takes physics_dt, object_mass, object_friction, "
+                              f"object_size, seed)")
+        return object_mass
 
     @classmethod
     def reference(cls, **kw) -> "World":
@@ -273,6 +309,21 @@ class World:
         ]
         if missing:
             raise ConfigError(f"{self._path}: not a reference-rig model, missing " + ", ".join(missing))
+        self._bind_common()
+        self._table_joint = self._id("joint", "table_z")
+        self._table_body = self._id("body", "table")
+        self._table_qadr = int(m.jnt_qposadr[self._table_joint])
+        self._table_dadr = int(m.jnt_dofadr[self._table_joint])
+        table_act = self._id("actuator", "table")
+        if m.actuator_ctrlnum[table_act] != 3:
+            raise ConfigError(f"{self._path}: actuator 'table' must be a pid with input='pos vel ff'")
+        self._table_ctrl = int(m.actuator_ctrladr[table_act])
+        if "motor" not in self._torque_ctrl:
+            raise ConfigError(f"{self._path}: actuator 'motor' must be a <motor> on joint 'motor', gear 1")
+
+    def _bind_common(self) -> None:
+        """Names every rig has: joints, the object, torque actuators, pads and F/T sites."""
+        m = self.model
         self._joint = {m.joint(i).name: i for i in range(m.njnt)}
         # (qpos address, dof address, type) per joint: model constants the drives read at
         # every substep, looked up once instead of three numpy scalar reads per call
@@ -283,12 +334,6 @@ class World:
         self._object_geom = self._id("geom", "object")
         self._object_qadr = int(m.jnt_qposadr[self._id("joint", "object")])
         self._object_dadr = int(m.jnt_dofadr[self._id("joint", "object")])
-        self._table_joint = self._id("joint", "table_z")
-        self._table_body = self._id("body", "table")
-        table_act = self._id("actuator", "table")
-        if m.actuator_ctrlnum[table_act] != 3:
-            raise ConfigError(f"{self._path}: actuator 'table' must be a pid with input='pos vel ff'")
-        self._table_ctrl = int(m.actuator_ctrladr[table_act])
         # motor-type actuators driving a joint by the joint's name take set_joint_torque
         self._torque_ctrl: dict[str, int] = {}
         for a in range(m.nactuator):
@@ -304,14 +349,12 @@ class World:
                 if m.actuator_gainprm[a, 0] != 1.0 or m.actuator_gear[a, 0] != 1.0:
                     raise ConfigError(f"{self._path}: torque actuator {name!r} needs gain 1 and gear 1")
                 self._torque_ctrl[name] = int(m.actuator_ctrladr[a])
-        if "motor" not in self._torque_ctrl:
-            raise ConfigError(f"{self._path}: actuator 'motor' must be a <motor> on joint 'motor', gear 1")
-        self._pad_geom = {s: self._id("geom", f"pad_{s}") for s in _SIDES}
-        self._pad_site = {s: self._id("site", f"pad_{s}_surface") for s in _SIDES}
-        self._ft_site = {s: self._id("site", f"ft_{s}") for s in _SIDES}
-        self._ft_body = {s: int(m.site_bodyid[self._ft_site[s]]) for s in _SIDES}
+        self._pad_geom = {s: self._id("geom", f"pad_{s}") for s in self._pad_keys}
+        self._pad_site = {s: self._id("site", f"pad_{s}_surface") for s in self._pad_keys}
+        self._ft_site = {s: self._id("site", f"ft_{s}") for s in self._ft_keys}
+        self._ft_body = {s: int(m.site_bodyid[self._ft_site[s]]) for s in self._ft_keys}
         self._ft_adr: dict[str, tuple[int, int]] = {}
-        for s in _SIDES:
+        for s in self._ft_keys:
             force = torque = None
             for k in range(m.nsensor):
                 if m.sensor_objtype[k] != mujoco.mjtObj.mjOBJ_SITE or m.sensor_objid[k] != self._ft_site[s]:
@@ -336,8 +379,6 @@ class World:
         self._sensordata, self._site_xmat, self._site_xpos = d.sensordata, d.site_xmat, d.site_xpos
         self._subtree_com = d.subtree_com
         self._body_subtreemass, self._gravity = m.body_subtreemass, m.opt.gravity
-        self._table_qadr = int(m.jnt_qposadr[self._table_joint])
-        self._table_dadr = int(m.jnt_dofadr[self._table_joint])
 
     def _numeric(self, name: str) -> float:
         i = self._id("numeric", name)
@@ -435,6 +476,30 @@ class World:
         """m g / (2 mu): the smallest grasp force per finger that holds the object (eq. 9)."""
         g = float(np.linalg.norm(self.model.opt.gravity))
         return self.object_mass * g / (2.0 * self.object_friction)
+
+    # ------------------------------------------------------------------ external wrenches
+    def set_body_wrench(self, body: str, wrench: Iterable[float]) -> None:
+        """Apply an external wrench to ``body`` at every substep until cleared: (Fx, Fy, Fz,
+        Tx, Ty, Tz) in N and N m, world frame, the torque about the body's centre of mass
+        (MuJoCo's xfrc_applied convention). Added after the pad friction, which rewrites the
+        fingertips' xfrc_applied entries at every substep. For known test loads
+        (firmware_sim.world.test_loads); the F/T sensors feel it like any other load."""
+        b = self._id("body", body)
+        w = np.array(list(wrench), dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"body wrench needs 6 finite numbers (N, N m), got {wrench!r}")
+        with self._lock:
+            self._body_wrenches[b] = w
+            self._fresh = False
+
+    def clear_body_wrench(self, body: str | None = None) -> None:
+        """Remove the external wrench of ``body`` (None: of every body)."""
+        with self._lock:
+            bodies = list(self._body_wrenches) if body is None else [self._id("body", body)]
+            for b in bodies:
+                if self._body_wrenches.pop(b, None) is not None:
+                    self.data.xfrc_applied[b] = 0.0   # friction rewrites its own bodies' next
+            self._fresh = False
 
     # ------------------------------------------------------------------ stepping
     def add_pre_step(self, callback: PreStepHook) -> PreStepHook:
@@ -542,6 +607,13 @@ class World:
             mujoco.mj_comPos(m, d)
             mujoco.mj_comVel(m, d)
         f.apply(d, self._dt, commit=commit)
+        # after the friction, which rewrites its bodies' entries (object, fingertips) at every
+        # substep: add to those; any other body's entry is this wrench alone
+        for body, wrench in self._body_wrenches.items():
+            if body in self._friction_bodies:
+                d.xfrc_applied[body] += wrench
+            else:
+                d.xfrc_applied[body] = wrench
 
     def _sync(self) -> None:
         if not self._fresh:
@@ -703,7 +775,7 @@ class World:
 
     def fingertip_position(self, side: str) -> np.ndarray:
         """World position (m) of the centre of the pad's contact face."""
-        s = _side(side)
+        s = self._pad_key(side)
         with self._lock:
             self._sync()
             return self.data.site_xpos[self._pad_site[s]].copy()
@@ -712,7 +784,7 @@ class World:
         """(origin, 3x3 rotation with the pad axes as columns), world frame. The pad frame has
         its origin at the centre of the contact face, z out of the pad toward the object,
         y up (taxel row 0 is the top row), x = y cross z along the columns (TAXEL_XY)."""
-        s = _side(side)
+        s = self._pad_key(side)
         with self._lock:
             self._sync()
             i = self._pad_site[s]
@@ -724,7 +796,7 @@ class World:
             self._sync()
             d, b = self.data, self._object_body
             R_o = d.xmat[b].reshape(3, 3)
-            for s in _SIDES:
+            for s in self._pad_keys:
                 p = d.site_xpos[self._pad_site[s]]
                 self._slip_ref[s] = R_o.T @ (p - d.xpos[b])
 
@@ -732,7 +804,7 @@ class World:
         """Tangential displacement (m, pad frame x and y) of the object relative to the
         fingertip since :meth:`mark_slip_reference` (or reset). The object slipping down
         through the fingers gives a negative y."""
-        s = _side(side)
+        s = self._pad_key(side)
         with self._lock:
             self._sync()
             d, b = self.data, self._object_body
@@ -746,7 +818,7 @@ class World:
         on the pad (N, compressive positive) and tangential forces (n, 2) exerted by the
         object on the pad, in the pad frame (N; the pad's friction force shared out in
         proportion to the normal forces)."""
-        s = _side(side)
+        s = self._pad_key(side)
         with self._lock:
             self._sync()
             m, d = self.model, self.data
@@ -776,7 +848,7 @@ class World:
     def friction_force(self, side: str) -> np.ndarray:
         """Friction force (N) of the object on the pad, pad frame (x, y); the held object's
         weight pulls the pads down: y < 0."""
-        s = _side(side)
+        s = self._pad_key(side)
         with self._lock:
             self._sync()
             return -self._pads[s].force.copy()
@@ -800,7 +872,7 @@ class World:
         The static weight of the fingertip below the sensor (5 g: 0.049 N on Fx, plus its
         moment) is removed unless ``raw``; its inertial forces remain, as in a real sensor.
         """
-        s = _side(site)
+        s = self._ft_key(site)
         with self._lock:
             self._sync()
             fa, ta = self._ft_adr[s]

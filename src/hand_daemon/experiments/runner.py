@@ -77,24 +77,30 @@ class EmulatedRig:
         """Simulated time (s) of the state the drivers last reported."""
         return self.world.time
 
-    async def prepare(self, *, gripper_mode: Mode | None = Mode.CYCLIC_SYNC_VELOCITY) -> None:
+    async def prepare(self, *, gripper_mode: Mode | None = Mode.CYCLIC_SYNC_VELOCITY,
+                      servo_modes: dict[str, Mode] | None = None) -> None:
         """Home the table where it stands and enable it in profile position, tare the F/T
         boards with the fingers open, baseline the tactile arrays, and enable the gripper in
-        ``gripper_mode`` (None: leave it disabled)."""
+        ``gripper_mode`` (None: leave it disabled). A rig without a table (the three-finger
+        hand) skips the table; ``gripper_mode`` applies to a rig with one servo amp, and
+        ``servo_modes`` ({servo name: mode}) enables the named servos of any rig."""
         rig = self.rig
         async with rig.ticking():
-            table = rig.table()
-            await table.enable(Mode.HOMING)
-            await table.home(method=35)
-            await table.enable(Mode.PROFILE_POSITION)
+            if self.spec.nodes_of("ball_screw_table"):
+                table = rig.table()
+                await table.enable(Mode.HOMING)
+                await table.home(method=35)
+                await table.enable(Mode.PROFILE_POSITION)
             # All at once: each averages its own stream, and one after the other would cost
             # 0.2 s of simulated time per board and 0.13 s per array.
             await asyncio.gather(
                 *(rig.ft(n.name).tare(TARE_SAMPLES, progress=False) for n in self.spec.nodes_of("ft_board")),
                 *(rig.tactile(n.name).capture_baseline(BASELINE_IMAGES, progress=False)
                   for n in self.spec.nodes_of("tactile_array")))
-            if gripper_mode is not None:
+            if gripper_mode is not None and len(self.spec.nodes_of("servo_amp")) == 1:
                 await rig.servo().enable(gripper_mode)
+            for name, mode in (servo_modes or {}).items():
+                await rig.servo(name).enable(mode)
 
     def bus_budget(self) -> BusBudget:
         return rig_bus_budget(self.spec)
@@ -131,18 +137,21 @@ def lock_step_virtual(spec: RigSpec, channel: str, period_s: float) -> RigSpec:
 
 
 async def open_rig(*, object_mass: float | None = None, object_friction: float | None = None,
-                   rig_path: Path | str | None = None, period_s: float = RIG_PERIOD_S,
-                   presence_timeout_s: float = 10.0) -> EmulatedRig:
+                   rig_path: Path | str | None = None, period_s: float | None = RIG_PERIOD_S,
+                   presence_timeout_s: float = 10.0, world_options: dict | None = None) -> EmulatedRig:
     """The emulated reference rig (or ``rig_path``'s) with the object's mass (kg) and Coulomb
     friction overriding the rig file's [sim], brought up through the drivers. Close it with
-    ``await emu.close()``."""
+    ``await emu.close()``. ``period_s`` None: the rig file's [clock] period (the three-finger
+    rig's is 9 ms, what its bus carries). ``world_options``: the world's own construction
+    options (three-finger hand: ``object_shape`` "cylinder"/"cube", ``added_mass`` kg)."""
     path = Path(rig_path) if rig_path is not None else REFERENCE_RIG
     if not path.is_file():
         raise ConfigError(f"rig file not found: {path} (the experiments run on rigs/reference.toml "
                           f"of the repository: install it editable with pip install -e .)")
     channel = f"handctl-{uuid.uuid4()}"     # private: parallel runs never hear each other
-    spec = lock_step_virtual(load_rig(path), channel, period_s)
-    world = build_world(spec, object_mass=object_mass, object_friction=object_friction)
+    loaded = load_rig(path)
+    spec = lock_step_virtual(loaded, channel, loaded.clock.period_s if period_s is None else period_s)
+    world = build_world(spec, object_mass=object_mass, object_friction=object_friction, **(world_options or {}))
     host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel), world=world)
     host.start()
     host_bus = None
@@ -164,14 +173,18 @@ async def open_rig(*, object_mass: float | None = None, object_friction: float |
     return emu
 
 
-def rig_bus_budget(spec: RigSpec) -> BusBudget:
+def rig_bus_budget(spec: RigSpec, *, torque_commands: bool = False) -> BusBudget:
     """The frames of ``spec``'s rig per control period against its [bus] bit rate: SYNC, each
     drive's TPDO1 + TPDO2 and RPDO1 (every commanded axis), the F/T boards' two sample
-    frames per SYNC, the tactile arrays' images, every heartbeat."""
+    frames per SYNC, the tactile arrays' images, every heartbeat. ``torque_commands``: the
+    servo amps are commanded in cyclic synchronous torque, one RPDO2 each instead of the
+    RPDO1 (the three-finger rig)."""
     nodes = [sync_traffic()]
     for node in spec.nodes:
         heartbeat_s = node.heartbeat_ms / 1000.0 if node.heartbeat_ms else None
-        if node.kind in ("servo_amp", "ball_screw_table"):
+        if node.kind == "servo_amp" and torque_commands:
+            nodes.append(drive_traffic(node.name, commanded=False, torque_commands=True, heartbeat_s=heartbeat_s))
+        elif node.kind in ("servo_amp", "ball_screw_table"):
             nodes.append(drive_traffic(node.name, heartbeat_s=heartbeat_s))
         elif node.kind == "ft_board":
             nodes.append(ft_board_traffic(node.name, sync=node.sync, rate_hz=node.rate_hz, heartbeat_s=heartbeat_s))

@@ -1,0 +1,352 @@
+"""The MuJoCo world of the third paper's three-finger hand (models/three_finger_hand.xml).
+
+Three fingers (thumb, index, middle) x four joints (``<finger>_abd``, ``_flex1..3``), each
+joint a geared DC motor the servo-amp emulators drive through ``set_joint_torque``; an F/T
+site per fingertip and one at the wrist; a tactile pad per fingertip; the grasped object
+(a 52 g cylinder, or a cube); a wall (mocap plate) for the pushing-wall experiment; the
+manipulator's flange on a vertical slide (``set_arm_target``), which lifts the hand.
+
+It is a :class:`World` (same stepping, time, hooks, joints, object, pad friction, tactile
+images and F/T readings, tested on the reference rig) with its own names: the reference
+rig's gripper motor and ball-screw table do not exist here, and their methods say so.
+
+Keys: pads and tactile images by finger (``"thumb"``, ``"pad_thumb"``, ``"tactile_thumb"``),
+F/T sites by finger or ``"wrist"`` (``"ft_thumb"``, ``"ft_wrist"``).
+
+Construction options (``HandWorld.from_file(path, object_shape=..., added_mass=...)``, or
+the ``world_options`` of the experiment runner's ``open_rig``):
+- ``object_shape``: ``"cylinder"`` (default: the paper's paper-wrapped cylinder, 50 mm
+  diameter x 100 mm) or ``"cube"`` (the slippery cube; 40 mm unless ``object_size``);
+- ``added_mass``: kg added to ``object_mass`` (the paper's 0/100/200/300 g weights).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import mujoco
+import numpy as np
+
+from handbus.errors import ConfigError
+
+from .world import _OBJ, World
+
+__all__ = ["HandWorld", "HandGeometry", "JointDrive", "FingerGeometry", "FINGERS", "FINGER_JOINTS",
+           "MODEL_NAME"]
+
+#: ``<mujoco model=...>`` of the three-finger hand (how the assembly recognises the model).
+MODEL_NAME = "three_finger_hand"
+FINGERS = ("thumb", "index", "middle")
+#: The joints of a finger, base to tip (FingerKinematics order: abduction, flexion 1-3).
+FINGER_JOINTS = ("abd", "flex1", "flex2", "flex3")
+OBJECT_SHAPES = ("cylinder", "cube")
+#: Edge of the slippery cube (m) unless object_size says otherwise.
+DEFAULT_CUBE_EDGE_M = 0.04
+
+_REQUIRED = {
+    "joint": ("arm_z", "object") + tuple(f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS + ("tip",)),
+    "site": ("ft_wrist",) + tuple(f"{k}{f}{s}" for f in FINGERS for k, s in
+                                  (("ft_", ""), ("pad_", "_surface"), ("", "_base"))),
+    "geom": ("object", "wall") + tuple(f"pad_{f}" for f in FINGERS),
+    "body": ("object", "wall", "arm", "palm"),
+    "actuator": ("arm",) + tuple(f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS),
+    "numeric": ("handbus_encoder_increments",) + tuple(f"handbus_{f}_{j}" for f in FINGERS for j in FINGER_JOINTS),
+}
+
+
+@dataclass(frozen=True)
+class JointDrive:
+    """One joint's drive train (SI). Motor-side quantities refer to the motor shaft."""
+
+    joint: str
+    gear_ratio: float            # motor revolutions per joint revolution (Table I: 94..188)
+    rotor_inertia: float         # kg m^2, motor side (chosen)
+    back_emf_damping: float      # N m s/rad, motor side (Kt^2/R)
+    starting_torque: float       # N m, motor side (Table I: 8.7e-3 or 5.6e-3)
+    torque_constant: float       # N m/A
+    joint_inertia: float         # kg m^2, joint side, at the home pose: armature + links (M diagonal)
+    encoder_increments: int      # per motor revolution (Table I: 16000)
+
+    @property
+    def motor_side_inertia(self) -> float:
+        """joint_inertia / N^2: what the motor shaft sees (kg m^2)."""
+        return self.joint_inertia / self.gear_ratio ** 2
+
+    @property
+    def joint_torque_limit(self) -> float:
+        """starting torque x gear ratio (N m at the joint, ideal gear)."""
+        return self.starting_torque * self.gear_ratio
+
+
+@dataclass(frozen=True)
+class FingerGeometry:
+    """Where a finger is, for controllers.laws.paper3_kinematics (world frame, arm at home)."""
+
+    finger: str
+    joints: tuple[str, ...]          # abd, flex1, flex2, flex3 joint names
+    base_position: np.ndarray        # (3,) m: the universal joint (abduction x flexion 1)
+    base_rotation: np.ndarray        # (3, 3): finger base axes as columns
+    link_lengths: tuple[float, float, float]  # m: proximal, middle, distal (to the pad face)
+    tip_p_sensor: np.ndarray         # (3,) m: F/T origin in the fingertip frame
+    pad_stiffness: float             # N/m, the viscoelastic layer along the pad normal
+    pad_damping: float               # N s/m
+
+
+@dataclass(frozen=True)
+class HandGeometry:
+    joints: dict[str, JointDrive]
+    fingers: dict[str, FingerGeometry]
+    wrist_position: np.ndarray       # (3,) m, F/T site ft_wrist, arm at home
+    hand_mass: float                 # kg below the wrist sensor (palm + fingers)
+
+
+def _key_table(keys: Iterable[str], prefixes: Iterable[str]) -> dict[str, str]:
+    return {f"{p}{k}": k for k in keys for p in ("",) + tuple(prefixes)}
+
+
+_PAD_OF = _key_table(FINGERS, ("pad_", "tactile_", "tip_"))
+_FT_OF = _key_table(FINGERS + ("wrist",), ("ft_",))
+
+
+class HandWorld(World):
+    """The three-finger hand in MuJoCo. Build with :meth:`from_file` or :meth:`packaged`."""
+
+    _pad_keys = FINGERS
+    _ft_keys = FINGERS + ("wrist",)
+
+    @staticmethod
+    def _pad_key(name: str) -> str:
+        key = _PAD_OF.get(name) if isinstance(name, str) else None
+        if key is None:
+            raise ConfigError(f"unknown pad {name!r}: use one of {', '.join(FINGERS)} (or pad_/tactile_ prefixed)")
+        return key
+
+    @staticmethod
+    def _ft_key(name: str) -> str:
+        key = _FT_OF.get(name) if isinstance(name, str) else None
+        if key is None:
+            raise ConfigError(f"unknown F/T site {name!r}: use one of "
+                              f"{', '.join('ft_' + k for k in FINGERS + ('wrist',))}")
+        return key
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def packaged(cls, **kw) -> "HandWorld":
+        """The packaged model (``firmware_sim/models/three_finger_hand.xml``)."""
+        res = resources.files("firmware_sim").joinpath("models", "three_finger_hand.xml")
+        with resources.as_file(res) as path:
+            return cls.from_file(path, **kw)
+
+    @classmethod
+    def _edit_spec(cls, spec, where: str, object_mass: float, options: dict) -> float:
+        options = dict(options)
+        shape = options.pop("object_shape", "cylinder")
+        added = options.pop("added_mass", 0.0)
+        if options:
+            raise ConfigError(f"{where}: unknown world option(s) {', '.join(sorted(options))} "
+                              f"(the three-finger hand takes object_shape, added_mass)")
+        if shape not in OBJECT_SHAPES:
+            raise ConfigError(f"{where}: object_shape must be one of {', '.join(OBJECT_SHAPES)}, got {shape!r}")
+        if isinstance(added, bool) or not isinstance(added, (int, float)) or not math.isfinite(added) or added < 0:
+            raise ConfigError(f"{where}: added_mass must be a finite number of kg >= 0, got {added!r}")
+        if shape == "cube":
+            body, geom = spec.body("object"), spec.geom("object")
+            half = DEFAULT_CUBE_EDGE_M / 2.0
+            geom.type = mujoco.mjtGeom.mjGEOM_BOX
+            geom.size = [half, half, half]
+            body.pos[2] = half                      # standing on the table (top face z = 0)
+        return object_mass + float(added)
+
+    def _bind_names(self) -> None:
+        m = self.model
+        missing = [f"{kind} {name!r}" for kind, names in _REQUIRED.items() for name in names
+                   if mujoco.mj_name2id(m, _OBJ[kind], name) < 0]
+        if missing:
+            raise ConfigError(f"{self._path}: not a three-finger-hand model, missing " + ", ".join(missing))
+        self._bind_common()
+        absent = [f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS if f"{f}_{j}" not in self._torque_ctrl]
+        if absent:
+            raise ConfigError(f"{self._path}: joints {', '.join(absent)} need a <motor> actuator of "
+                              f"the same name, gear 1")
+        arm_act = self._id("actuator", "arm")
+        if m.actuator_ctrlnum[arm_act] != 3:
+            raise ConfigError(f"{self._path}: actuator 'arm' must be a pid with input='pos vel ff'")
+        self._arm_ctrl = int(m.actuator_ctrladr[arm_act])
+        self._arm_body = self._id("body", "arm")
+        arm_joint = self._id("joint", "arm_z")
+        self._arm_qadr, self._arm_dadr = int(m.jnt_qposadr[arm_joint]), int(m.jnt_dofadr[arm_joint])
+        wall = self._id("body", "wall")
+        if m.body_mocapid[wall] < 0:
+            raise ConfigError(f"{self._path}: body 'wall' must be a mocap body")
+        self._wall_mocap = int(m.body_mocapid[wall])
+        self._wall_geom = self._id("geom", "wall")
+
+    def _numeric_vector(self, name: str) -> np.ndarray:
+        i = self._id("numeric", name)
+        a, n = int(self.model.numeric_adr[i]), int(self.model.numeric_size[i])
+        return np.array(self.model.numeric_data[a:a + n], dtype=float)
+
+    def _compute_geometry(self) -> HandGeometry:
+        m = self.model
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M)
+        encoder = int(self._numeric("handbus_encoder_increments"))
+        joints: dict[str, JointDrive] = {}
+        for f in FINGERS:
+            for j in FINGER_JOINTS:
+                name = f"{f}_{j}"
+                values = self._numeric_vector(f"handbus_{name}")
+                if values.size != 5 or np.any(values <= 0):
+                    raise ConfigError(f"{self._path}: numeric handbus_{name} needs 5 positive values (gear ratio, "
+                                      f"rotor inertia, back-EMF damping, starting torque, torque constant)")
+                gear, rotor, damping, starting, kt = values.tolist()
+                jid = self._joint[name]
+                dof = int(m.jnt_dofadr[jid])
+                if not math.isclose(float(m.dof_armature[dof]), rotor * gear * gear, rel_tol=1e-4):
+                    raise ConfigError(f"{self._path}: joint {name!r} armature {m.dof_armature[dof]:g} is not rotor "
+                                      f"inertia x gear ratio^2 = {rotor * gear * gear:g}")
+                joints[name] = JointDrive(name, gear, rotor, damping, starting, kt, float(M[dof, dof]), encoder)
+        fingers = {}
+        for f in FINGERS:
+            site = self._id("site", f"{f}_base")
+            body_of = lambda j: int(m.jnt_bodyid[self._joint[f"{f}_{j}"]])  # noqa: E731
+            lengths = (float(np.linalg.norm(m.body_pos[body_of("flex2")])),
+                       float(np.linalg.norm(m.body_pos[body_of("flex3")])))
+            tip_body = int(m.jnt_bodyid[self._joint[f"{f}_tip"]])
+            tip_offset = np.array(m.body_pos[tip_body], dtype=float)       # in the distal frame
+            pad_face = tip_offset + np.array(m.site_pos[self._pad_site[f]], dtype=float)
+            sensor = tip_offset + np.array(m.site_pos[self._ft_site[f]], dtype=float)
+            tip_joint = self._joint[f"{f}_tip"]
+            fingers[f] = FingerGeometry(
+                finger=f, joints=tuple(f"{f}_{j}" for j in FINGER_JOINTS),
+                base_position=d.site_xpos[site].copy(), base_rotation=d.site_xmat[site].reshape(3, 3).copy(),
+                link_lengths=(lengths[0], lengths[1], float(pad_face[0])),
+                tip_p_sensor=sensor - pad_face,
+                pad_stiffness=float(m.jnt_stiffness[tip_joint]),
+                pad_damping=float(m.dof_damping[int(m.jnt_dofadr[tip_joint])]))
+        palm = self._id("body", "palm")
+        return HandGeometry(joints, fingers, d.site_xpos[self._ft_site["wrist"]].copy(),
+                            float(m.body_subtreemass[palm]))
+
+    # ------------------------------------------------------------------ the hand
+    def grasp_geometry(self) -> HandGeometry:
+        """The hand's drive trains and finger geometry (`hand_geometry`)."""
+        return self._geometry
+
+    def hand_geometry(self) -> HandGeometry:
+        return self._geometry
+
+    def joint_drive(self, joint: str) -> JointDrive:
+        """Drive-train constants of one finger joint (what a servo amp needs to emulate it)."""
+        drive = self._geometry.joints.get(joint)
+        if drive is None:
+            raise ConfigError(f"{self._path.name}: {joint!r} is not a finger joint; joints: "
+                              f"{', '.join(self._geometry.joints)}")
+        return drive
+
+    def set_joint_positions(self, positions: Mapping[str, float]) -> None:
+        """Teleport finger joints (test and scenario helper): each named joint at its angle
+        (rad), at rest; the fingertip layers relaxed. The servo amps count from power-on, so
+        do this before the emulator starts (their encoders read the pose as zero otherwise)."""
+        with self._lock:
+            m, d = self.model, self.data
+            for name, q in positions.items():
+                v = float(q)
+                if not math.isfinite(v):
+                    raise ValueError(f"joint position for {name!r} must be finite, got {q!r}")
+                j = self._joint_id(name)
+                d.qpos[m.jnt_qposadr[j]] = v
+                d.qvel[m.jnt_dofadr[j]] = 0.0
+            for f in FINGERS:
+                j = self._joint[f"{f}_tip"]
+                d.qpos[m.jnt_qposadr[j]] = 0.0
+                d.qvel[m.jnt_dofadr[j]] = 0.0
+            self._teleported()
+
+    # ------------------------------------------------------------------ the arm
+    def set_arm_target(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
+        """Set-point of the manipulator's vertical slide (m, m/s, m/s^2; up positive, 0 =
+        home): kp 1e6 N/m, kv 2000 N s/m, acceleration feed-forward times the arm's subtree
+        mass (the hand included), the arm's own weight compensated."""
+        p, v, a = float(position), float(velocity), float(acceleration)
+        if not (math.isfinite(p) and math.isfinite(v) and math.isfinite(a)):
+            raise ValueError(f"arm target must be finite, got {(position, velocity, acceleration)!r}")
+        with self._lock:
+            c = self._arm_ctrl
+            self._ctrl[c] = p
+            self._ctrl[c + 1] = v
+            self._ctrl[c + 2] = a * float(self._body_subtreemass[self._arm_body])
+            self._fresh = False
+
+    def arm_position(self) -> float:
+        with self._lock:
+            return float(self._qpos[self._arm_qadr])
+
+    def arm_velocity(self) -> float:
+        with self._lock:
+            return float(self._qvel[self._arm_dadr])
+
+    # ------------------------------------------------------------------ the wall
+    def place_wall(self, position: Iterable[float], normal: Iterable[float] = (1.0, 0.0, 0.0)) -> None:
+        """Put the wall plate's centre at ``position`` (m, world); ``normal`` is the unit
+        normal of the face the fingertip touches, pointing out of the wall toward the
+        fingertip (world). The plate is 4 mm thick, 30 x 30 mm, so that face is at
+        position + 2 mm * normal. Until placed (and after reset) the wall is parked out of
+        reach. Its contact with the pads is frictionless (it is pushed along its normal)."""
+        pos = np.asarray(list(position), dtype=float)
+        n = np.asarray(list(normal), dtype=float)
+        if pos.shape != (3,) or n.shape != (3,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(n))):
+            raise ValueError(f"wall pose needs 3 finite coordinates and a normal of 3, got {position!r}, {normal!r}")
+        length = float(np.linalg.norm(n))
+        if length <= 0.0:
+            raise ValueError("wall normal must not be zero")
+        n = n / length
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, n)                           # z onto the normal ...
+        turn = np.array([math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0])
+        mujoco.mju_mulQuat(quat, quat.copy(), turn)             # ... then x onto it
+        with self._lock:
+            self.data.mocap_pos[self._wall_mocap] = pos
+            self.data.mocap_quat[self._wall_mocap] = quat
+            self._teleported()
+
+    def wall_half_thickness(self) -> float:
+        return float(self.model.geom_size[self._wall_geom, 0])
+
+    # ------------------------------------------------------------------ not on this rig
+    def _absent(self, what: str, instead: str):
+        raise ConfigError(f"the three-finger hand has no {what}: {instead}")
+
+    def set_table_target(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
+        self._absent("ball-screw table", "its table is fixed; lift the hand with set_arm_target")
+
+    def table_position(self) -> float:
+        self._absent("ball-screw table", "its table is fixed at z = 0; see arm_position")
+
+    def table_velocity(self) -> float:
+        self._absent("ball-screw table", "its table is fixed; see arm_velocity")
+
+    def set_motor_angle(self, theta: float) -> None:
+        self._absent("gripper motor", "teleport finger joints with set_joint_positions")
+
+    def min_grasp_force(self) -> float:
+        self._absent("two-finger grasp", "the minimum grasp force depends on the finger forces' balance")
+
+    def __repr__(self) -> str:
+        return (f"HandWorld({self._path.name}, t={self.time:.4f} s, dt={self._dt}, "
+                f"object {self.object_mass:g} kg mu {self.object_friction:g})")
+
+
+def world_class_for(path: str | Path) -> type[World]:
+    """The World class of a model file, by its ``<mujoco model=...>`` name."""
+    try:
+        name = mujoco.MjSpec.from_file(str(path)).modelname
+    except Exception:
+        return World          # World.from_file reports the broken file
+    return HandWorld if name == MODEL_NAME else World

@@ -1,0 +1,810 @@
+"""`wall-push` (third paper, Figs. 9-10): one finger pushes a wall in the three control modes.
+
+On the emulated three-finger hand (rigs/three_finger.toml) the thumb runs the third paper's
+integrated force and position controller (Fig. 1) over its four torque-mode servo amps:
+eqs. 6-7 turn the joint angles, speeds and the fingertip F/T wrench into the contact frame
+(CNT: world axes, x along the wall normal, into the wall; origin at the fingertip's start),
+eqs. 8-12 give the force reference F_ref of each CNT component in its mode, with the
+cross-faded switching of Fig. 5, eq. 5 maps it through the Jacobian transpose to joint
+accelerations, and the disturbance observer with robust acceleration control (eqs. 1-4) turns
+those into the joint torques the amps apply (cyclic synchronous torque; the gear friction,
+gravity and the wall's reaction are all disturbance to it).
+
+The paper's timeline (Sec. II-F, Fig. 9): the thumb rests beside the wall; P_cmd (x) starts to
+approach at t = 0.6 s and passes 2 mm through the wall position by t = 3.6 s (the wall is 8 mm
+away: contact at t = 3.0 s); position mode until t = 2, force-constrained position mode (F_max)
+until t = 6, force mode until t = 10 with a force step at t = 7.6 s. The other components
+(y, z and the rotation about the flexion axis) stay in position mode throughout. The
+comparison (Fig. 10) is the same approach in position mode only, switched to force mode at
+t = 5.5 s. Before t = 0 the finger is moved from its power-on posture (straight, q = 0) to
+the start posture by a joint-space acceleration controller over the same observer.
+
+The loop runs at the rig's SYNC period, 9 ms (111 Hz), what the 1 Mbit/s bus carries for this
+rig (rig file [clock], docs/rig_model.md), not the paper's 0.25 ms. The paper's gains are kept
+(g_dis = 140 rad/s in its 120-160, K_PP = 50, K_VP = 30, K_PF = 1500 with paper3_modes' unit);
+the sampled loop is checked stable on this finger before anything moves (paper3_stability,
+the fingertip's mass along the wall normal, the 2000 N/m fingertip layer). What the slower
+loop and the soft fingertip change is the force step: see the time-constant check.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from controllers.laws.paper3_disturbance_observer import PAPER_G_DIS_RANGE_RAD_S, RobustAccelerationController
+from controllers.laws.paper3_kinematics import ContactSpace, FingerKinematics
+from controllers.laws.paper3_modes import PAPER_K_PF, PAPER_K_PF_UNIT, PAPER_K_PP, PAPER_K_VP, ForcePositionModes, Mode
+from controllers.laws.paper3_stability import check_force_position_modes, fingertip_mass, loop_poles
+from controllers.runtime import BusBudgetError, Controller, ControlLoop, StepTicker
+from hand_daemon.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
+                                          Param)
+from hand_daemon.experiments.force_step import opened_rig
+from hand_daemon.experiments.runner import rig_bus_budget
+
+NAME = "wall-push"
+#: The three-finger rig file of the repository.
+RIG_PATH = Path(__file__).resolve().parents[3] / "rigs" / "three_finger.toml"
+FINGER = "thumb"
+#: Start posture (abduction, flexion 1-3, rad): the pad faces the palm axis, tilted 34 deg up.
+#: Away from the singular postures (flexion 2 = 0 aligns the proximal and middle phalanges: with
+#: the pad's orientation held, the finger then cannot move along the pad) and 0.19 rad or more
+#: inside every joint range for 12 mm along the pad normal.
+START_POSTURE = (0.0, 0.3, 0.5, -0.2)
+#: Joint-space move from power-on (q = 0) to the start posture before t = 0, and the hold.
+POSTURE_MOVE_S = 0.8
+POSTURE_HOLD_S = 0.2
+#: Joint-space acceleration loop of that move: natural frequency (rad/s), critically damped.
+POSTURE_OMEGA = 25.0
+
+# -- the paper's times (Sec. II-F, Figs. 9-10), s -----------------------------------------
+APPROACH_FROM_S = 0.6
+APPROACH_TO_S = 3.6
+COLLISION_S = 3.0
+FCP_FROM_S = 2.0            # position -> force-constrained position
+FORCE_FROM_S = 6.0          # force-constrained position -> force
+STEP_AT_S = 7.6
+END_S = 10.0
+COMPARISON_FORCE_FROM_S = 5.5
+COMPARISON_END_S = 6.2
+
+#: The CNT components controlled (x, y, z, rotation about y: the flexion axis) and their index.
+COMPONENTS = (0, 1, 2, 4)
+NORMAL = 0
+#: "In contact": measured normal force above this (N).
+CONTACT_FORCE_N = 0.1
+#: Fit window of the force step (s after the step).
+STEP_FIT_S = 0.3
+#: Mode switches "without jumps": per-tick change limits within SWITCH_WINDOW_S of a switch.
+SWITCH_WINDOW_S = 0.2
+MAX_FORCE_JUMP_N = 0.05
+MAX_POSITION_JUMP_M = 0.2e-3
+#: The paper's force step time constant (Fig. 9c) and the band accepted around it. At the
+#: bus-limited 9 ms the loop needs the soft 2000 N/m fingertip layer (a stiffer one is unstable
+#: at this rate, paper3_stability), on which the one-axis loop model predicts 25-41 ms (36 ms
+#: measured with the gear friction switched off, docs/rig_model.md); the gear friction of
+#: Table I (0.08 N m per joint) then stalls the rise while the observer integrates through it
+#: (the joints must turn to compress the layer): 70 ms measured. Hence 0.5-3 x 30 ms.
+PAPER_TIME_CONSTANT_S = 0.030
+TIME_CONSTANT_BAND = (0.5, 3.0)
+
+
+# -- the finger, from the emulator's model (the rig's data sheet) ---------------------------
+
+@dataclass(frozen=True)
+class FingerSetup:
+    """One finger's constants (SI, joint side unless named): joints base to tip, gear ratios,
+    nominal inertias J_n (the observer's), joint torque limits, kinematics, fingertip layer."""
+
+    joints: tuple[str, ...]
+    gear_ratios: np.ndarray
+    nominal_inertia: np.ndarray
+    torque_limit: np.ndarray
+    link_lengths: tuple[float, float, float]
+    base_rotation: np.ndarray
+    base_position: np.ndarray
+    tip_p_sensor: np.ndarray
+    pad_stiffness: float
+    pad_damping: float
+
+    @classmethod
+    def of(cls, world, finger: str = FINGER) -> "FingerSetup":
+        if world is None or not callable(getattr(world, "hand_geometry", None)):
+            raise ExperimentError("wall-push needs the emulated three-finger hand (its model is the finger's "
+                                  "data sheet): run it with `handctl run wall-push`")
+        g = world.hand_geometry()
+        fg = g.fingers[finger]
+        drives = [g.joints[j] for j in fg.joints]
+        return cls(fg.joints, np.array([d.gear_ratio for d in drives]), np.array([d.joint_inertia for d in drives]),
+                   np.array([d.joint_torque_limit for d in drives]), fg.link_lengths, fg.base_rotation,
+                   fg.base_position, fg.tip_p_sensor, fg.pad_stiffness, fg.pad_damping)
+
+    def kinematics(self) -> FingerKinematics:
+        return FingerKinematics(self.link_lengths, self.base_rotation, self.base_position)
+
+    def contact_frame(self, q=START_POSTURE) -> np.ndarray:
+        """The CNT frame at posture ``q`` (columns, world): x the pad normal (out of the pad,
+        the push direction), y the flexion axis, z = x cross y (along the pad, in the
+        finger's plane). Component 4 (rotation about CNT y) is then the pad's tilt."""
+        rotation = self.kinematics().forward(q)[1]
+        x = rotation @ np.array([0.0, 0.0, -1.0])
+        y = rotation[:, 1]
+        return np.column_stack([x, y, np.cross(x, y)])
+
+    def normal_mass(self, q=START_POSTURE) -> float:
+        """The fingertip's mass along the pad normal with the nominal inertias, the other
+        components free (paper3_stability.fingertip_mass): the lightest it can be."""
+        return fingertip_mass(self.kinematics().jacobian(q), self.nominal_inertia, self.contact_frame(q)[:, 0])
+
+    def task_inertia(self, q=START_POSTURE) -> np.ndarray:
+        """Diagonal of the CNT-space inertia (J_s J_n^-1 J_s^T)^-1 of the four controlled
+        components (kg, and kg m^2 for the rotation), J_s the Jacobian rows of COMPONENTS in the
+        CNT frame at ``q``: each component's inertia with the other three held."""
+        cnt = self.contact_frame(q)
+        rotate = np.zeros((6, 6))
+        rotate[:3, :3] = rotate[3:, 3:] = cnt.T
+        rows = (rotate @ self.kinematics().jacobian(q))[list(COMPONENTS)]
+        mobility = rows @ np.diag(1.0 / self.nominal_inertia) @ rows.T
+        return np.diag(np.linalg.inv(mobility))
+
+    def checked_masses(self, q=START_POSTURE) -> tuple[float, float]:
+        """The normal's mass with the other components free and held: the range the
+        stability check covers (the position loops hold them, not rigidly)."""
+        return self.normal_mass(q), float(self.task_inertia(q)[NORMAL])
+
+
+@dataclass(frozen=True)
+class Gains:
+    g_dis: float = 140.0
+    k_pp: float = PAPER_K_PP
+    k_vp: float = PAPER_K_VP
+    k_pf: float = PAPER_K_PF
+    crossfade_s: float = 0.1
+
+    @classmethod
+    def of(cls, params: dict) -> "Gains":
+        return cls(params["g_dis"], params["k_pp"], params["k_vp"], params["k_pf"], params["crossfade_s"])
+
+    def k_vp_axes(self, task_inertia) -> list[float]:
+        """K_VP per CNT component: the paper's on the normal, scaled on the others by their
+        inertia over the normal's, so that every position loop has the normal's bandwidth
+        (the paper gives one K_VP; with it, holding the pad's tilt on this finger would be a
+        2 s loop: the rotation needs 0.003 kg m^2 against K_VP's 30 N s/m)."""
+        inertia = np.asarray(task_inertia, dtype=float)
+        return (self.k_vp * inertia / inertia[NORMAL]).tolist()
+
+
+def check_loop(setup: FingerSetup, gains: Gains, period_s: float) -> list:
+    """paper3_stability's cases on the wall normal (lock-step: no command delay), for the
+    normal's mass with the other components free and held."""
+    cases = []
+    for mass in setup.checked_masses():
+        cases += check_force_position_modes(mass=mass, g_dis=gains.g_dis, period=period_s,
+                                            env_stiffness=setup.pad_stiffness, env_damping=setup.pad_damping,
+                                            k_pp=gains.k_pp, k_vp=gains.k_vp, k_pf=gains.k_pf, delay_samples=0)
+    return cases
+
+
+# -- controllers ----------------------------------------------------------------------------
+
+class _FingerJoints(Controller):
+    """Shared plumbing: the four servos of a finger, motor side on the wire, joint side here."""
+
+    def __init__(self, setup: FingerSetup, g_dis: float):
+        self.setup = setup
+        self.dob = RobustAccelerationController(setup.nominal_inertia, g_dis, torque_limit=setup.torque_limit)
+        self.reads = {j: ("position", "velocity") for j in setup.joints}
+        self.writes = {j: "torque" for j in setup.joints}
+        self.torque = np.zeros(len(setup.joints))        # joint torques last commanded (N m)
+
+    def _joint_state(self, inputs) -> tuple[np.ndarray, np.ndarray]:
+        n = self.setup.gear_ratios
+        q = np.array([inputs[j]["position"] for j in self.setup.joints]) / n
+        qd = np.array([inputs[j]["velocity"] for j in self.setup.joints]) / n
+        return q, qd
+
+    def _start_dob(self, measured, handover) -> None:
+        _, qd = self._joint_state(measured)
+        applied = np.array([handover.get(j, 0.0) for j in self.setup.joints]) * self.setup.gear_ratios
+        self.dob.reset(qd, applied)
+
+    def _commands(self, torque: np.ndarray) -> dict[str, float]:
+        self.torque = torque
+        return {j: float(t / n) for j, t, n in zip(self.setup.joints, torque, self.setup.gear_ratios)}
+
+
+class JointPosture(_FingerJoints):
+    """Joint-space move to ``target`` (rad) along a quintic over ``move_s``, then hold: the
+    acceleration reference omega^2 (q_d - q) + 2 omega (qd_d - qd) + qdd_d through the
+    disturbance observer (third paper eqs. 2-4 in joint space)."""
+
+    def __init__(self, setup: FingerSetup, target, *, g_dis: float, move_s: float = POSTURE_MOVE_S,
+                 omega: float = POSTURE_OMEGA):
+        super().__init__(setup, g_dis)
+        self.name = "joint posture"
+        self.target = np.asarray(target, dtype=float)
+        self.move_s, self.omega = move_s, omega
+        self.start = np.zeros_like(self.target)
+        self.elapsed = 0.0
+
+    def on_activate(self, measured, handover) -> None:
+        self.start, _ = self._joint_state(measured)
+        self.elapsed = 0.0
+        self._start_dob(measured, handover)
+
+    def update(self, inputs, dt: float):
+        q, qd = self._joint_state(inputs)
+        self.elapsed += dt
+        s = min(1.0, self.elapsed / self.move_s)
+        shape = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+        rate = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / self.move_s if s < 1.0 else 0.0
+        accel = (60 * s - 180 * s ** 2 + 120 * s ** 3) / self.move_s ** 2 if s < 1.0 else 0.0
+        span = self.target - self.start
+        w = self.omega
+        a_ref = w * w * (self.start + shape * span - q) + 2.0 * w * (rate * span - qd) + accel * span
+        return self._commands(self.dob.update(qd, a_ref, dt))
+
+
+class FingerForcePosition(_FingerJoints):
+    """The third paper's integrated force and position controller (Fig. 1) on one finger.
+
+    Every tick: eqs. 6-7 (ContactSpace) -> eqs. 8-12 (ForcePositionModes) -> eq. 5 -> eqs. 1-4
+    (RobustAccelerationController). The experiment sets ``position_cmd`` / ``force_cmd``
+    (CNT, the four components) and switches modes with `set_modes`."""
+
+    def __init__(self, setup: FingerSetup, gains: Gains, *, force_limit: float, q, base_R_cnt, base_p_cnt, modes):
+        super().__init__(setup, gains.g_dis)
+        self.name = "force-position (third paper)"
+        self.gains = gains
+        self.space = ContactSpace(setup.kinematics(), setup.nominal_inertia, base_R_cnt=base_R_cnt,
+                                  base_p_cnt=base_p_cnt, tip_p_sensor=setup.tip_p_sensor, components=COMPONENTS)
+        limits = [force_limit, 1e3, 1e3, 1e3]       # only the normal is ever force-constrained
+        self.k_vp = gains.k_vp_axes(setup.task_inertia(q))
+        self.modes = ForcePositionModes(4, k_pp=gains.k_pp, k_vp=self.k_vp, k_pf=gains.k_pf,
+                                        force_limit=limits, crossfade_time=gains.crossfade_s, modes=modes)
+        self._initial_modes = modes
+        self.reads = dict(self.reads, **{f"ft_{FINGER}": "wrench"})
+        self.position_cmd = np.zeros(4)
+        self.force_cmd = np.zeros(4)
+        self.hold = np.zeros(4)
+        self.position = self.velocity = self.force = self.force_ref = np.zeros(4)
+
+    def _contact_state(self, inputs):
+        q, qd = self._joint_state(inputs)
+        reading = inputs[f"ft_{FINGER}"]["wrench"]
+        if reading is None:
+            raise ExperimentError(f"no valid sample from ft_{FINGER}: is its stream running?")
+        # The board reports the load on the sensor (a push reads Fz > 0); eq. 6 takes the
+        # fingertip's push on the world, its reaction.
+        return q, qd, self.space.update(q, qd, -np.asarray(reading, dtype=float))
+
+    def on_activate(self, measured, handover) -> None:
+        q, _ = self._joint_state(measured)
+        # the fingertip's present orientation is the rotational reference (its component reads
+        # 0 here; eq. 7's rotation vector is only well defined near its reference)
+        self.space.reset(q)
+        _, _, (p, pd, f) = self._contact_state(measured)
+        self.modes.reset(p, pd, f, modes=self._initial_modes)
+        self.hold = p.copy()
+        self.position_cmd = p.copy()
+        self._start_dob(measured, handover)
+
+    def set_modes(self, modes) -> None:
+        self.modes.set_modes(modes)
+
+    def update(self, inputs, dt: float):
+        q, qd, (p, pd, f) = self._contact_state(inputs)
+        self.q = q
+        self.position, self.velocity, self.force = p, pd, f
+        self.force_ref = self.modes.update(p, pd, f, dt, position_cmd=self.position_cmd, force_cmd=self.force_cmd)
+        a_ref = self.space.acceleration_reference(q, self.force_ref)         # eq. 5
+        return self._commands(self.dob.update(qd, a_ref, dt))              # eqs. 1-4
+
+    def check_stability(self, period_s: float) -> str | None:
+        check_loop(self.setup, self.gains, period_s)
+        return None
+
+
+# -- the run --------------------------------------------------------------------------------
+
+@dataclass
+class Trace:
+    label: str
+    t: list[float] = field(default_factory=list)
+    position_cmd: list[float] = field(default_factory=list)   # normal component, m (CNT)
+    position: list[float] = field(default_factory=list)
+    force: list[float] = field(default_factory=list)          # normal, N, from the F/T board
+    force_true: list[float] = field(default_factory=list)     # the world's pad-wall normal force
+    target: list[float] = field(default_factory=list)         # the faded force target of the normal
+    force_cmd: list[float] = field(default_factory=list)
+    mode: list[int] = field(default_factory=list)
+    tangential_error: list[float] = field(default_factory=list)  # |P - P_cmd| of y, z (m)
+    torque: list[list[float]] = field(default_factory=list)
+    position_all: list[list[float]] = field(default_factory=list)     # the four CNT components
+    position_cmd_all: list[list[float]] = field(default_factory=list)
+    force_all: list[list[float]] = field(default_factory=list)
+    joints: list[list[float]] = field(default_factory=list)           # q (rad)
+    switches: list[tuple[float, str]] = field(default_factory=list)
+    wall_x: float = math.nan                 # the wall surface along the normal (m, CNT)
+    k_vp: list[float] = field(default_factory=list)
+    bits_per_period: float = math.nan        # measured on the bus over the timeline (exact stuffing)
+
+    def array(self, name: str) -> np.ndarray:
+        return np.asarray(getattr(self, name), dtype=float)
+
+
+def _approach(t: float, travel: float) -> float:
+    """P_cmd along the normal: 0 until 0.6 s, a ramp to ``travel`` at 3.6 s, then held."""
+    s = (t - APPROACH_FROM_S) / (APPROACH_TO_S - APPROACH_FROM_S)
+    return travel * min(1.0, max(0.0, s))
+
+
+def _schedule(comparison: bool) -> list[tuple[float, Mode]]:
+    if comparison:
+        return [(COMPARISON_FORCE_FROM_S, Mode.FORCE)]
+    return [(FCP_FROM_S, Mode.FORCE_CONSTRAINED_POSITION), (FORCE_FROM_S, Mode.FORCE)]
+
+
+def _mode_at(plan: list[tuple[float, Mode]], t: float) -> Mode:
+    """The normal component's mode at ``t``: the last switch of ``plan`` reached."""
+    mode = Mode.POSITION
+    for at, switched in plan:
+        if t >= at - 1e-9:
+            mode = switched
+    return mode
+
+
+async def run_trial(rig, world, setup: FingerSetup, gains: Gains, params: dict, *, comparison: bool,
+                    progress=lambda fraction: None) -> Trace:
+    """Posture, then the timeline (the proposed modes, or position only for the comparison)."""
+    period = rig.period_s
+    travel, gap = params["travel_mm"] * 1e-3, params["wall_gap_mm"] * 1e-3
+    world.place_object((0.12, 0.12, 0.05))        # the grasp object out of the way
+
+    devices = {j: rig.servo(j) for j in setup.joints}
+    devices[f"ft_{FINGER}"] = rig.ft(f"ft_{FINGER}")
+    loop = ControlLoop(devices, StepTicker(rig.step, period), period,
+                       bus_budget=rig_bus_budget(rig.spec, torque_commands=True))
+    posture = JointPosture(setup, START_POSTURE, g_dis=gains.g_dis)
+    trace = Trace("position control (comparison)" if comparison else "proposed")
+    try:
+        loop.activate(posture)
+        for _ in range(round((POSTURE_MOVE_S + POSTURE_HOLD_S) / period)):
+            await loop.cycle()
+            _alive(loop)
+        # t = 0: the thumb rests beside the wall. The CNT frame is the pad's at this posture (as
+        # measured by the encoders); the experimenter puts the plate `gap` ahead of the pad,
+        # parallel to it (the world's truth of where the pad is).
+        q = np.array([rig.servo(j).position for j in setup.joints]) / setup.gear_ratios
+        cnt = setup.contact_frame(q)
+        origin, pad_axes = world.pad_frame(FINGER)
+        world.place_wall(origin + (gap + world.wall_half_thickness()) * pad_axes[:, 2], normal=-pad_axes[:, 2])
+        ctl = FingerForcePosition(setup, gains, force_limit=params["f_max"], q=q, base_R_cnt=cnt,
+                                  base_p_cnt=setup.kinematics().forward(q)[0], modes=Mode.POSITION)
+        loop.switch(posture, ctl)
+        trace.k_vp = list(ctl.k_vp)
+        end = COMPARISON_END_S if comparison else END_S
+        plan = _schedule(comparison)
+        cycles = round(end / period)
+        counters, syncs = rig.pump.counters, rig.sync_stats.syncs
+        bits = counters.bits_in + counters.bits_out
+        for k in range(cycles):
+            t = k * period
+            mode = _mode_at(plan, t)
+            if ctl.modes.modes[NORMAL] != mode:
+                ctl.set_modes([mode, Mode.POSITION, Mode.POSITION, Mode.POSITION])
+                trace.switches.append((t, mode.name))
+            ctl.position_cmd = ctl.hold.copy()
+            ctl.position_cmd[NORMAL] += _approach(t, travel)
+            force = params["f_max"] if (comparison or t < STEP_AT_S) else params["f_step"]
+            ctl.force_cmd = np.array([force, 0.0, 0.0, 0.0])
+            await loop.cycle()
+            _alive(loop)
+            trace.t.append(t)
+            trace.position_cmd.append(float(ctl.position_cmd[NORMAL]))
+            trace.position.append(float(ctl.position[NORMAL]))
+            trace.force.append(float(ctl.force[NORMAL]))
+            trace.force_true.append(world.contact_normal_force(FINGER))
+            trace.target.append(float(ctl.modes.target[NORMAL]))
+            trace.force_cmd.append(force)
+            trace.mode.append(int(ctl.modes.modes[NORMAL]))
+            trace.tangential_error.append(float(np.hypot(*(ctl.position[1:3] - ctl.position_cmd[1:3]))))
+            trace.torque.append(ctl.torque.tolist())
+            trace.position_all.append(ctl.position.tolist())
+            trace.position_cmd_all.append(ctl.position_cmd.tolist())
+            trace.force_all.append(ctl.force.tolist())
+            trace.joints.append(ctl.q.tolist())
+            if k % 50 == 0:
+                progress(k / cycles)
+        trace.bits_per_period = ((counters.bits_in + counters.bits_out - bits)
+                                 / max(1, rig.sync_stats.syncs - syncs))
+    finally:
+        loop.close()
+    trace.wall_x = gap
+    return trace
+
+
+def _alive(loop: ControlLoop) -> None:
+    if not loop.active:
+        raise ExperimentError(f"the controller was stopped: {loop.events[-1].detail if loop.events else 'no reason given'}")
+
+
+# -- evaluation -----------------------------------------------------------------------------
+
+def _window(trace: Trace, a: float, b: float) -> np.ndarray:
+    t = trace.array("t")
+    return (t >= a - 1e-9) & (t < b - 1e-9)
+
+
+def first_contact(trace: Trace) -> float:
+    t, f = trace.array("t"), trace.array("force")
+    idx = np.flatnonzero(f > CONTACT_FORCE_N)
+    return float(t[idx[0]]) if idx.size else math.nan
+
+
+@dataclass(frozen=True)
+class StepFit:
+    time_constant_s: float     # first-order fit F0 + (F1 - F0)(1 - j e^{-t/tau}) ... see fit_step
+    jump: float                # share of the step reached in the first tick (the fit's j: 1 - j)
+    t63_s: float               # first time the force passes 63.2 % of the step (interpolated)
+    overshoot: float           # beyond the target, share of the step
+    rms_residual_n: float
+
+
+def fit_step(trace: Trace, at: float, before: float, after: float) -> StepFit:
+    """Fit F(t) = after - (after - before) * c * exp(-t / tau) to the STEP_FIT_S after the
+    step (t from the step; c < 1 allows the immediate jump a force loop has on a stiff
+    contact, paper3_modes). scipy's curve_fit, started at the paper's 30 ms."""
+    from scipy.optimize import curve_fit
+
+    t, f = trace.array("t"), trace.array("force")
+    sel = (t > at + 1e-9) & (t <= at + STEP_FIT_S + 1e-9)
+    ts, fs = t[sel] - at, f[sel]
+    size = after - before
+
+    def model(x, tau, c):
+        return after - size * c * np.exp(-x / tau)
+
+    (tau, c), _ = curve_fit(model, ts, fs, p0=(PAPER_TIME_CONSTANT_S, 1.0), bounds=((1e-4, 0.0), (1.0, 2.0)))
+    progress = np.concatenate([[0.0], (fs - before) / size])
+    times = np.concatenate([[0.0], ts])
+    above = np.flatnonzero(progress >= 1.0 - math.exp(-1.0))
+    if above.size:
+        i = above[0]
+        x0, x1, y0, y1 = times[i - 1], times[i], progress[i - 1], progress[i]
+        t63 = float(x0 + (1.0 - math.exp(-1.0) - y0) * (x1 - x0) / (y1 - y0)) if y1 != y0 else float(x1)
+    else:
+        t63 = math.nan
+    residual = float(np.sqrt(np.mean((model(ts, tau, c) - fs) ** 2)))
+    return StepFit(float(tau), float(1.0 - c), t63, max(0.0, float(np.max(progress)) - 1.0), residual)
+
+
+def predicted_time_constants(setup: FingerSetup, gains: Gains, period_s: float) -> list[float]:
+    """The slowest force-mode pole of paper3_stability's one-axis loop on the fingertip layer
+    (s), for the normal's mass with the other components free and held."""
+    out = []
+    for mass in setup.checked_masses():
+        case = loop_poles(mass=mass, nominal_mass=mass, g_dis=gains.g_dis, period=period_s,
+                          kappa=gains.k_pf * PAPER_K_PF_UNIT, k_pp=gains.k_pp, k_vp=gains.k_vp, mode="force",
+                          env_stiffness=setup.pad_stiffness, env_damping=setup.pad_damping, delay_samples=0)
+        s = np.log(case.poles.astype(complex)) / period_s
+        out.append(float(1.0 / np.min(-s.real)))
+    return out
+
+
+def max_tick_change(trace: Trace, name: str, at: float) -> float:
+    sel = _window(trace, at - SWITCH_WINDOW_S, at + SWITCH_WINDOW_S)
+    values = trace.array(name)[sel]
+    return float(np.max(np.abs(np.diff(values)))) if values.size > 1 else math.nan
+
+
+def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gains, params: dict,
+             period_s: float) -> tuple[list[Check], dict]:
+    f_max, f_step = params["f_max"], params["f_step"]
+    impact = float(np.max(proposed.array("force")[_window(proposed, FCP_FROM_S, FORCE_FROM_S)]))
+    impact_cmp = float(np.max(comparison.array("force")[_window(comparison, FCP_FROM_S, COMPARISON_FORCE_FROM_S)]))
+    impact_true = float(np.max(proposed.array("force_true")[_window(proposed, FCP_FROM_S, FORCE_FROM_S)]))
+    impact_cmp_true = float(np.max(comparison.array("force_true")[_window(comparison, FCP_FROM_S,
+                                                                          COMPARISON_FORCE_FROM_S)]))
+    contact, contact_cmp = first_contact(proposed), first_contact(comparison)
+    held = proposed.array("force")[_window(proposed, 4.5, FORCE_FROM_S)]
+    settled = proposed.array("force")[_window(proposed, STEP_AT_S + 1.0, END_S)]
+    fit = fit_step(proposed, STEP_AT_S, f_max, f_step)
+    predicted = predicted_time_constants(setup, gains, period_s)
+    lo, hi = (b * PAPER_TIME_CONSTANT_S for b in TIME_CONSTANT_BAND)
+    switch_times = [t for t, _ in proposed.switches]
+    jumps = {f"{at:g} s": {"force_N": max_tick_change(proposed, "force", at),
+                           "force_target_N": max_tick_change(proposed, "target", at),
+                           "position_m": max_tick_change(proposed, "position", at)}
+             for at in (FCP_FROM_S, FORCE_FROM_S)}
+    worst_force_jump = max(max(j["force_N"], j["force_target_N"]) for j in jumps.values())
+    worst_position_jump = max(j["position_m"] for j in jumps.values())
+    checks = [
+        Check("contact at the paper's collision time (t = 3.0 s)",
+              abs(contact - COLLISION_S) <= 0.15 and abs(contact_cmp - COLLISION_S) <= 0.15,
+              f"{contact:.3f} s (proposed), {contact_cmp:.3f} s (position control)",
+              f"within 0.15 s of {COLLISION_S:g} s (force > {CONTACT_FORCE_N:g} N)"),
+        Check("small impact force against the position-control comparison",
+              impact <= 1.5 * f_max and impact <= 0.5 * impact_cmp,
+              f"peak {impact:.3f} N (proposed) vs {impact_cmp:.3f} N (position control)",
+              f"<= 1.5 F_max = {1.5 * f_max:.2f} N and <= half the comparison's peak"),
+        Check("force-constrained position holds F_max against the wall",
+              abs(float(np.mean(held)) - f_max) <= 0.05 * f_max,
+              f"{float(np.mean(held)):.4f} N (mean 4.5-6 s)", f"F_max = {f_max:g} N within 5 %"),
+        Check("force mode follows the commanded step",
+              abs(float(np.mean(settled)) - f_step) <= 0.05 * f_step,
+              f"{float(np.mean(settled)):.4f} N (mean {STEP_AT_S + 1:g}-{END_S:g} s)", f"{f_step:g} N within 5 %"),
+        Check("force step time constant near the paper's 30 ms",
+              lo <= fit.time_constant_s <= hi,
+              f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms; "
+              f"one-axis loop model {1e3 * min(predicted):.0f}-{1e3 * max(predicted):.0f} ms",
+              f"{1e3 * lo:.0f}-{1e3 * hi:.0f} ms (0.5-3 x 30 ms): the {1e3 * period_s:g} ms loop the bus allows "
+              f"needs the soft fingertip layer, and the gear friction stalls the rise on it"),
+        Check("mode switches at the paper's times (t = 2 and 6 s)",
+              len(switch_times) == 2 and all(abs(a - b) <= period_s for a, b in zip(switch_times,
+                                                                                   (FCP_FROM_S, FORCE_FROM_S))),
+              ", ".join(f"{t:.3f} s {m}" for t, m in proposed.switches), "2 s and 6 s, within one period"),
+        Check("no jumps at the mode switches",
+              worst_force_jump <= MAX_FORCE_JUMP_N and worst_position_jump <= MAX_POSITION_JUMP_M,
+              f"largest per-tick change within +-{SWITCH_WINDOW_S:g} s: force {worst_force_jump:.4f} N, "
+              f"position {1e3 * worst_position_jump:.4f} mm",
+              f"force <= {MAX_FORCE_JUMP_N:g} N, position <= {1e3 * MAX_POSITION_JUMP_M:g} mm per tick"),
+    ]
+    metrics = {
+        "impact_peak_N": {"proposed": impact, "position_control": impact_cmp,
+                          "proposed_world_truth": impact_true, "position_control_world_truth": impact_cmp_true},
+        "first_contact_s": {"proposed": contact, "position_control": contact_cmp},
+        "force_constrained_mean_N": float(np.mean(held)),
+        "force_mode_mean_N": float(np.mean(settled)),
+        "force_step": {"at_s": STEP_AT_S, "from_N": f_max, "to_N": f_step,
+                       "time_constant_s": fit.time_constant_s, "first_tick_jump_share": fit.jump,
+                       "t63_s": fit.t63_s, "overshoot_share": fit.overshoot, "fit_rms_residual_N": fit.rms_residual_n,
+                       "loop_model_time_constant_s": {"other_components_free": predicted[0],
+                                                      "other_components_held": predicted[1]},
+                       "rigid_contact_formula_s": (1 + gains.k_pf * PAPER_K_PF_UNIT)
+                                                  / (gains.k_pf * PAPER_K_PF_UNIT * gains.g_dis)},
+        "switches": [{"t_s": t, "to": m} for t, m in proposed.switches],
+        "switch_jumps": jumps,
+        "max_tangential_error_m": float(np.max(proposed.array("tangential_error")[_window(proposed, 0.0, END_S)])),
+        "fingertip_mass_along_normal_kg": list(setup.checked_masses()),
+        "k_vp_per_component": proposed.k_vp,
+        "nominal_joint_inertia_kg_m2": dict(zip(setup.joints, setup.nominal_inertia.tolist())),
+        "gains": {"g_dis_rad_s": gains.g_dis, "paper_g_dis_range_rad_s": list(PAPER_G_DIS_RANGE_RAD_S),
+                  "g_dis_times_period": gains.g_dis * period_s, "k_pp": gains.k_pp, "k_vp": gains.k_vp, "k_pf": gains.k_pf,
+                  "kappa": gains.k_pf * PAPER_K_PF_UNIT, "crossfade_s": gains.crossfade_s},
+        "wall_gap_m": proposed.wall_x, "travel_m": params["travel_mm"] * 1e-3,
+    }
+    return checks, metrics
+
+
+def bus_budget_metrics(spec, period_s: float) -> dict:
+    """The rig's frames at its period and at the paper's 0.25 ms (which must be refused)."""
+    budget = rig_bus_budget(spec, torque_commands=True)
+    rep = budget.report(period_s)
+    paper = budget.report(0.25e-3)
+    try:
+        budget.check(0.25e-3)
+        refusal = None
+    except BusBudgetError as exc:
+        refusal = str(exc)
+    return {"period_s": period_s, "bits_per_period": rep.total_bits, "capacity_bits": rep.capacity_bits,
+            "utilisation": rep.utilisation, "max_rate_hz": rep.max_rate_hz, "describe": rep.describe(),
+            "paper_0.25ms_bits_per_period": paper.total_bits, "paper_0.25ms_utilisation": paper.utilisation,
+            "paper_0.25ms_bit_rate_needed": paper.total_bits / 0.25e-3, "paper_0.25ms_refused": refusal}
+
+
+# -- the figure -----------------------------------------------------------------------------
+
+_MODE_COLOURS = {int(Mode.POSITION): "#dde8f6", int(Mode.FORCE_CONSTRAINED_POSITION): "#f8ecd4",
+                 int(Mode.FORCE): "#e2f2df"}
+_MODE_NAMES = {int(Mode.POSITION): "position", int(Mode.FORCE_CONSTRAINED_POSITION): "force-constrained position",
+               int(Mode.FORCE): "force"}
+
+
+def _shade_modes(ax, trace: Trace) -> None:
+    t, mode = trace.array("t"), np.asarray(trace.mode)
+    start = 0
+    for i in range(1, len(mode) + 1):
+        if i == len(mode) or mode[i] != mode[start]:
+            ax.axvspan(t[start], t[i - 1] + (t[1] - t[0]), color=_MODE_COLOURS[int(mode[start])], lw=0, zorder=0)
+            start = i
+
+
+def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: float, path: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    fig, axes = plt.subplots(3, 2, figsize=(13.0, 10.5))
+    for col, trace in enumerate((proposed, comparison)):
+        t = trace.array("t")
+        ax = axes[0, col]
+        _shade_modes(ax, trace)
+        ax.plot(t, 1e3 * trace.array("position_cmd"), "r--", lw=1.3, label="P_cmd (x, CNT)")
+        ax.plot(t, 1e3 * trace.array("position"), "b-", lw=1.2, label="P (x, eq. 7)")
+        ax.axhline(1e3 * trace.wall_x, color="k", lw=1.0, ls=":", label="wall surface")
+        ax.set_ylabel("fingertip position x [mm]")
+        ax.legend(loc="upper left", fontsize=8)
+        ax = axes[1, col]
+        _shade_modes(ax, trace)
+        ax.plot(t, trace.array("force"), "b-", lw=1.2, label="F (x, F/T via eq. 6)")
+        if col == 0:
+            ax.plot(t, trace.array("target"), color="darkorange", lw=1.0, ls="--",
+                    label="force target (cross-faded, eqs. 8-12)")
+            ax.axhline(params["f_max"], color="gray", lw=0.9, ls=":", label=f"F_max = {params['f_max']:g} N")
+        ax.set_ylabel("fingertip force x [N]")
+        ax.set_xlabel("time [s]")
+        ax.legend(loc="upper left", fontsize=8)
+        for a in axes[:2, col]:
+            a.set_xlim(0, t[-1] + period_s)
+            a.grid(True, alpha=0.3)
+    axes[0, 0].set_title("Fig. 9 (a) proposed: position")
+    axes[1, 0].set_title("Fig. 9 (b) proposed: force (impact at t = 3.0 s, step at t = 7.6 s)")
+    axes[0, 1].set_title("Fig. 10 (a) position control: position")
+    axes[1, 1].set_title("Fig. 10 (b) position control: force (force mode from t = 5.5 s)")
+
+    ax = axes[2, 0]
+    t, f = proposed.array("t"), proposed.array("force")
+    sel = (t >= STEP_AT_S - 0.05) & (t <= STEP_AT_S + 0.3)
+    ax.plot(1e3 * (t[sel] - STEP_AT_S), f[sel], "bo-", ms=3.5, lw=1.0, label=f"F (every {1e3 * period_s:g} ms tick)")
+    ax.step(1e3 * (t[sel] - STEP_AT_S), proposed.array("force_cmd")[sel], "r--", where="post", lw=1.2,
+            label="F_cmd")
+    x = np.linspace(0.0, 300.0, 200)
+    tau, jump = fit["time_constant_s"], fit["first_tick_jump_share"]
+    size = params["f_step"] - params["f_max"]
+    ax.plot(x, params["f_step"] - size * (1 - jump) * np.exp(-x / (1e3 * tau)), color="green", lw=1.2,
+            label=f"first-order fit: tau = {1e3 * tau:.1f} ms")
+    ax.annotate("stall: the gear friction (0.08 N m per joint)\nholds the joints until the observer\n"
+                "integrates through it", xy=(130, 1.2), xytext=(150, 0.35), fontsize=8,
+                arrowprops=dict(arrowstyle="->", lw=0.8))
+    ax.set_xlim(-50, 300)
+    ax.set_xlabel("time after the step at t = 7.6 s [ms]")
+    ax.set_ylabel("fingertip force x [N]")
+    ax.set_title("Fig. 9 (c) force step response (paper: tau about 30 ms)")
+    ax.legend(loc="center right", fontsize=8)
+    ax.grid(True, alpha=0.3)
+
+    ax = axes[2, 1]
+    ax.axis("off")
+    handles = [Patch(color=c, label=f"{_MODE_NAMES[m]} mode") for m, c in _MODE_COLOURS.items()]
+    ax.legend(handles=handles, loc="upper left", fontsize=9, title="control mode of the x component")
+    ax.text(0.0, 0.55, params["summary"], fontsize=9, family="monospace", va="top", transform=ax.transAxes)
+    fig.suptitle(f"wall-push (third paper, Figs. 9-10): the thumb of the emulated three-finger hand\n"
+                 f"DOB + robust acceleration control in torque mode (eqs. 1-7), modes of eqs. 8-12, "
+                 f"{1e3 * period_s:g} ms loop (what 1 Mbit/s CAN carries)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# -- the experiment -------------------------------------------------------------------------
+
+def _period(params: dict) -> float:
+    return params["period_ms"] * 1e-3
+
+
+def validate(params: dict[str, float]) -> None:
+    """Before anything moves: the forces in order, the period on the bus, the gains stable."""
+    from handbus.rig_file import load_rig
+    from firmware_sim.world import HandWorld
+
+    if not params["f_step"] > params["f_max"]:
+        raise ValueError(f"--param f_step ({params['f_step']:g} N) must be above f_max ({params['f_max']:g} N): "
+                         f"the force step goes up from F_max")
+    if not params["travel_mm"] > params["wall_gap_mm"]:
+        raise ValueError(f"--param travel_mm ({params['travel_mm']:g}) must exceed wall_gap_mm "
+                         f"({params['wall_gap_mm']:g}): P_cmd goes through the wall")
+    period = _period(params)
+    spec = load_rig(RIG_PATH)
+    try:
+        rig_bus_budget(spec, torque_commands=True).check(period)
+    except BusBudgetError as exc:
+        raise ValueError(f"--param period_ms {params['period_ms']:g}: {exc}") from None
+    steps = period / spec.sim.physics_dt
+    if abs(steps - round(steps)) > 1e-6:
+        raise ValueError(f"--param period_ms {params['period_ms']:g} is not a whole number of the "
+                         f"{spec.sim.physics_dt * 1e3:g} ms physics steps")
+    setup = FingerSetup.of(HandWorld.packaged())
+    try:
+        check_loop(setup, Gains.of(params), period)
+    except ValueError as exc:
+        raise ValueError(f"gains g_dis {params['g_dis']:g}, k_pp {params['k_pp']:g}, k_vp {params['k_vp']:g}, "
+                         f"k_pf {params['k_pf']:g} at {params['period_ms']:g} ms: {exc}") from None
+
+
+async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentResult:
+    from handbus.protocol.cia402 import Mode as DriveMode
+
+    period = _period(params)
+    gains = Gains.of(params)
+    traces: list[Trace] = []
+    simulated = 0.0
+    for i, comparison in enumerate((False, True)):
+        label = "position control (comparison)" if comparison else "proposed modes"
+        ctx.progress(f"{label}: bringing the rig up", i / 2)
+        async with opened_rig(ctx, rig_path=RIG_PATH, period_s=period) as opened:
+            rig, world = opened.rig, opened.world
+            setup = FingerSetup.of(world)
+            await _prepare(rig, setup, DriveMode.CYCLIC_SYNC_TORQUE)
+            traces.append(await run_trial(rig, world, setup, gains, params, comparison=comparison,
+                                          progress=lambda f, i=i, label=label: ctx.progress(label, (i + f) / 2)))
+            simulated += world.time
+    ctx.progress("evaluating", 0.99)
+    proposed, comparison = traces
+    checks, metrics = evaluate(proposed, comparison, setup, gains, params, period)
+    budget = bus_budget_metrics(rig.spec, period)
+    checks.insert(0, Check("bus budget: the rig's period fits 1 Mbit/s, the paper's 0.25 ms does not",
+                           budget["utilisation"] <= 0.9 and budget["paper_0.25ms_refused"] is not None,
+                           f"{budget['bits_per_period']:.0f} of {budget['capacity_bits']:.0f} bits per "
+                           f"{1e3 * period:g} ms ({100 * budget['utilisation']:.1f} %); 0.25 ms needs "
+                           f"{budget['paper_0.25ms_bit_rate_needed'] / 1e6:.1f} Mbit/s",
+                           "<= 90 % of the bit rate (BusBudget); 0.25 ms refused"))
+    metrics["bus_budget"] = budget
+    metrics["measured_bus_bits_per_period"] = proposed.bits_per_period
+    fit = metrics["force_step"]
+    imp = metrics["impact_peak_N"]
+    summary = "\n".join([
+        f"loop period      {1e3 * period:g} ms ({1 / period:.0f} Hz); bus {100 * budget['utilisation']:.1f} %",
+        f"                 of 1 Mbit/s (paper's 0.25 ms: {budget['paper_0.25ms_bit_rate_needed'] / 1e6:.1f} Mbit/s)",
+        f"g_dis            {gains.g_dis:g} rad/s, K_PP {gains.k_pp:g}, K_VP {gains.k_vp:g}, K_PF {gains.k_pf:g}",
+        f"impact peak      {imp['proposed']:.2f} N proposed / {imp['position_control']:.2f} N position",
+        f"first contact    {metrics['first_contact_s']['proposed']:.3f} s / "
+        f"{metrics['first_contact_s']['position_control']:.3f} s",
+        f"force step       {params['f_max']:g} -> {params['f_step']:g} N: tau {1e3 * fit['time_constant_s']:.1f} ms "
+        f"(fit)",
+        f"                 63 % at {1e3 * fit['t63_s']:.1f} ms",
+        f"fingertip mass   {metrics['fingertip_mass_along_normal_kg'][0]:.2f}-"
+        f"{metrics['fingertip_mass_along_normal_kg'][1]:.2f} kg along the pad normal",
+    ])
+    figure = plot(proposed, comparison, fit, dict(params, summary=summary), period, Path(ctx.out_dir) / f"{NAME}.png")
+    ctx.progress("done", 1.0)
+    return ExperimentResult(metrics=metrics, checks=checks, figure=figure, simulated_s=float(simulated))
+
+
+async def _prepare(rig, setup: FingerSetup, mode) -> None:
+    """Tare every F/T board and baseline the tactile arrays with the fingers open, enable the
+    finger's servos in cyclic synchronous torque (the others stay disabled)."""
+    import asyncio
+
+    async with rig.ticking():
+        await asyncio.gather(*(rig.ft(n.name).tare(50, progress=False) for n in rig.spec.nodes_of("ft_board")))
+        for joint in setup.joints:
+            await rig.servo(joint).enable(mode)
+
+
+EXPERIMENT = Experiment(
+    name=NAME,
+    paper="third paper, Figs. 9-10",
+    summary="thumb pushes a wall: position, force-constrained position and force modes with cross-faded "
+            "switching (eqs. 8-12) over the DOB in torque mode (eqs. 1-7); impact vs position control, "
+            "force step time constant",
+    params=(
+        Param("f_max", 0.5, "N", "F_max of the force-constrained position mode (and the force command until the "
+              "step)", exclusive_minimum=0.0, maximum=4.0),
+        Param("f_step", 1.5, "N", "force command after the step at t = 7.6 s", exclusive_minimum=0.0, maximum=4.0),
+        Param("g_dis", 140.0, "rad/s", "disturbance observer cutoff (paper: 120-160)", exclusive_minimum=0.0,
+              maximum=1000.0),
+        Param("k_pp", PAPER_K_PP, "1/s", "position gain K_PP (eqs. 10, 12)", minimum=0.0),
+        Param("k_vp", PAPER_K_VP, "N s/m", "velocity gain K_VP (eqs. 10, 12)", minimum=0.0),
+        Param("k_pf", PAPER_K_PF, "paper units", "force gain K_PF (eqs. 8-11; x 1/4800 in SI, paper3_modes)",
+              exclusive_minimum=0.0),
+        Param("crossfade_s", 0.1, "s", "cross-fade time of a mode switch (Fig. 5 SW1/SW2)", exclusive_minimum=0.0,
+              maximum=1.0),
+        Param("wall_gap_mm", 8.0, "mm", "wall surface ahead of the fingertip at t = 0 (contact at 3.0 s with the "
+              "defaults)", exclusive_minimum=0.0, maximum=30.0),
+        Param("travel_mm", 10.0, "mm", "P_cmd travel from t = 0.6 to 3.6 s (through the wall)",
+              exclusive_minimum=0.0, maximum=40.0),
+        Param("period_ms", 9.0, "ms", "control period = SYNC period (the rig's bus allows >= 8.83 ms)",
+              minimum=0.25, maximum=20.0),
+    ),
+    run=run,
+    validate=validate,
+)
+
+__all__ = ["EXPERIMENT", "FingerForcePosition", "JointPosture", "FingerSetup", "Gains", "fit_step"]

@@ -1,0 +1,133 @@
+"""wall-push (third paper, Figs. 9-10): the thumb of the emulated three-finger hand through
+handctl, once (both runs: the proposed modes and the position-control comparison), and the
+parts that need no bus: the step fit, the schedule, the bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hand_daemon.cli import handctl
+from hand_daemon.experiments import wall_push as wp
+from firmware_sim.world import HandWorld
+
+PAPER = wp.EXPERIMENT.resolve({})
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wall-push")
+    status = handctl.main(["run", "wall-push", "--out", str(out)])
+    return status, out, json.loads((out / "metrics.json").read_text())
+
+
+# -- the experiment, end to end -----------------------------------------------------------
+@pytest.mark.timeout(600)
+def test_every_check_passes_and_the_figure_is_written(run):
+    status, out, metrics = run
+    failed = [c for c in metrics["checks"] if not c["passed"]]
+    assert status == 0, f"failed checks: {failed}"
+    assert len(metrics["checks"]) == 8
+    png = out / "wall-push.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 60_000
+    assert metrics["figure"] == "wall-push.png"
+    # the proposed run is the paper's 10 s, the comparison to past its 5.5 s switch
+    assert metrics["simulated_s"] > wp.END_S + wp.COMPARISON_END_S
+
+
+@pytest.mark.timeout(600)
+def test_impact_is_small_against_position_control_and_contact_is_at_3_s(run):
+    m = run[2]["metrics"]
+    impact = m["impact_peak_N"]
+    assert impact["proposed"] <= 1.5 * PAPER["f_max"]
+    assert impact["position_control"] > 2.0 * impact["proposed"]
+    # the F/T board through CAN and the world's contact force agree on both peaks
+    assert impact["proposed"] == pytest.approx(impact["proposed_world_truth"], abs=0.05)
+    assert impact["position_control"] == pytest.approx(impact["position_control_world_truth"], abs=0.05)
+    for which in ("proposed", "position_control"):
+        assert abs(m["first_contact_s"][which] - wp.COLLISION_S) < 0.15
+
+
+@pytest.mark.timeout(600)
+def test_force_tracking_and_the_step_time_constant(run):
+    m = run[2]["metrics"]
+    assert m["force_constrained_mean_N"] == pytest.approx(PAPER["f_max"], rel=0.05)
+    assert m["force_mode_mean_N"] == pytest.approx(PAPER["f_step"], rel=0.05)
+    step = m["force_step"]
+    lo, hi = (b * wp.PAPER_TIME_CONSTANT_S for b in wp.TIME_CONSTANT_BAND)
+    assert lo <= step["time_constant_s"] <= hi
+    assert 0.0 < step["t63_s"] < 0.2
+    model = step["loop_model_time_constant_s"]
+    assert 0.015 < model["other_components_free"] < 0.06 and 0.015 < model["other_components_held"] < 0.06
+    assert step["rigid_contact_formula_s"] == pytest.approx(0.030, rel=1e-6)   # paper3_modes' calibration
+
+
+@pytest.mark.timeout(600)
+def test_modes_switch_at_the_papers_times_without_jumps(run):
+    m = run[2]["metrics"]
+    assert [s["to"] for s in m["switches"]] == ["FORCE_CONSTRAINED_POSITION", "FORCE"]
+    assert [round(s["t_s"], 2) for s in m["switches"]] == [2.01, 6.0]          # the 9 ms tick at/after 2 s, 6 s
+    for jumps in m["switch_jumps"].values():
+        assert jumps["force_N"] <= wp.MAX_FORCE_JUMP_N and jumps["force_target_N"] <= wp.MAX_FORCE_JUMP_N
+        assert jumps["position_m"] <= wp.MAX_POSITION_JUMP_M
+    assert m["max_tangential_error_m"] < 1e-3
+
+
+@pytest.mark.timeout(600)
+def test_bus_budget_numbers_are_in_the_metrics(run):
+    budget = run[2]["metrics"]["bus_budget"]
+    assert budget["period_s"] == pytest.approx(0.009)
+    assert budget["utilisation"] < 0.9 and budget["paper_0.25ms_utilisation"] > 20
+    assert "does not fit the bus" in budget["paper_0.25ms_refused"]
+    # measured on the wire (exact stuffing) during the run: below the worst-case bound
+    assert 0.5 * budget["bits_per_period"] < run[2]["metrics"]["measured_bus_bits_per_period"] < budget["bits_per_period"]
+
+
+# -- no bus ---------------------------------------------------------------------------------
+def test_the_step_fit_recovers_a_known_time_constant():
+    trace = wp.Trace("synthetic")
+    t = np.arange(0.0, 0.6, 0.009) + 7.3
+    force = np.where(t <= wp.STEP_AT_S, 0.5, 1.5 - 1.0 * 0.8 * np.exp(-(t - wp.STEP_AT_S) / 0.04))
+    trace.t, trace.force = t.tolist(), force.tolist()
+    fit = wp.fit_step(trace, wp.STEP_AT_S, 0.5, 1.5)
+    assert fit.time_constant_s == pytest.approx(0.04, rel=1e-3)
+    assert fit.jump == pytest.approx(0.2, abs=1e-3)
+    assert fit.overshoot == 0.0
+
+
+def test_the_schedule_is_the_papers():
+    proposed, comparison = wp._schedule(False), wp._schedule(True)
+    assert [wp._mode_at(proposed, t).name for t in (0.0, 1.99, 2.0, 5.99, 6.0, 9.9)] == [
+        "POSITION", "POSITION", "FORCE_CONSTRAINED_POSITION", "FORCE_CONSTRAINED_POSITION", "FORCE", "FORCE"]
+    assert [wp._mode_at(comparison, t).name for t in (3.0, 5.49, 5.5)] == ["POSITION", "POSITION", "FORCE"]
+    assert wp._approach(0.6, 0.01) == 0.0 and wp._approach(3.6, 0.01) == pytest.approx(0.01)
+    # the wall is met where the paper's finger met it: 8 of the 10 mm, at t = 3.0 s
+    assert wp._approach(wp.COLLISION_S, PAPER["travel_mm"] * 1e-3) == pytest.approx(PAPER["wall_gap_mm"] * 1e-3)
+
+
+def test_the_start_posture_is_regular_and_the_gains_are_stable_at_the_bus_rate():
+    setup = wp.FingerSetup.of(HandWorld.packaged(physics_dt=0.001))
+    free, held = setup.checked_masses()
+    assert 0.05 < free < held < 2.0
+    assert np.all(np.isfinite(setup.task_inertia()))
+    cases = wp.check_loop(setup, wp.Gains(), 0.009)
+    assert max(c.spectral_radius for c in cases) < 0.97
+    k_vp = wp.Gains().k_vp_axes(setup.task_inertia())
+    assert k_vp[wp.NORMAL] == 30.0 and all(math.isfinite(k) and k > 0 for k in k_vp)
+
+
+@pytest.mark.parametrize("given, word", [
+    ({"period_ms": "0.25"}, "does not fit the bus"),           # the paper's 4 kHz
+    ({"period_ms": "8.5"}, "does not fit the bus"),
+    ({"period_ms": "9.2"}, "whole number"),
+    ({"f_step": "0.4"}, "f_step"),
+    ({"travel_mm": "5"}, "wall_gap_mm"),
+    ({"g_dis": "-1"}, "g_dis"),
+    ({"k_pf": "20000"}, "unstable"),
+])
+def test_bad_input_is_refused_before_anything_moves(given, word):
+    with pytest.raises(ValueError, match=word):
+        wp.EXPERIMENT.resolve(given)

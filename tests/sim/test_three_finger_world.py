@@ -1,0 +1,117 @@
+"""The three-finger hand's MuJoCo world (third paper, Table I): its model, drive trains,
+sensors, the object choices, the wall, the arm, and the kinematics the controllers assume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.laws.paper3_kinematics import FingerKinematics
+from firmware_sim.world import HandWorld, World, world_class_for
+from firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS
+from handbus.errors import ConfigError
+from handbus.protocol.tactile_layout import TAXEL_AREA_M2
+
+
+@pytest.fixture(scope="module")
+def hand() -> HandWorld:
+    return HandWorld.packaged(physics_dt=0.001)
+
+
+def test_the_model_is_recognised_and_the_reference_rig_still_is(hand):
+    assert world_class_for(hand.path) is HandWorld
+    assert world_class_for(World.reference().path) is World
+
+
+def test_table_i_drive_trains(hand):
+    g = hand.hand_geometry()
+    assert len(g.joints) == 12
+    ratios = {j: g.joints[f"index_{j}"].gear_ratio for j in FINGER_JOINTS}
+    assert ratios == {"abd": 118, "flex1": 188, "flex2": 100, "flex3": 94}       # Table I gear ratios
+    torques = {d.starting_torque for d in g.joints.values()}
+    assert torques == {8.7e-3, 5.6e-3}                                            # Table I motors
+    for name, drive in g.joints.items():
+        assert drive.encoder_increments == 16000                                  # Table I encoder
+        # the armature is the rotor reflected through the gear; the links add a little
+        assert drive.joint_inertia > drive.rotor_inertia * drive.gear_ratio ** 2
+        assert drive.joint_inertia < 1.5 * drive.rotor_inertia * drive.gear_ratio ** 2, name
+        dof = hand.model.jnt_dofadr[hand._joint[name]]
+        assert hand.model.dof_frictionloss[dof] == pytest.approx(0.08)            # Table I back drivability
+
+
+def test_finger_geometry_matches_the_assumed_kinematics(hand):
+    """FingerKinematics (the controllers' model) puts the fingertip where MuJoCo does, in any
+    posture: the pad face centre of each finger."""
+    g = hand.hand_geometry()
+    rng = np.random.default_rng(3)
+    postures = {f: rng.uniform([-0.3, 0.0, 0.0, 0.0], [0.3, 0.8, 0.8, 0.8]) for f in FINGERS}
+    world = HandWorld.packaged(physics_dt=0.001)
+    world.set_joint_positions({f"{f}_{j}": q for f in FINGERS for j, q in zip(FINGER_JOINTS, postures[f])})
+    for f in FINGERS:
+        fg = g.fingers[f]
+        assert sum(fg.link_lengths) == pytest.approx(0.162)                       # Table I finger length
+        kin = FingerKinematics(fg.link_lengths, fg.base_rotation, fg.base_position)
+        tip, rotation = kin.forward(postures[f])
+        origin, pad_axes = world.pad_frame(f)
+        np.testing.assert_allclose(tip, origin, atol=1e-9)
+        np.testing.assert_allclose(rotation @ np.array([0.0, 0.0, -1.0]), pad_axes[:, 2], atol=1e-9)
+
+
+def test_pressing_the_wall_reads_the_same_force_on_the_ft_board_the_pad_and_the_tactile_image():
+    world = HandWorld.packaged(physics_dt=0.001)
+    world.place_object((0.12, 0.12, 0.05))
+    origin, axes = world.pad_frame("thumb")
+    world.place_wall(origin + (0.001 + world.wall_half_thickness()) * axes[:, 2], normal=-axes[:, 2])
+    world.set_joint_torque("thumb_flex2", 0.1)                                    # curls toward the wall
+    world.advance(0.6)
+    normal = world.contact_normal_force("thumb")
+    wrench = world.ft_wrench("ft_thumb")
+    assert 0.3 < normal < 5.0
+    assert wrench[2] == pytest.approx(normal, rel=0.02)                           # a push reads Fz > 0
+    assert world.tactile_pressure("tactile_thumb").sum() * TAXEL_AREA_M2 == pytest.approx(normal, rel=1e-6)
+    # the other fingers touch nothing
+    assert world.contact_normal_force("index") == 0.0 and world.contact_normal_force("middle") == 0.0
+
+
+def test_the_wrist_sensor_feels_the_held_weight_not_the_hand(hand):
+    w = HandWorld.packaged(physics_dt=0.001)
+    w.advance(0.3)
+    np.testing.assert_allclose(w.ft_wrench("ft_wrist")[:3], 0.0, atol=1e-3)       # hand weight removed
+    assert w.hand_geometry().hand_mass == pytest.approx(0.45 + 3 * (0.01 + 0.04 + 0.03 + 0.018 + 0.005))
+
+
+def test_object_choices_cylinder_cube_and_added_mass():
+    cylinder = HandWorld.packaged(physics_dt=0.001, object_mass=0.052)
+    assert cylinder.object_mass == pytest.approx(0.052)
+    assert cylinder.object_position()[2] == pytest.approx(0.05)
+    heavy = HandWorld.packaged(physics_dt=0.001, object_mass=0.052, added_mass=0.3)
+    assert heavy.object_mass == pytest.approx(0.352)
+    cube = HandWorld.packaged(physics_dt=0.001, object_shape="cube", object_mass=0.1, object_friction=0.2)
+    assert cube.object_position()[2] == pytest.approx(0.02) and cube.object_friction == pytest.approx(0.2)
+    cube.advance(0.2)
+    assert cube.object_position()[2] == pytest.approx(0.02, abs=1e-4)             # stands on the table
+    with pytest.raises(ConfigError, match="object_shape"):
+        HandWorld.packaged(object_shape="sphere")
+    with pytest.raises(ConfigError, match="added_mass"):
+        HandWorld.packaged(added_mass=-0.1)
+    with pytest.raises(ConfigError, match="unknown world option"):
+        HandWorld.packaged(wall=True)
+    with pytest.raises(ConfigError, match="unknown world option"):
+        World.reference(object_shape="cube")                                      # not a reference-rig option
+
+
+def test_the_arm_lifts_the_hand_and_missing_reference_parts_say_so(hand):
+    w = HandWorld.packaged(physics_dt=0.001)
+    w.set_arm_target(0.02)
+    w.advance(0.3)
+    assert w.arm_position() == pytest.approx(0.02, abs=1e-4)
+    with pytest.raises(ConfigError, match="no ball-screw table"):
+        w.set_table_target(0.0)
+    with pytest.raises(ConfigError, match="no gripper motor"):
+        w.set_motor_angle(1.0)
+    with pytest.raises(ConfigError, match="unknown pad"):
+        w.tactile_pressure("pad_left")
+    with pytest.raises(ConfigError, match="ft_wrist"):
+        w.ft_wrench("ft_left")
+    with pytest.raises(ConfigError, match="not a finger joint"):
+        w.joint_drive("arm_z")
