@@ -16,6 +16,7 @@ experiment with a progress callback, and writes ``metrics.json`` next to its fig
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import math
 import time
@@ -130,9 +131,24 @@ class EmulatedRig:
         await self.close()
 
 
+#: Communication timers of an in-process lock-step run, at least (heartbeat consumer s,
+#: drive watchdog ms). They run on wall time (docs/design-decisions.md), and here the
+#: emulator and the host share one interpreter: on a loaded machine one of them can stall
+#: the other for more than a real rig's 0.5 s (seen at load averages of 13-16 on 2 cores),
+#: which would fault a drive in the middle of an experiment about grasping, not timers.
+IN_PROCESS_HEARTBEAT_TIMEOUT_S = 3.0
+IN_PROCESS_WATCHDOG_MS = 3000
+
+
 def lock_step_virtual(spec: RigSpec, channel: str, period_s: float) -> RigSpec:
-    """The rig file's rig on a private virtual channel, lock-step at ``period_s``. The [bus]
-    bit rate stays: the bus budget is checked against the real bus this rig would have."""
+    """The rig file's rig on a private virtual channel, lock-step at ``period_s``, with its
+    communication timers relaxed for one process. The [bus] bit rate stays: the bus budget
+    is checked against the real bus this rig would have."""
+    nodes = tuple(dataclasses.replace(
+        n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, IN_PROCESS_HEARTBEAT_TIMEOUT_S),
+        watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, IN_PROCESS_WATCHDOG_MS))
+        for n in spec.nodes)
+    spec = dataclasses.replace(spec, nodes=nodes)
     return spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step", period_s)
 
 
