@@ -8,7 +8,7 @@ the runner calls it for every physics substep as well.
 
 Commands share the F/T board's frame layout; the array knows START_STREAM (argument 0
 only: it has no SYNC mode), STOP_STREAM, READ_SERIAL and READ_STATUS. Fault hooks:
-``stick``, ``dead_taxels``, ``clear_faults``; they model hardware and survive a reset.
+``stick``, ``dead_taxels``, ``stuck_taxels``, ``clear_faults``; they model hardware and survive a reset.
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ class TactileArrayFirmware(CommandNode):
         self._sim_time = 0.0  # last simulated time seen; physics starts at 0
         self._stuck = False
         self._dead = np.zeros(TAXEL_COUNT, dtype=bool)
+        self._stuck_codes: dict[int, int] = {}  # taxel -> the code it reads whatever the load
         self._last_codes: bytes | None = None
         self.reset_application()
 
@@ -92,6 +93,8 @@ class TactileArrayFirmware(CommandNode):
             pressure = pressure + self.noise_pa * self.rng.standard_normal(TAXEL_COUNT)
         codes = np.clip(np.rint(pressure / PRESSURE_LSB_PA), 0, CODE_MAX).astype(np.uint8)
         codes[self._dead] = 0
+        for taxel, code in self._stuck_codes.items():
+            codes[taxel] = code
         return codes.tobytes()
 
     def _send_image(self, sim_time: float) -> None:
@@ -134,6 +137,19 @@ class TactileArrayFirmware(CommandNode):
             raise ValueError(f"tactile array {self.name!r}: taxel indices {bad.tolist()} out of range 0..{TAXEL_COUNT - 1}")
         self._dead[idx] = True
 
+    def stuck_taxels(self, indices: Iterable[int], code: int = CODE_MAX) -> None:
+        """Taxels at ``indices`` read ``code`` from now on whatever the load (a shorted element
+        or a latched channel; the default 255 is a saturated taxel)."""
+        idx = [int(i) for i in indices]
+        bad = [i for i in idx if not 0 <= i < TAXEL_COUNT]
+        if bad:
+            raise ValueError(f"tactile array {self.name!r}: taxel indices {bad} out of range 0..{TAXEL_COUNT - 1}")
+        if not 0 <= int(code) <= CODE_MAX:
+            raise ValueError(f"tactile array {self.name!r}: stuck code {code} out of range 0..{CODE_MAX}")
+        for i in idx:
+            self._stuck_codes[i] = int(code)
+
     def clear_faults(self) -> None:
         self._stuck = False
         self._dead[:] = False
+        self._stuck_codes.clear()

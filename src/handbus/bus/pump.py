@@ -215,6 +215,7 @@ class FramePump:
         self._error_subs: list[ErrorCallback] = []
         self._unhandled_subs: list[FrameCallback] = []
         self._taps: list[FrameCallback] = []
+        self._tx_taps: list[FrameCallback] = []
 
         self._backlog: collections.deque = collections.deque()
         self._backlog_max = tx_backlog
@@ -422,6 +423,12 @@ class FramePump:
     def subscribe_all(self, callback: FrameCallback) -> Callable[[], None]:
         """A tap (bus monitor, logger): ``callback(msg)`` for every received frame."""
         return self._add(self._taps, callback)
+
+    def subscribe_sent(self, callback: FrameCallback) -> Callable[[], None]:
+        """A tap on this pump's own frames: ``callback(msg)`` once each is on the wire
+        (counted in ``frames_out``), so a logger sees both directions. The message is the
+        sender's object: copy it, do not mutate it."""
+        return self._add(self._tx_taps, callback)
 
     @staticmethod
     def _add(lst: list, callback) -> Callable[[], None]:
@@ -787,6 +794,8 @@ class FramePump:
         if nc is not None:
             nc.frames_out += 1
             nc.bits_out += bits
+        if self._tx_taps:
+            self._run_callbacks(self._tx_taps, msg, "sent-frame tap")
 
     def _enqueue(self, msg: can.Message, nc: NodeCounters | None, fut) -> None:
         c = self.counters

@@ -1,0 +1,116 @@
+"""Who applies the known loads: the tool itself on the emulated rig, a person on the real one.
+
+Both have ``await apply(load)`` and ``await remove()`` and return once the load is on (the
+procedure then lets the sensor settle before it averages). ``close()`` takes every load
+off for good.
+
+- ``EmulatedFtLoads``: the emulator's F/T test load (firmware_sim.world.test_loads) at the
+  sensor's site from the rig file (the node's ``sim.site``).
+- ``PromptedLoads``: prints what to hang ("hang 5.099 kg pulling along +Fz"), waits for
+  Enter; the event loop (and so the rig's SYNC) keeps running while it waits.
+- ``EmulatedPadPressure`` / ``PromptedPadPressure``: the same for a tactile pad's even
+  test pressure.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
+
+from hand_daemon.calibration.load_plans import KnownLoad
+
+
+class NoOperator(Exception):
+    """Nobody answered a prompt (stdin closed): the real rig needs a person to apply loads."""
+
+
+async def _ask(prompt: str, stream) -> None:
+    print(prompt, end="", file=stream, flush=True)
+    line = await asyncio.to_thread(sys.stdin.readline)
+    if line == "":
+        raise NoOperator("stdin closed while waiting for a load to be applied: on the real rig run the "
+                         "calibration from a terminal, with someone at the sensor (or use --sim)")
+
+
+class EmulatedFtLoads:
+    """Known wrenches at the F/T sensor ``node`` of an EmulatedRig, applied by the tool."""
+
+    def __init__(self, emu, node):
+        from firmware_sim.world.test_loads import FtTestLoad
+
+        site = node.sim.get("site", node.name)
+        self._load = FtTestLoad(emu.world, site)
+        self.description = f"emulated load frame across the sensor at site '{site}'"
+
+    async def apply(self, load: KnownLoad) -> None:
+        self._load.apply(load.wrench)
+
+    async def remove(self) -> None:
+        self._load.clear()
+
+    def close(self) -> None:
+        self._load.close()
+
+
+class PromptedLoads:
+    """A person applies each load at the real sensor and presses Enter."""
+
+    description = "loads applied by hand (prompts on the terminal)"
+
+    def __init__(self, stream=None):
+        self._stream = stream or sys.stderr
+        self._loaded = True   # unknown at start: ask to unload first
+
+    async def apply(self, load: KnownLoad) -> None:
+        await _ask(f"\n{load.prompt()}, then press Enter ", self._stream)
+        self._loaded = True
+
+    async def remove(self) -> None:
+        if self._loaded:
+            await _ask("\nremove every load from the sensor, then press Enter ", self._stream)
+            self._loaded = False
+
+    def close(self) -> None:
+        pass
+
+
+class EmulatedPadPressure:
+    """An even test pressure on the tactile pad ``node`` of an EmulatedRig."""
+
+    def __init__(self, emu, node):
+        from firmware_sim.world.test_loads import PadTestPressure
+
+        self._firmware = emu.host.node(node.name)
+        self._original = self._firmware.source
+        self._pressure = PadTestPressure(self._original)
+        self._firmware.source = self._pressure
+        self.description = f"emulated even pressure on pad '{node.sim.get('pad', node.name)}'"
+
+    async def press(self, pressure_pa: float) -> None:
+        self._pressure.pressure_pa = float(pressure_pa)
+
+    async def release(self) -> None:
+        self._pressure.pressure_pa = 0.0
+
+    def close(self) -> None:
+        self._firmware.source = self._original
+
+
+class PromptedPadPressure:
+    description = "pad pressed by hand (prompts on the terminal)"
+
+    def __init__(self, stream=None):
+        self._stream = stream or sys.stderr
+
+    async def press(self, pressure_pa: float) -> None:
+        await _ask(f"\npress the whole pad evenly with about {pressure_pa / 1000:.0f} kPa "
+                   f"({pressure_pa / PRESSURE_LSB_PA:.0f} codes; a flat block and a weight), keep it there "
+                   f"and press Enter ", self._stream)
+
+    async def release(self) -> None:
+        await _ask("\ntake everything off the pad, then press Enter ", self._stream)
+
+    def close(self) -> None:
+        pass

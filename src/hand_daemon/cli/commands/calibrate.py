@@ -1,0 +1,280 @@
+"""handctl calibrate: tare and calibrate an F/T board, baseline and check a tactile array.
+
+    handctl calibrate ft ft_left --sim --fit                 # the whole F/T calibration, emulated rig
+    handctl calibrate ft ft_left --direct --rig rigs/reference.toml --matrix vendor_10001.toml
+    handctl calibrate ft ft_left                             # through a running daemon: tare only
+    handctl calibrate tactile tactile_left --sim --sim-dead-taxels 3,17 --sim-stuck-taxels 40
+
+F/T (docs/calibration.md, "handctl calibrate"): tare; tune the six gain registers so the
+rated load (--rated-load, default the fourth paper's Table 1: Fx, Fy 25 N, Fz 50 N, Mx, My,
+Mz 0.3 N*m) uses 70-95 % of each channel's ADC range without clipping; then the matrix:
+fitted by least squares from known loads (--fit; residuals per axis and the condition
+number are reported), a vendor's (--matrix FILE), or the current one; verify against known
+loads per axis (applied vs measured, error in % of rated); write the calibration file
+(--out; default out/calibration/ft_SERIAL.toml with --sim, the rig's calibration directory
+with --direct, the previous file kept as .bak). On the emulated rig (--sim) the tool applies
+the known loads itself; on a real rig it asks for each one ("hang 5.099 kg pulling along
++Fz, then press Enter").
+
+The full F/T calibration needs --direct or --sim: it writes gain registers and needs the
+raw counts, which only the bus owner has. Through a running daemon (the default) only the
+tare is possible.
+
+Tactile: the baseline (pad unloaded), then an even pressure at two levels; each taxel that
+does not follow the load is reported dead (reads 0), stuck (a constant code) or saturated
+(255 even unloaded). --direct or --sim only.
+
+Exit status: 0 done (and verified / all taxels healthy), 1 verification failed or bad
+taxels found or the rig failed, 2 bad input (said before anything moves).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from pathlib import Path
+
+from hand_daemon.cli.common import EXIT_FAILED, EXIT_PASSED, BadInput, Parser
+from hand_daemon.cli.rig_modes import DAEMON, SIM, add_mode_arguments, check_node, mode_of, rig_spec_for
+
+NAME = "calibrate"
+HELP = "calibrate an F/T board (tare, gains, matrix, verify) or check a tactile array"
+ORDER = 40
+
+_FULL_ONLY = ("fit", "matrix", "load", "out", "keep_gains", "rated_load", "no_verify")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="sensor", required=True, metavar="SENSOR", parser_class=Parser)
+    ft = sub.add_parser("ft", help="F/T board: tare, gains, matrix (fit or vendor), verify, file",
+                        description="Calibrate an F/T board. Full calibration (gain tuning, matrix fit, "
+                                    "verify) needs --direct or --sim; through a daemon only tare.")
+    ft.add_argument("name", metavar="NAME", help="the F/T board's node name in the rig file (ft_left)")
+    add_mode_arguments(ft)
+    ft.add_argument("--rated-load", type=float, nargs=6, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
+                    help="rated load per axis, N and N*m (default 25 25 50 0.3 0.3 0.3, fourth paper Table 1)")
+    which = ft.add_mutually_exclusive_group()
+    which.add_argument("--fit", action="store_true",
+                       help="fit the matrix by least squares from known loads (the default plan, or --load)")
+    which.add_argument("--matrix", type=Path, metavar="VENDOR.toml",
+                       help="use the matrix of this calibration file (the vendor's, in docs/calibration.md format)")
+    ft.add_argument("--load", action="append", default=[], metavar="AXIS=V,...",
+                    help="a known load for --fit, e.g. Fz=20 or Fx=10,My=0.05 (N, N*m); repeat; replaces "
+                         "the default plan (each axis at +-60%% of rated, plus two mixed loads)")
+    ft.add_argument("--keep-gains", action="store_true", help="do not tune the gain registers")
+    ft.add_argument("--tare-only", action="store_true", help="only tare (what a daemon can do)")
+    ft.add_argument("--no-verify", action="store_true", help="skip the verification against known loads")
+    ft.add_argument("--out", type=Path, metavar="FILE", help="where to write the calibration file")
+    ft.add_argument("--samples", type=int, default=40, metavar="N", help="samples averaged per load (default 40)")
+    ft.add_argument("--settle", type=int, default=10, metavar="N",
+                    help="samples let go by after each load change (default 10)")
+    ft.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+    tac = sub.add_parser("tactile", help="tactile array: baseline, dead and stuck taxels (--direct or --sim)",
+                         description="Baseline a tactile array and find dead or stuck taxels (--direct or --sim).")
+    tac.add_argument("name", metavar="NAME", help="the tactile array's node name in the rig file (tactile_left)")
+    add_mode_arguments(tac)
+    tac.add_argument("--images", type=int, default=5, metavar="N", help="images averaged per level (default 5)")
+    tac.add_argument("--sim-dead-taxels", metavar="I,J,...", help="--sim only: make these taxels dead (read 0)")
+    tac.add_argument("--sim-stuck-taxels", metavar="I,J,...[:CODE]",
+                     help="--sim only: make these taxels stuck at CODE (default 255, saturated)")
+    tac.add_argument("--out", type=Path, metavar="FILE.json", help="write the baseline and the bad taxels as JSON")
+    tac.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    if args.sensor == "ft":
+        return _run_ft(args)
+    return _run_tactile(args)
+
+
+# -- F/T --------------------------------------------------------------------------------------
+def _ft_plan(args):
+    """The plan from the flags, or BadInput (before anything is opened or moves)."""
+    from handbus.errors import ConfigError
+    from handbus.ft_calibration import load_calibration
+    from hand_daemon.calibration.ft_matrix_fit import DegenerateLoads, check_load_set
+    from hand_daemon.calibration.ft_procedure import FtCalibrationPlan
+    from hand_daemon.calibration.load_plans import RATED, check_rated, fit_plan, parse_load, wrench_matrix
+
+    try:
+        rated = check_rated(args.rated_load) if args.rated_load else RATED
+    except ValueError as exc:
+        raise BadInput(f"--rated-load: {exc}") from None
+    if args.samples < 1 or args.settle < 0:
+        raise BadInput(f"--samples must be >= 1 and --settle >= 0 (got {args.samples}, {args.settle})")
+    if args.load and not args.fit:
+        raise BadInput("--load gives the known loads of a matrix fit: add --fit")
+    plan = FtCalibrationPlan(rated=rated, samples=args.samples, settle=args.settle,
+                             tune_gains=not args.keep_gains)
+    if args.fit:
+        try:
+            loads = [parse_load(text) for text in args.load] if args.load else fit_plan(rated)
+        except ValueError as exc:
+            raise BadInput(str(exc)) from None
+        for load in loads:
+            over = [f"{a} {v:g}" for a, v, r in zip(("Fx", "Fy", "Fz", "Mx", "My", "Mz"), load.wrench, rated)
+                    if abs(v) > r]
+            if over:
+                raise BadInput(f"--load {load.name}: {', '.join(over)} exceeds the rated load {list(rated)}; the "
+                               f"gains are tuned for the rated load, so a larger one would clip")
+        try:
+            check_load_set(wrench_matrix(loads), rated)
+        except DegenerateLoads as exc:
+            raise BadInput(f"--fit: {exc}") from None
+        plan.matrix, plan.fit_loads = "fit", loads
+    elif args.matrix is not None:
+        try:
+            plan.vendor = load_calibration(args.matrix)
+        except ConfigError as exc:
+            raise BadInput(f"--matrix: {exc}") from None
+        plan.matrix = "vendor"
+    return plan
+
+
+def _run_ft(args) -> int:
+    mode = mode_of(args)
+    spec = rig_spec_for(args)
+    if spec is not None:
+        node = check_node(spec, args.name, ("ft_board",), "F/T board")
+    else:
+        node = None
+    if mode == DAEMON:
+        given = [f"--{k.replace('_', '-')}" for k in _FULL_ONLY if getattr(args, k)]
+        if given:
+            raise BadInput(f"{', '.join(given)}: the full F/T calibration (gain tuning, matrix fit, verify) needs "
+                           f"--direct (stop the daemon first) or --sim; through a running daemon only tare")
+        return asyncio.run(_ft_through_daemon(args, spec))
+    plan = None if args.tare_only else _ft_plan(args)
+    if plan is not None and plan.vendor is not None and node.serial is not None and plan.vendor.serial != node.serial:
+        raise BadInput(f"--matrix {args.matrix}: the file is for sensor serial {plan.vendor.serial}, but "
+                       f"'{args.name}' is serial {node.serial} in {spec.source}")
+    return asyncio.run(_ft_local(args, mode, node, plan))
+
+
+async def _ft_through_daemon(args, spec) -> int:
+    from hand_daemon.cli.rig_modes import daemon_client
+
+    async with daemon_client(args, spec) as daemon:
+        result = await daemon.request("tare", {"device": args.name, "samples": 100})
+    print(f"{args.name}: tared through the daemon of rig '{daemon.rig}': {json.dumps(result)}")
+    print("(the full calibration, with gain tuning, matrix fit and verification, needs --direct or --sim)")
+    return EXIT_PASSED
+
+
+async def _ft_local(args, mode: str, node, plan) -> int:
+    from hand_daemon.calibration.ft_procedure import (CalibrationFailed, FtCalibrator, FtCalibrationPlan,
+                                                       fit_report, write_calibration)
+    from hand_daemon.calibration.ft_verify import table
+    from hand_daemon.calibration.load_appliers import EmulatedFtLoads, NoOperator, PromptedLoads
+    from hand_daemon.cli.rig_modes import local_rig
+    from handbus.ft_calibration import calibration_path
+
+    progress = not args.no_progress
+    async with local_rig(args, f"handctl calibrate ft {args.name}") as local:
+        applier = EmulatedFtLoads(local.emu, node) if local.emulated else PromptedLoads()
+        try:
+            async with local.rig.ticking():
+                calibrator = FtCalibrator(local.rig, args.name, applier, plan or FtCalibrationPlan(),
+                                          progress=progress)
+                if plan is None:
+                    tare = await calibrator.tare()
+                    print(f"{args.name}: tare {', '.join(f'{v:+.4g}' for v in tare)} (N, N*m)")
+                    return EXIT_PASSED
+                result = await calibrator.run(do_verify=not args.no_verify)
+        except (CalibrationFailed, NoOperator) as exc:
+            print(f"handctl: calibrate ft {args.name}: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+        finally:
+            applier.close()
+        serial = result.calibration.serial
+        if result.fit is not None:
+            print(fit_report(result.fit, plan.rated))
+        elif plan.matrix == "vendor":
+            print(f"matrix: from {args.matrix}")
+        else:
+            print("matrix: kept the current calibration's (give --fit or --matrix to replace it)")
+        if result.verification is not None:
+            print(table(result.verification))
+        if args.out is not None:
+            out = args.out
+        elif mode == SIM:
+            out = Path("out") / "calibration" / f"ft_{serial}.toml"
+        else:
+            out = node.calibration if node.calibration is not None else calibration_path(local.spec.calibration_dir, serial)
+    if result.verification is not None and not result.verification.passed:
+        print(f"verification failed on {', '.join(result.verification.failing_axes())}: calibration NOT written",
+              file=sys.stderr)
+        return EXIT_FAILED
+    path = write_calibration(result.calibration, out)
+    print(f"wrote {path} (gain registers {list(result.registers)})")
+    return EXIT_PASSED
+
+
+# -- tactile ----------------------------------------------------------------------------------
+def _taxels(text: str, flag: str) -> tuple[list[int], int | None]:
+    head, _, code = text.partition(":")
+    try:
+        idx = [int(t) for t in head.split(",") if t.strip()]
+        value = int(code) if code else None
+    except ValueError:
+        raise BadInput(f"{flag} {text!r}: give taxel numbers separated by commas (0..85), e.g. 3,17") from None
+    bad = [i for i in idx if not 0 <= i < 86] + ([] if value is None or 0 <= value <= 255 else [value])
+    if not idx or bad:
+        raise BadInput(f"{flag} {text!r}: taxels are 0..85 and a stuck code 0..255")
+    return idx, value
+
+
+def _run_tactile(args) -> int:
+    mode = mode_of(args)
+    if mode == DAEMON:
+        raise BadInput("calibrate tactile needs --direct (stop the daemon first) or --sim: the daemon's API has "
+                       "no raw tactile images")
+    if (args.sim_dead_taxels or args.sim_stuck_taxels) and mode != SIM:
+        raise BadInput("--sim-dead-taxels and --sim-stuck-taxels inject faults into the emulator: only with --sim")
+    if args.images < 1:
+        raise BadInput(f"--images must be >= 1, got {args.images}")
+    spec = rig_spec_for(args)
+    node = check_node(spec, args.name, ("tactile_array",), "tactile array")
+    dead = _taxels(args.sim_dead_taxels, "--sim-dead-taxels")[0] if args.sim_dead_taxels else []
+    stuck, code = _taxels(args.sim_stuck_taxels, "--sim-stuck-taxels") if args.sim_stuck_taxels else ([], None)
+    return asyncio.run(_tactile_local(args, node, dead, stuck, code))
+
+
+async def _tactile_local(args, node, dead, stuck, code) -> int:
+    from hand_daemon.calibration.load_appliers import (EmulatedPadPressure, NoOperator, PromptedPadPressure)
+    from hand_daemon.calibration.tactile_check import TactileCheckError, describe
+    from hand_daemon.calibration.tactile_procedure import TactileCheckFailed, check_tactile
+    from hand_daemon.cli.rig_modes import local_rig
+
+    async with local_rig(args, f"handctl calibrate tactile {args.name}") as local:
+        if local.emulated:
+            firmware = local.emu.host.node(node.name)
+            if dead:
+                firmware.dead_taxels(dead)
+            if stuck:
+                firmware.stuck_taxels(stuck, *(() if code is None else (code,)))
+            presser = EmulatedPadPressure(local.emu, node)
+        else:
+            presser = PromptedPadPressure()
+        try:
+            async with local.rig.ticking():
+                report = await check_tactile(local.rig, args.name, presser, images=args.images,
+                                             progress=not args.no_progress)
+        except (TactileCheckFailed, TactileCheckError, NoOperator) as exc:
+            print(f"handctl: calibrate tactile {args.name}: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+        finally:
+            presser.close()
+    print(f"{args.name}:")
+    print(describe(report))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({
+            "array": args.name, "baseline_pa": [round(float(v), 1) for v in report.baseline_pa],
+            "dead": report.dead, "stuck": [{"taxel": t, "code": c} for t, c in report.stuck],
+            "saturated": report.saturated}, indent=1) + "\n")
+        print(f"wrote {args.out}")
+    return EXIT_PASSED if report.healthy else EXIT_FAILED

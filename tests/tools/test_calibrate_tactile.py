@@ -1,0 +1,63 @@
+"""`handctl calibrate tactile` on the emulated rig: dead, stuck and saturated taxels injected
+into the emulated array (firmware_sim.tactile_array fault hooks) are found and named; a
+healthy array passes."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+
+from hand_daemon.calibration.load_appliers import EmulatedPadPressure
+from hand_daemon.calibration.tactile_procedure import check_tactile
+from hand_daemon.cli.handctl import main
+from hand_daemon.experiments.runner import open_rig
+
+RIG = Path(__file__).resolve().parents[2] / "rigs" / "reference.toml"
+
+
+def test_healthy_array_passes(capsys):
+    assert main(["calibrate", "tactile", "tactile_right", "--sim", "--no-progress"]) == 0
+    assert "all 86 taxels respond" in capsys.readouterr().out
+
+
+def test_dead_and_saturated_taxels_are_named(tmp_path, capsys):
+    out = tmp_path / "tactile.json"
+    rc = main(["calibrate", "tactile", "tactile_left", "--sim", "--no-progress", "--sim-dead-taxels", "3,17",
+               "--sim-stuck-taxels", "40", "--out", str(out)])
+    stdout = capsys.readouterr().out
+    assert rc == 1, stdout
+    assert "dead (no response to a load, read 0): taxel(s) 3, 17" in stdout
+    assert "saturated (at code 255 even unloaded): taxel(s) 40" in stdout
+    report = json.loads(out.read_text())
+    assert report["dead"] == [3, 17] and report["saturated"] == [40] and report["stuck"] == []
+    assert len(report["baseline_pa"]) == 86
+
+
+def test_a_taxel_stuck_at_a_mid_code_is_found_through_the_library():
+    async def run():
+        emu = await open_rig()
+        try:
+            node = emu.spec.node("tactile_left")
+            emu.host.node("tactile_left").stuck_taxels([50], 40)
+            presser = EmulatedPadPressure(emu, node)
+            try:
+                async with emu.rig.ticking():
+                    return await check_tactile(emu.rig, "tactile_left", presser, images=3, progress=False)
+            finally:
+                presser.close()
+        finally:
+            await emu.close()
+
+    report = asyncio.run(run())
+    assert report.stuck == [(50, 40)] and report.dead == [] and report.saturated == []
+
+
+def test_refusals(capsys):
+    assert main(["calibrate", "tactile", "tactile_left"]) == 2                 # no daemon path
+    assert "needs --direct" in capsys.readouterr().err
+    assert main(["calibrate", "tactile", "tactile_left", "--direct", "--rig", str(RIG),
+                 "--sim-dead-taxels", "1"]) == 2
+    assert "only with --sim" in capsys.readouterr().err
+    assert main(["calibrate", "tactile", "tactile_left", "--sim", "--sim-dead-taxels", "99"]) == 2
+    assert "0..85" in capsys.readouterr().err
