@@ -291,11 +291,21 @@ async def test_counts_become_the_wrench_of_the_reference_calibration(streaming):
         first.wrench[0] = 0.0  # shared between listeners: read-only
 
 
+async def test_configure_restores_the_calibrations_gains_on_a_stopped_board(rig):
+    board, peer = rig.board, rig.peer
+    peer.gains[2] = 400  # a reset, or someone, changed Fz's gain since the calibration was made
+    await board.configure()
+    assert peer.gains == list(REFERENCE.gain_registers)      # written back to the board
+    assert board.gain_registers == REFERENCE.gain_registers
+
+
 async def test_the_boards_actual_gain_registers_are_used(rig):
     board, peer = rig.board, rig.peer
-    peer.gains[2] = 400  # someone changed Fz's gauge gain since the calibration was made
+    peer.gains[2] = 400  # changed since the calibration was made, and the board is streaming:
+    peer.streaming = True  # gains cannot be written now, so the conversion uses the actual ones
     await board.configure()
     assert board.gain_registers == (200, 200, 400, 200, 200, 200)
+    await board.stop()
     await board.start(sync=False)
     load = np.array([3.0, -2.0, 8.0, 0.05, -0.04, 0.02])
     counts = peer.counts_for(load)

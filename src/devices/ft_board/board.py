@@ -185,7 +185,12 @@ class FtBoard:
     async def configure(self) -> None:
         """Read the serial, pick and check the calibration, read the actual gain registers.
 
-        Also reads the status, so a board found already streaming is known to be.
+        Also reads the status, so a board found already streaming is known to be. A stopped
+        board whose gain registers differ from the calibration's gets the calibration's: the
+        amp's gain registers are volatile (a reset restores the factory set), and the file is
+        where `handctl calibrate ft` keeps the gains it tuned, with the excitation offsets
+        measured at them. A board found streaming keeps its gains (they can only be written
+        while stopped) and is converted with them.
         """
         serial = await self.read_serial()
         calibration = self._calibration
@@ -205,6 +210,12 @@ class FtBoard:
                 f"the board has a {ADC_BITS}-bit ADC: fix adc_bits in the file")
         gains = await self.read_gains()
         await self.read_status()
+        if gains != calibration.gain_registers and not self._streaming:
+            log.info("%s: gain registers %s -> the calibration's %s", self.name, gains, calibration.gain_registers)
+            for channel, (now, wanted) in enumerate(zip(gains, calibration.gain_registers)):
+                if now != wanted:
+                    await self._commands.request(FtCommand.WRITE_GAIN, channel, int(wanted))
+            gains = await self.read_gains()
         if gains != calibration.gain_registers:
             log.info("%s: gain registers %s differ from the calibration's %s; converting with the "
                      "board's actual gains", self.name, gains, calibration.gain_registers)
