@@ -37,6 +37,10 @@ from devices.tactile import TactileArray
 
 log = logging.getLogger(__name__)
 
+#: Lock-step: how long (wall s) a step waits, after the drives answered, for the F/T boards'
+#: samples of the same SYNC (they come in the same burst; see Rig.step).
+SAMPLE_GRACE_S = 0.05
+
 
 class RigError(HandbusError):
     """The rig cannot come up or run: the message names the nodes at fault."""
@@ -47,6 +51,7 @@ class SyncStats:
     syncs: int = 0
     step_timeouts: int = 0
     late_syncs: int = 0           # free-running: SYNCs sent more than one period late
+    late_samples: int = 0         # lock-step: steps whose F/T samples were not in within the grace
     period_errors_s: list[float] = field(default_factory=list)
 
 
@@ -91,6 +96,7 @@ class Rig:
         self.sync_stats = SyncStats()
         self._sync_counter = 1
         self._cycle_waiters: dict[str, asyncio.Future] = {}
+        self._sample_waiters: dict[str, asyncio.Future] = {}
         self._sync_task: asyncio.Task | None = None
         self._ticking = 0
         self._tick_task: asyncio.Task | None = None
@@ -135,6 +141,7 @@ class Rig:
                 from handbus.ft_calibration import load_calibration
                 cal = load_calibration(node.calibration)
             drv = FtBoard(pump, node.node_id, name=node.name, calibration=cal, calibration_dir=self.spec.calibration_dir)
+            drv.add_listener(lambda _sample, n=node.name: self._on_sample(n), valid_only=False)
             self.presence[node.name] = HeartbeatConsumer(pump, node.node_id, name=node.name, timeout_s=node.heartbeat_timeout_s)
         elif node.kind == "tactile_array":
             drv = TactileArray(pump, node.node_id, name=node.name)
@@ -167,6 +174,10 @@ class Rig:
 
     def tactile(self, name: str) -> TactileArray:
         return self._one("tactile_array", name, TactileArray)
+
+    @property
+    def ft_boards(self) -> list:
+        return [d for d in self.drivers.values() if isinstance(d, FtBoard)]
 
     @property
     def drives(self) -> list:
@@ -228,6 +239,11 @@ class Rig:
                     await drv.stop()
 
     # -- SYNC ----------------------------------------------------------------------------
+    def _on_sample(self, name: str) -> None:
+        fut = self._sample_waiters.pop(name, None)
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
     def _on_cycle(self, name: str) -> None:
         fut = self._cycle_waiters.pop(name, None)
         if fut is not None and not fut.done():
@@ -239,23 +255,38 @@ class Rig:
         self.sync_stats.syncs += 1
 
     async def step(self, timeout_s: float = 1.0) -> None:
-        """Lock-step: one SYNC; returns when every live drive has answered it with TPDO2."""
+        """Lock-step: one SYNC; returns when every live drive has answered it with TPDO2 and
+        every F/T board streaming on SYNC has delivered its sample of it.
+
+        The samples are waited for only briefly (SAMPLE_GRACE_S, and never an error: a lost
+        sample frame is the board's counters' business, not a stalled cycle): the emulator
+        sends them in the same burst as the TPDOs, and a controller reading a board must see
+        this cycle's sample in every run, not the previous one when the machine is busy."""
         async with self._step_lock:
             loop = asyncio.get_running_loop()
             waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
+            samples = {b.name: loop.create_future() for b in self.ft_boards if b.sync_stream and not b.faulted}
             self._cycle_waiters = dict(waiting)
+            self._sample_waiters = dict(samples)
             self.send_sync()
             if not waiting:
                 # Nothing closes the cycle: pace SYNC at the period rather than flood the
                 # emulator with SYNCs it can only work off long after this step "ended".
                 await asyncio.sleep(self.period_s)
+                self._sample_waiters.clear()
                 return
             done, pending = await asyncio.wait(waiting.values(), timeout=timeout_s)
             if pending:
                 self.sync_stats.step_timeouts += 1
                 late = [n for n, f in waiting.items() if not f.done()]
                 self._cycle_waiters.clear()
+                self._sample_waiters.clear()
                 raise DeviceTimeout(f"rig '{self.spec.name}': no TPDO2 answer to SYNC within {timeout_s:g} s from {', '.join(late)}")
+            if samples:
+                _, late_samples = await asyncio.wait(samples.values(), timeout=SAMPLE_GRACE_S)
+                if late_samples:
+                    self.sync_stats.late_samples += 1
+                self._sample_waiters.clear()
 
     @staticmethod
     def _answers_sync(drive) -> bool:

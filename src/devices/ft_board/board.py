@@ -59,6 +59,7 @@ class FtBoard:
         self._converter: WrenchConverter | None = None
         self._listeners: ListenerSet[FtSample] = ListenerSet(name)
         self._streaming = False
+        self._sync_stream = False     # streaming one sample per SYNC (started with sync=True)
         self.serial: int | None = None
         self.latest: FtSample | None = None
         self.latest_valid: FtSample | None = None
@@ -86,6 +87,11 @@ class FtBoard:
     @property
     def configured(self) -> bool:
         return self._converter is not None
+
+    @property
+    def sync_stream(self) -> bool:
+        """Streaming one sample per SYNC (as this driver started it)."""
+        return self._streaming and self._sync_stream
 
     @property
     def streaming(self) -> bool:
@@ -140,10 +146,12 @@ class FtBoard:
         self._assembler.reset()  # a restarted stream may restart its sequence counter
         await self._commands.request(FtCommand.START_STREAM, 1 if sync else 0)
         self._streaming = True
+        self._sync_stream = bool(sync)
 
     async def stop(self) -> None:
         await self._commands.request(FtCommand.STOP_STREAM)
         self._streaming = False
+        self._sync_stream = False
         self._assembler.reset()
 
     async def set_rate(self, hz: int) -> int:
