@@ -1,0 +1,121 @@
+"""--sim: the emulated rig as a `hand-sim` child process, behind the same drivers.
+
+The child runs the rig file's nodes on udp_multicast on a private port (free, chosen here,
+so two daemons or a test run never share a bus) with the free-running clock: its physics
+paces itself to wall time, as hardware would, and the daemon talks to it over a real socket
+exactly as to hardware. The child's output goes to the daemon's log. ``stop()`` sends
+SIGTERM and, if it does not end in time, SIGKILL; the child is also asked to die with the
+daemon (PR_SET_PDEATHSIG) so a daemon killed with -9 leaves no emulator behind.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import dataclasses
+import logging
+import signal
+import socket
+import sys
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+PR_SET_PDEATHSIG = 1
+#: Host-side communication timers on the emulated rig: the emulator is a Python process on
+#: a possibly shared machine, not real-time hardware, and a 0.5 s heartbeat timeout trips on
+#: a scheduling stall there. Both timers are the host's (it writes the producer heartbeat and
+#: the drive watchdog over SDO at bring-up), so the relaxed values stay consistent.
+SIM_HEARTBEAT_TIMEOUT_S = 2.0
+SIM_WATCHDOG_MS = 2000
+
+
+def relaxed_timers(spec):
+    """``spec`` with heartbeat timeouts and drive watchdogs of at least the SIM_ values."""
+    nodes = tuple(dataclasses.replace(n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, SIM_HEARTBEAT_TIMEOUT_S),
+                                      watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, SIM_WATCHDOG_MS))
+                  for n in spec.nodes)
+    return dataclasses.replace(spec, nodes=nodes)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("", 0))
+        return s.getsockname()[1]
+
+
+def _die_with_parent() -> None:   # runs in the child between fork and exec
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except Exception:
+        pass
+
+
+class SimChild:
+    def __init__(self, rig_path: Path, *, port: int | None = None, ready_timeout_s: float = 60.0):
+        self.rig_path = Path(rig_path)
+        self.port = port or free_udp_port()
+        self.ready_timeout_s = ready_timeout_s
+        self.proc: asyncio.subprocess.Process | None = None
+        self._drain: list[asyncio.Task] = []
+
+    @property
+    def bus_overrides(self) -> dict:
+        """What the daemon's rig spec must use to reach the child."""
+        return {"interface": "udp_multicast", "options": {"port": self.port}}
+
+    async def start(self) -> None:
+        self.proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "firmware_sim.cli", "--rig", str(self.rig_path),
+            "--interface", "udp_multicast", "--port", str(self.port), "--clock", "free-running",
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, preexec_fn=_die_with_parent,
+            start_new_session=True)   # a Ctrl-C to the terminal reaches the daemon only; it stops the child
+        log.info("hand-sim pid %d on udp_multicast port %d (free-running)", self.proc.pid, self.port)
+        try:
+            await asyncio.wait_for(self._wait_ready(), self.ready_timeout_s)
+        except BaseException:
+            err = b""
+            if self.proc.returncode is not None:
+                err = await self.proc.stderr.read()
+            await self.stop()
+            tail = err.decode(errors="replace").strip()[-2000:]
+            raise RuntimeError(f"hand-sim did not get ready within {self.ready_timeout_s:g} s"
+                               + (f": {tail}" if tail else "")) from None
+        self._drain = [asyncio.create_task(self._log_lines(self.proc.stdout, logging.DEBUG)),
+                       asyncio.create_task(self._log_lines(self.proc.stderr, logging.WARNING))]
+
+    async def _wait_ready(self) -> None:
+        while True:
+            line = await self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError("hand-sim exited")
+            text = line.decode(errors="replace").strip()
+            log.info("hand-sim: %s", text)
+            if text == "ready":
+                return
+
+    @staticmethod
+    async def _log_lines(stream, level: int) -> None:
+        while line := await stream.readline():
+            log.log(level, "hand-sim: %s", line.decode(errors="replace").rstrip())
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.returncode is None
+
+    async def stop(self, timeout_s: float = 5.0) -> int | None:
+        proc = self.proc
+        if proc is None:
+            return None
+        if proc.returncode is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                await asyncio.wait_for(proc.wait(), timeout_s)
+            except asyncio.TimeoutError:
+                log.warning("hand-sim pid %d ignored SIGTERM for %g s: killing it", proc.pid, timeout_s)
+                proc.kill()
+                await proc.wait()
+        for task in self._drain:
+            task.cancel()
+        await asyncio.gather(*self._drain, return_exceptions=True)
+        return proc.returncode
