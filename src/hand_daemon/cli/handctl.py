@@ -31,7 +31,7 @@ def _parser() -> tuple[argparse.ArgumentParser, dict]:
     doc_head, doc_rest = __doc__.split("\n\n", 1)
     p = Parser(prog="handctl", description=doc_head, epilog=doc_rest,
                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
+    sub = p.add_subparsers(dest="handctl_command", required=True, metavar="COMMAND", parser_class=Parser)
     handlers = {}
     for module in _command_modules():
         head, _, rest = (module.__doc__ or module.HELP).partition("\n\n")
@@ -49,13 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:            # --help (0) or a usage error (2, already printed)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
-        return handlers[args.command](args)
+        return handlers[args.handctl_command](args)
     except BadInput as exc:
         print(f"handctl: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except HandbusError as exc:          # the rig or the run failed: say what, no traceback
         # (anything else is a bug in a command: its traceback is what to look at)
-        what = getattr(args, "name", None) or args.command
+        what = getattr(args, "name", None) or args.handctl_command
         print(f"handctl: {what}: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:

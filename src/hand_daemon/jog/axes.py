@@ -93,8 +93,11 @@ class DaemonServoAxis:
         self._wall0 = time.monotonic()
 
     async def start(self, timeout_s: float | None = None) -> None:
-        """Follow the axis's telemetry; returns at its first sample (within the client's timeout)."""
+        """Enable the axis (velocity mode; the daemon refuses unless armed: `handctl daemon
+        arm`), then follow its telemetry; returns at its first sample (within the client's
+        timeout)."""
         timeout_s = self.daemon.timeout_s if timeout_s is None else timeout_s
+        await self.daemon.request("enable", {"device": self.name}, timeout_s=max(timeout_s, 10.0))
         self._task = asyncio.create_task(self._follow())
         deadline = time.monotonic() + timeout_s
         while not self._latest:
