@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from controllers.laws.paper3_disturbance_observer import (PseudoDifferentiator,
-                                                          RobustAccelerationController)
+                                                          RobustAccelerationController,
+                                                          stuck_ramp_rate)
 
 J = 1e-3          # kg m^2
 PERIOD = 0.25e-3  # the paper's 0.25 ms
@@ -97,6 +98,67 @@ def test_update_period_enters_the_filter_pole():
         law._issued[0][:] = 0.1   # noqa: SLF001 - the torque applied over the last period
         law.update([0.0], [0.0], dt)
         assert law.disturbance_estimate[0] == pytest.approx(0.1 * (1 - math.exp(-140.0 * dt)))
+
+
+def run_stuck_joint(law, *, friction, acceleration_ref, steps, dt):
+    """A joint held by ideal Coulomb stiction (|applied| <= friction: no motion at all) fed a
+    constant a_ref: the commands the law issues while it stays stuck, and the tick it breaks away."""
+    law.reset([0.0])
+    commands = []
+    for k in range(steps):
+        tau = float(law.update([0.0], [acceleration_ref], dt)[0])
+        commands.append(tau)
+        if abs(tau) > friction:
+            return np.array(commands), k
+    return np.array(commands), None
+
+
+@pytest.mark.parametrize("dt", [0.25e-3, 9e-3])
+def test_on_a_stuck_joint_the_command_ramps_at_the_integral_gain(dt):
+    # The continuous eqs. 2-4 in the loop: tau_dis_hat' = g_dis J_n (a_ref - omega'); with the
+    # joint stuck (omega' = 0) the command ramps at g_dis J_n a_ref. "integral" keeps that at
+    # any period; "lowpass" (exact pole map) ramps at (1 - exp(-g dt))/dt, 79.6 1/s at 9 ms.
+    g, a_ref = 140.0, 10.0           # J_n a_ref = 0.01 N m: far below the 0.08 N m friction
+    for form, rate in (("integral", g), ("lowpass", (1.0 - math.exp(-g * dt)) / dt)):
+        law = RobustAccelerationController([J], g, discretisation=form)
+        commands, _ = run_stuck_joint(law, friction=1.0, acceleration_ref=a_ref, steps=50, dt=dt)
+        assert np.diff(commands) / dt == pytest.approx(rate * J * a_ref, rel=1e-9)
+        assert stuck_ramp_rate(g, dt, form) == pytest.approx(rate)
+    assert stuck_ramp_rate(g, 0.25e-3, "lowpass") == pytest.approx(137.6, abs=0.1)   # the paper's rate
+    assert stuck_ramp_rate(g, 9e-3, "lowpass") == pytest.approx(79.6, abs=0.1)        # 43 % slower
+
+
+def test_breakaway_from_gear_friction_takes_the_papers_time_only_with_the_integral_form():
+    # 0.08 N m of stiction (Table I) and J_n a_ref = 0.02 N m: the command must grow by 0.06 N m.
+    # At the paper's 0.25 ms both forms take 0.06/(0.02 g) = 21 ms; at 9 ms only "integral" does.
+    g, friction, a_ref = 140.0, 0.08, 20.0
+    expected = (friction - J * a_ref) / (J * a_ref * g)
+    times = {}
+    for dt in (0.25e-3, 9e-3):
+        for form in ("integral", "lowpass"):
+            law = RobustAccelerationController([J], g, discretisation=form)
+            _, k = run_stuck_joint(law, friction=friction, acceleration_ref=a_ref, steps=4000, dt=dt)
+            times[dt, form] = k * dt
+    assert times[0.25e-3, "integral"] == pytest.approx(expected, abs=0.25e-3)
+    assert times[0.25e-3, "lowpass"] == pytest.approx(expected, abs=1e-3)    # 137.6 1/s: 2 % slower
+    assert times[9e-3, "integral"] == pytest.approx(expected, abs=9e-3)
+    assert times[9e-3, "lowpass"] >= 1.6 * expected            # the exact pole map stalls longer
+
+
+def test_integral_form_rejects_a_step_disturbance_and_refuses_g_dis_dt_of_2():
+    dt = 9e-3
+    law = RobustAccelerationController([J], 140.0, discretisation="integral")
+    law.reset([0.0])
+    d = 0.05
+    w = 0.0
+    for _ in range(60):
+        tau = float(law.update([w], [0.0], dt)[0])
+        w += (tau + d) / J * dt
+    assert law.disturbance_estimate[0] == pytest.approx(-d, rel=1e-9)
+    with pytest.raises(ValueError, match="g_dis \\* dt < 2"):
+        RobustAccelerationController([J], 230.0, discretisation="integral").update([0.0], [0.0], dt)
+    with pytest.raises(ValueError, match="discretisation"):
+        RobustAccelerationController([J], 140.0, discretisation="tustin")
 
 
 def test_pseudo_differentiator_converges_on_a_ramp():

@@ -58,10 +58,18 @@ def test_force_tracking_and_the_step_time_constant(run):
     assert m["force_mode_mean_N"] == pytest.approx(PAPER["f_step"], rel=0.05)
     step = m["force_step"]
     lo, hi = (b * wp.PAPER_TIME_CONSTANT_S for b in wp.TIME_CONSTANT_BAND)
+    assert (lo, hi) == (pytest.approx(0.020), pytest.approx(0.050))
     assert lo <= step["time_constant_s"] <= hi
-    assert 0.0 < step["t63_s"] < 0.2
+    assert 0.0 < step["t63_s"] < 0.06
+    # the one-axis loop model brackets the measured step: the normal's mass with the other
+    # components free (light, fast) and held (heavy, a slower ringing pair)
     model = step["loop_model_time_constant_s"]
-    assert 0.015 < model["other_components_free"] < 0.06 and 0.015 < model["other_components_held"] < 0.06
+    assert 0.01 < model["other_components_free"] < step["time_constant_s"] < model["other_components_held"] < 0.1
+    # the observer keeps the loop's integral gain g_dis at 9 ms (the exact pole map: 79.6 1/s)
+    observer = m["observer"]
+    assert observer["discretisation"] == "integral"
+    assert observer["stuck_joint_ramp_rate_per_s"] == pytest.approx(PAPER["g_dis"])
+    assert observer["stuck_joint_ramp_rate_lowpass_per_s"] == pytest.approx(79.6, abs=0.1)
     assert step["rigid_contact_formula_s"] == pytest.approx(0.030, rel=1e-6)   # paper3_modes' calibration
 
 
@@ -126,6 +134,7 @@ def test_the_start_posture_is_regular_and_the_gains_are_stable_at_the_bus_rate()
     ({"f_step": "0.4"}, "f_step"),
     ({"travel_mm": "5"}, "wall_gap_mm"),
     ({"g_dis": "-1"}, "g_dis"),
+    ({"g_dis": "300"}, "g_dis \\* dt < 2"),                  # the integral observer at 9 ms: 2.7
     ({"k_pf": "20000"}, "unstable"),
 ])
 def test_bad_input_is_refused_before_anything_moves(given, word):

@@ -14,20 +14,38 @@ pure nominal inertia. Eq. 3 (tau_dis_hat = g_dis/(s + K_t/K_n g_dis) tau_dis) is
 loop seen from the true torque constant; with the amp's torque constant as the nominal one
 (K_t = K_n, the torque mode) it is the first-order low-pass g_dis/(s + g_dis).
 
-Discretisation (period dt, may vary per call): the low-pass pole is mapped exactly,
-a = exp(-g_dis dt), unit DC gain, and the pseudo-derivative s omega is the backward
-difference of the sampled velocity:
+Discretisation (period dt, may vary per call). The pseudo-derivative s omega is the backward
+difference of the sampled velocity and tau_applied the torque the drive applied over the last
+period; the low-pass is one of two first-order maps with per-tick gain b (``discretisation``):
 
-    tau_dis_hat[k] = a tau_dis_hat[k-1]
-                     + (1 - a) (tau_applied[k-1 -> k] - J_n (omega[k] - omega[k-1]) / dt)
+    tau_dis_hat[k] = (1 - b) tau_dis_hat[k-1]
+                     + b (tau_applied[k-1 -> k] - J_n (omega[k] - omega[k-1]) / dt)
 
-For a constant period this is algebraically the paper's second line of eq. 2 (the
-velocity form, no explicit derivative) with its gain g_dis J_n discretised as
-J_n (1 - a) / (a dt); on the joint J omega' = tau + d with J = J_n the estimate of a step
-in d then converges as exactly a^k = exp(-g_dis t): time constant 1/g_dis.
-tau_applied is the torque the drive actually applied over the last period: the command
-issued ``command_delay`` ticks before (1 in lock-step: a command written at one SYNC acts
-from the next), after the torque limit, so saturation never winds the estimate up.
+- "lowpass": b = 1 - exp(-g_dis dt), the filter's pole mapped exactly (unit DC gain). On the
+  joint J omega' = tau + d with J = J_n a step in d is then estimated as exactly
+  1 - exp(-g_dis t): time constant 1/g_dis.
+- "integral": b = g_dis dt (needs g_dis dt < 2). In the loop, with tau = J_n a_ref +
+  tau_dis_hat, the continuous eqs. 2-4 reduce to tau_dis_hat' = g_dis J_n (a_ref - omega'):
+  the estimate is the integral of the acceleration error with gain g_dis J_n. "integral"
+  samples that integral exactly; "lowpass" makes its gain (1 - exp(-g_dis dt))/dt per
+  second instead of g_dis. The two agree when g_dis dt << 1 (the paper: 0.035, gain
+  137.6 1/s for g_dis = 140), not at g_dis dt ~ 1: at 9 ms and g_dis = 140 rad/s
+  "lowpass" integrates at 79.6 1/s, below the paper's whole 120-160 range.
+
+Where this matters is a joint that does not move: a stuck gear (Coulomb friction inside its
+band), a joint against a stop. There the "disturbance" is the reaction to the command itself
+(omega' = 0, so tau_dis_hat tends to tau_applied), and the loop can only integrate through it:
+the command ramps at the integral gain times J_n a_ref, g_dis J_n a_ref with "integral",
+(1 - exp(-g_dis dt))/dt J_n a_ref with "lowpass" (`stuck_ramp_rate`). A step of d on a
+moving joint is estimated with the pole 1 - b: 0.28 ("lowpass") or -0.26 ("integral", a
+sign-alternating but faster decay) at g_dis dt = 1.26; with J != J_n the estimate loop's
+pole is 1 - b J_n/J, stable for J > b J_n / 2.
+
+tau_applied is the command issued ``command_delay`` ticks before, after the torque limit, so
+saturation never winds the estimate up. ``command_delay`` is 1 for a drive that latches the
+command at the next SYNC (a synchronous RPDO, transmission type 0-240) and 0 for one that
+applies it on reception before the SYNC that advances its physics (the rigs here: RPDO2 is
+event-driven, type 255).
 
 The paper's velocity omega_hat comes from the encoder through a pseudo-differentiator with
 cutoff g_pd; the servo amps here report velocity, and `PseudoDifferentiator` is provided for
@@ -46,6 +64,30 @@ from . import _checks as checks
 PAPER_PERIOD_S = 0.25e-3
 #: The paper's range for the disturbance-observer cutoff (Sec. II-F): 120-160 rad/s.
 PAPER_G_DIS_RANGE_RAD_S = (120.0, 160.0)
+#: The two maps of the observer's low-pass to a sampled loop (module doc).
+DISCRETISATIONS = ("lowpass", "integral")
+
+
+def observer_gain(g_dis, dt: float, discretisation: str = "lowpass"):
+    """Per-tick gain b of the observer's low-pass (module doc): 1 - exp(-g_dis dt) for
+    "lowpass", g_dis dt for "integral" (refused at g_dis dt >= 2: the estimate diverges)."""
+    g_dis = np.asarray(g_dis, dtype=float)
+    if discretisation == "lowpass":
+        return 1.0 - np.exp(-g_dis * dt)
+    if discretisation == "integral":
+        b = g_dis * dt
+        if np.any(b >= 2.0):
+            raise ValueError(f"discretisation 'integral' needs g_dis * dt < 2, got g_dis "
+                             f"{np.max(g_dis):g} rad/s at dt {dt * 1e3:g} ms ({np.max(b):.3g}): "
+                             f"lower g_dis, shorten the period or use 'lowpass'")
+        return b
+    raise ValueError(f"discretisation must be one of {', '.join(DISCRETISATIONS)}, got {discretisation!r}")
+
+
+def stuck_ramp_rate(g_dis, dt: float, discretisation: str = "lowpass"):
+    """1/s: on a joint that does not move, the command grows by this times J_n a_ref per
+    second (the integral gain of the estimate, module doc)."""
+    return observer_gain(g_dis, dt, discretisation) / dt
 
 
 class RobustAccelerationController:
@@ -54,11 +96,12 @@ class RobustAccelerationController:
     ``nominal_inertia`` J_n (kg m^2, one per joint), ``g_dis`` cutoff (rad/s, scalar or per
     joint), ``torque_limit`` (N m, optional: the command is clipped to +-limit and the DOB
     uses the clipped value), ``command_delay`` ticks between issuing a torque and the drive
-    applying it (0 or more).
+    applying it (0 or more), ``discretisation`` of the low-pass: "lowpass" or "integral"
+    (module doc; "integral" keeps the loop's integral gain g_dis at a long period).
     """
 
     def __init__(self, nominal_inertia, g_dis: float = 140.0, *, torque_limit=None,
-                 command_delay: int = 0):
+                 command_delay: int = 0, discretisation: str = "lowpass"):
         self.nominal_inertia = np.atleast_1d(checks.array("nominal_inertia", nominal_inertia))
         if self.nominal_inertia.ndim != 1 or np.any(self.nominal_inertia <= 0.0):
             raise ValueError(f"nominal_inertia must be > 0 kg m^2 for every joint, got "
@@ -70,6 +113,9 @@ class RobustAccelerationController:
         if isinstance(command_delay, bool) or not isinstance(command_delay, int) or command_delay < 0:
             raise ValueError(f"command_delay must be a whole number of ticks >= 0, got {command_delay!r}")
         self.command_delay = command_delay
+        if discretisation not in DISCRETISATIONS:
+            raise ValueError(f"discretisation must be one of {', '.join(DISCRETISATIONS)}, got {discretisation!r}")
+        self.discretisation = discretisation
         self.reset(np.zeros(n))
 
     @property
@@ -103,10 +149,10 @@ class RobustAccelerationController:
         n = self.joints
         velocity = checks.per_axis("velocity", velocity, n)
         acceleration_ref = checks.per_axis("acceleration_ref", acceleration_ref, n)
-        a = np.exp(-self.g_dis * dt)
+        b = observer_gain(self.g_dis, dt, self.discretisation)
         applied = self._issued[0]
         nominal_torque = self.nominal_inertia * (velocity - self._velocity) / dt
-        self._estimate = a * self._estimate + (1.0 - a) * (applied - nominal_torque)
+        self._estimate = (1.0 - b) * self._estimate + b * (applied - nominal_torque)
         self._velocity = velocity
         torque = self.nominal_inertia * acceleration_ref + self._estimate
         if self.torque_limit is not None:

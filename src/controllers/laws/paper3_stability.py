@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _checks as checks
+from .paper3_disturbance_observer import observer_gain
 from .paper3_modes import PAPER_K_PF, PAPER_K_PF_UNIT, PAPER_K_PP, PAPER_K_VP
 
 
@@ -81,8 +82,9 @@ def _zoh(mass: float, stiffness: float, damping: float, period: float):
 def loop_poles(*, mass: float, nominal_mass: float, g_dis: float, period: float,
                kappa: float, k_pp: float, k_vp: float, mode: str,
                env_stiffness: float = 0.0, env_damping: float = 0.0,
-               delay_samples: int = 1) -> LoopCase:
-    """Closed-loop z-plane poles of one axis (see the module doc)."""
+               delay_samples: int = 1, dob_discretisation: str = "lowpass") -> LoopCase:
+    """Closed-loop z-plane poles of one axis (see the module doc); ``dob_discretisation``
+    is the observer's (paper3_disturbance_observer: "lowpass" or "integral")."""
     mass = checks.positive("mass", mass, "kg")
     nominal_mass = checks.positive("nominal_mass", nominal_mass, "kg")
     g_dis = checks.positive("g_dis", g_dis, "rad/s")
@@ -100,7 +102,7 @@ def loop_poles(*, mass: float, nominal_mass: float, g_dis: float, period: float,
         raise ValueError("force mode is only checked in contact: give env_stiffness > 0 N/m")
 
     phi, gamma = _zoh(mass, stiffness, damping, period)
-    a = np.exp(-g_dis * period)
+    b = float(observer_gain(g_dis, period, dob_discretisation))
     d = delay_samples
     # state: x, v, v_prev, estimate, issued[k-1-d] .. issued[k-1]
     size = 4 + d + 1
@@ -109,7 +111,7 @@ def loop_poles(*, mass: float, nominal_mass: float, g_dis: float, period: float,
         x, v, v_prev, estimate = state[:4]
         issued = state[4:]
         force = stiffness * x + damping * v
-        estimate = a * estimate + (1.0 - a) * (issued[0] - nominal_mass * (v - v_prev) / period)
+        estimate = (1.0 - b) * estimate + b * (issued[0] - nominal_mass * (v - v_prev) / period)
         target = k_vp * (-k_pp * x - v) if mode == "position" else 0.0
         command = kappa * (target - force) + estimate     # nominal_mass * (F_ref / nominal_mass)
         history = np.append(issued[1:], command)
@@ -140,7 +142,8 @@ def check_force_position_modes(*, mass: float, g_dis: float, period: float, env_
                                k_pp: float = PAPER_K_PP, k_vp: float = PAPER_K_VP,
                                k_pf: float = PAPER_K_PF, k_pf_unit: float = PAPER_K_PF_UNIT,
                                env_damping: float = 0.0,
-                               delay_samples: int = 1, margin: float = 0.0) -> list[LoopCase]:
+                               delay_samples: int = 1, margin: float = 0.0,
+                               dob_discretisation: str = "lowpass") -> list[LoopCase]:
     """Every case of the module doc for each contact stiffness in ``env_stiffness`` (N/m,
     one value or several: the rig's contacts; there is no safe default, a stiffer contact
     needs a faster loop); raises Paper3UnstableGainsError naming the worst case (with its
@@ -152,7 +155,8 @@ def check_force_position_modes(*, mass: float, g_dis: float, period: float, env_
     stiffnesses = [checks.positive("env_stiffness", k, "N/m") for k in np.atleast_1d(env_stiffness)]
     common = dict(mass=mass, nominal_mass=mass if nominal_mass is None else nominal_mass,
                   g_dis=g_dis, period=period, kappa=kappa, k_pp=k_pp, k_vp=k_vp,
-                  env_damping=env_damping, delay_samples=delay_samples)
+                  env_damping=env_damping, delay_samples=delay_samples,
+                  dob_discretisation=dob_discretisation)
     cases = [loop_poles(mode="position", env_stiffness=0.0, **common)]
     for k in stiffnesses:
         cases.append(loop_poles(mode="position", env_stiffness=k, **common))

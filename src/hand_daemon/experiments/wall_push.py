@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.laws.paper3_disturbance_observer import PAPER_G_DIS_RANGE_RAD_S, RobustAccelerationController
+from controllers.laws.paper3_disturbance_observer import (PAPER_G_DIS_RANGE_RAD_S, RobustAccelerationController,
+                                                          stuck_ramp_rate)
 from controllers.laws.paper3_kinematics import ContactSpace, FingerKinematics
 from controllers.laws.paper3_modes import PAPER_K_PF, PAPER_K_PF_UNIT, PAPER_K_PP, PAPER_K_VP, ForcePositionModes, Mode
 from controllers.laws.paper3_stability import check_force_position_modes, fingertip_mass, loop_poles
@@ -82,14 +83,19 @@ STEP_FIT_S = 0.3
 SWITCH_WINDOW_S = 0.2
 MAX_FORCE_JUMP_N = 0.05
 MAX_POSITION_JUMP_M = 0.2e-3
-#: The paper's force step time constant (Fig. 9c) and the band accepted around it. At the
-#: bus-limited 9 ms the loop needs the soft 2000 N/m fingertip layer (a stiffer one is unstable
-#: at this rate, paper3_stability), on which the one-axis loop model predicts 25-41 ms (36 ms
-#: measured with the gear friction switched off, docs/rig_model.md); the gear friction of
-#: Table I (0.08 N m per joint) then stalls the rise while the observer integrates through it
-#: (the joints must turn to compress the layer): 70 ms measured. Hence 0.5-3 x 30 ms.
+#: The observer's low-pass map (paper3_disturbance_observer): "integral" keeps the loop's
+#: integral gain g_dis at 9 ms (g_dis T = 1.26). The exact pole map ("lowpass") integrates at
+#: (1 - e^-1.26)/9 ms = 79.6 1/s instead of 140, and that gain is what drives the command
+#: through the gear friction while the joints stick: the force step took 80 ms with it, 47 ms
+#: with "integral" (docs/rig_model.md, "three-finger rig").
+DOB_DISCRETISATION = "integral"
+#: The paper's force step time constant (Fig. 9c) and the band accepted around it: 20-50 ms.
+#: At the bus-limited 9 ms the loop needs the soft 2000 N/m fingertip layer (a stiffer one is
+#: unstable at this rate, paper3_stability), so the joints must turn to change the force
+#: (0.5 mm per N) against the Table I gear friction (0.08 N m per joint, 3.7 N of fingertip
+#: force for a reversing distal joint), which stalls the rise once (docs/rig_model.md).
 PAPER_TIME_CONSTANT_S = 0.030
-TIME_CONSTANT_BAND = (0.5, 3.0)
+TIME_CONSTANT_BAND = (2.0 / 3.0, 5.0 / 3.0)
 
 
 # -- the finger, from the emulator's model (the rig's data sheet) ---------------------------
@@ -184,7 +190,8 @@ def check_loop(setup: FingerSetup, gains: Gains, period_s: float) -> list:
     for mass in setup.checked_masses():
         cases += check_force_position_modes(mass=mass, g_dis=gains.g_dis, period=period_s,
                                             env_stiffness=setup.pad_stiffness, env_damping=setup.pad_damping,
-                                            k_pp=gains.k_pp, k_vp=gains.k_vp, k_pf=gains.k_pf, delay_samples=0)
+                                            k_pp=gains.k_pp, k_vp=gains.k_vp, k_pf=gains.k_pf, delay_samples=0,
+                                            dob_discretisation=DOB_DISCRETISATION)
     return cases
 
 
@@ -195,7 +202,8 @@ class _FingerJoints(Controller):
 
     def __init__(self, setup: FingerSetup, g_dis: float):
         self.setup = setup
-        self.dob = RobustAccelerationController(setup.nominal_inertia, g_dis, torque_limit=setup.torque_limit)
+        self.dob = RobustAccelerationController(setup.nominal_inertia, g_dis, torque_limit=setup.torque_limit,
+                                                discretisation=DOB_DISCRETISATION)
         self.reads = {j: ("position", "velocity") for j in setup.joints}
         self.writes = {j: "torque" for j in setup.joints}
         self.torque = np.zeros(len(setup.joints))        # joint torques last commanded (N m)
@@ -489,7 +497,8 @@ def predicted_time_constants(setup: FingerSetup, gains: Gains, period_s: float) 
     for mass in setup.checked_masses():
         case = loop_poles(mass=mass, nominal_mass=mass, g_dis=gains.g_dis, period=period_s,
                           kappa=gains.k_pf * PAPER_K_PF_UNIT, k_pp=gains.k_pp, k_vp=gains.k_vp, mode="force",
-                          env_stiffness=setup.pad_stiffness, env_damping=setup.pad_damping, delay_samples=0)
+                          env_stiffness=setup.pad_stiffness, env_damping=setup.pad_damping, delay_samples=0,
+                          dob_discretisation=DOB_DISCRETISATION)
         s = np.log(case.poles.astype(complex)) / period_s
         out.append(float(1.0 / np.min(-s.real)))
     return out
@@ -541,8 +550,9 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
               lo <= fit.time_constant_s <= hi,
               f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms; "
               f"one-axis loop model {1e3 * min(predicted):.0f}-{1e3 * max(predicted):.0f} ms",
-              f"{1e3 * lo:.0f}-{1e3 * hi:.0f} ms (0.5-3 x 30 ms): the {1e3 * period_s:g} ms loop the bus allows "
-              f"needs the soft fingertip layer, and the gear friction stalls the rise on it"),
+              f"{1e3 * lo:.0f}-{1e3 * hi:.0f} ms: the {1e3 * period_s:g} ms loop the bus allows needs the soft "
+              f"fingertip layer, and the 0.08 N m gear friction stalls the rise on it once (observer "
+              f"'{DOB_DISCRETISATION}': integral gain {stuck_ramp_rate(gains.g_dis, period_s, DOB_DISCRETISATION):.0f} 1/s)"),
         Check("mode switches at the paper's times (t = 2 and 6 s)",
               len(switch_times) == 2 and all(abs(a - b) <= period_s for a, b in zip(switch_times,
                                                                                    (FCP_FROM_S, FORCE_FROM_S))),
@@ -572,6 +582,9 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
         "fingertip_mass_along_normal_kg": list(setup.checked_masses()),
         "k_vp_per_component": proposed.k_vp,
         "nominal_joint_inertia_kg_m2": dict(zip(setup.joints, setup.nominal_inertia.tolist())),
+        "observer": {"discretisation": DOB_DISCRETISATION,
+                     "stuck_joint_ramp_rate_per_s": float(stuck_ramp_rate(gains.g_dis, period_s, DOB_DISCRETISATION)),
+                     "stuck_joint_ramp_rate_lowpass_per_s": float(stuck_ramp_rate(gains.g_dis, period_s, "lowpass"))},
         "gains": {"g_dis_rad_s": gains.g_dis, "paper_g_dis_range_rad_s": list(PAPER_G_DIS_RANGE_RAD_S),
                   "g_dis_times_period": gains.g_dis * period_s, "k_pp": gains.k_pp, "k_vp": gains.k_vp, "k_pf": gains.k_pf,
                   "kappa": gains.k_pf * PAPER_K_PF_UNIT, "crossfade_s": gains.crossfade_s},
@@ -658,8 +671,8 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     size = params["f_step"] - params["f_max"]
     ax.plot(x, params["f_step"] - size * (1 - jump) * np.exp(-x / (1e3 * tau)), color="green", lw=1.2,
             label=f"first-order fit: tau = {1e3 * tau:.1f} ms")
-    ax.annotate("stall: the gear friction (0.08 N m per joint)\nholds the joints until the observer\n"
-                "integrates through it", xy=(130, 1.2), xytext=(150, 0.35), fontsize=8,
+    ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
+                "the observer integrates through it", xy=(120, 1.27), xytext=(150, 0.35), fontsize=8,
                 arrowprops=dict(arrowstyle="->", lw=0.8))
     ax.set_xlim(-50, 300)
     ax.set_xlabel("time after the step at t = 7.6 s [ms]")
