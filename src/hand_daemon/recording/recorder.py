@@ -58,6 +58,17 @@ _IDLE_WAIT_S = 0.02         # writer's sleep when both queues are empty
 _WRITE_BATCH = 4096         # frames written between looks at the telemetry queue
 
 
+def _on_log_channel(msg: can.Message) -> can.Message:
+    """The frame without its interface's channel name. BLF numbers channels, and python-can's
+    writer digs digits out of a name (a virtual bus's uuid, the pump's echo tag) into a
+    number that overflows the format; a recording is of one bus, logged as channel 1."""
+    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                       is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                       is_error_frame=msg.is_error_frame, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
+                       error_state_indicator=msg.error_state_indicator, dlc=msg.dlc, data=msg.data,
+                       is_rx=msg.is_rx, check=False)
+
+
 @dataclass(frozen=True)
 class RecorderStats:
     frames: int                 # frames written to the raw log
@@ -305,6 +316,8 @@ class Recorder:
                 msg = frames.popleft()
                 if delay:
                     time.sleep(delay)
+                if msg.channel is not None and not isinstance(msg.channel, int):
+                    msg = _on_log_channel(msg)
                 write(msg)
                 n += 1
                 self._written_frames += 1
