@@ -40,6 +40,10 @@ log = logging.getLogger(__name__)
 #: Lock-step: how long (wall s) a step waits, after the drives answered, for the F/T boards'
 #: samples of the same SYNC (they come in the same burst; see Rig.step).
 SAMPLE_GRACE_S = 0.05
+#: Lock-step: the longest a step waits for SDO transfers / sensor commands in flight (s),
+#: and how often it looks while one is (see Rig._settle_requests).
+REQUEST_SETTLE_S = 2.0
+SETTLE_POLL_S = 5e-5
 
 
 class RigError(HandbusError):
@@ -264,6 +268,7 @@ class Rig:
         this cycle's sample in every run, not the previous one when the machine is busy."""
         async with self._step_lock:
             loop = asyncio.get_running_loop()
+            await self._settle_requests(loop)
             waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
             samples = {b.name: loop.create_future() for b in self.ft_boards if b.sync_stream and not b.faulted}
             self._cycle_waiters = dict(waiting)
@@ -287,6 +292,35 @@ class Rig:
                 if late_samples:
                     self.sync_stats.late_samples += 1
                 self._sample_waiters.clear()
+
+    def _request_channels(self) -> list:
+        channels = []
+        for drv in self.drivers.values():
+            for attr in ("sdo", "_commands"):
+                channel = getattr(drv, attr, None)
+                if channel is not None and hasattr(channel, "busy"):
+                    channels.append(channel)
+        return channels
+
+    async def _settle_requests(self, loop) -> None:
+        """Lock-step: let the SDO transfers and sensor commands in flight finish before the
+        world advances. On a real bus such an exchange takes a few hundred microseconds, well
+        inside one period; here it would take however many SYNCs the machine's scheduling let
+        pass, so a table move (three SDO writes, then its start) began a varying number of
+        periods later from run to run. Bounded by REQUEST_SETTLE_S (a transfer that never
+        answers times out on its own clock first)."""
+        channels = self._request_channels()
+        deadline = loop.time() + REQUEST_SETTLE_S
+        quiet = 0
+        # Quiet for two yields in a row: a transfer that just ended may have woken a task that
+        # starts the next one in its very next step.
+        while quiet < 2 and loop.time() < deadline:
+            if any(c.busy for c in channels):
+                quiet = 0
+                await asyncio.sleep(SETTLE_POLL_S)
+            else:
+                quiet += 1
+                await asyncio.sleep(0)
 
     @staticmethod
     def _answers_sync(drive) -> bool:

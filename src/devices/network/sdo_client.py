@@ -70,6 +70,11 @@ class SdoClient:
         self.timeouts = 0
         self._unsubscribe = pump.subscribe(self._rx_id, self._on_frame, node=self.name)
 
+    @property
+    def busy(self) -> bool:
+        """A transfer is in flight (its request sent, its answer or timeout not yet in)."""
+        return self._lock.locked()
+
     def close(self) -> None:
         self._unsubscribe()
 
