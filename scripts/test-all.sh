@@ -27,6 +27,8 @@ echo "== layer contracts (import-linter)"
 "$PY" -c "import sys; from importlinter.cli import lint_imports_command; sys.argv = ['lint-imports']; lint_imports_command()"
 
 echo "== host test suite"
+# The daemon tests start their own Mosquitto brokers (installed above): missing is a failure.
+export HANDBUS_REQUIRE_MOSQUITTO=1
 set +e
 "$PY" -m pytest -q -m "not socketcan" -p no:cacheprovider "$@"
 host=$?

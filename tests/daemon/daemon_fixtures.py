@@ -28,6 +28,10 @@ REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
 BOOT_TIMEOUT_S = 90.0
 
 if mosquitto_binary() is None or shutil.which("mosquitto_pub") is None:
+    # scripts/test-all.sh (CI) installs it and sets HANDBUS_REQUIRE_MOSQUITTO: there a missing
+    # Mosquitto is a failure, never a quietly skipped test of the real broker.
+    if os.environ.get("HANDBUS_REQUIRE_MOSQUITTO"):
+        raise RuntimeError("HANDBUS_REQUIRE_MOSQUITTO is set but mosquitto/mosquitto_pub are not installed")
     pytest.skip("mosquitto is not installed (apt-get install mosquitto mosquitto-clients)", allow_module_level=True)
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,8 @@ from hand_daemon.tools.daemon_client import DaemonClient, DaemonError, DaemonUna
 from tools_fixtures import REFERENCE_RIG, handctl, stop_process
 
 if shutil.which("mosquitto") is None:
+    if os.environ.get("HANDBUS_REQUIRE_MOSQUITTO"):   # set by scripts/test-all.sh (CI)
+        raise RuntimeError("HANDBUS_REQUIRE_MOSQUITTO is set but mosquitto is not installed")
     pytest.skip("mosquitto is not installed", allow_module_level=True)
 
 RIG_ID = "toolsrig"
