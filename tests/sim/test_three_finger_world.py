@@ -3,12 +3,14 @@ sensors, the object choices, the wall, the arm, and the kinematics the controlle
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
 from controllers.laws.paper3_kinematics import FingerKinematics
 from firmware_sim.world import HandWorld, World, world_class_for
-from firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS
+from firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS, partial_slip_factor
+from firmware_sim.world.tactile_projection import centre_of_pressure, pressure_from_dome
 from handbus.errors import ConfigError
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2
 
@@ -115,3 +117,51 @@ def test_the_arm_lifts_the_hand_and_missing_reference_parts_say_so(hand):
         w.ft_wrench("ft_left")
     with pytest.raises(ConfigError, match="not a finger joint"):
         w.joint_drive("arm_z")
+
+
+def test_the_domed_pad_presses_a_patch_in_its_interior_centred_on_the_contact():
+    # the wall pushed straight onto the dome: one contact at the apex, the image a disc of
+    # taxels around the pad centre (a flat pad touched at its edge gave a half-clipped patch)
+    world = HandWorld.packaged(physics_dt=0.001, pad_face="dome")
+    assert world.model.geom("pad_thumb").type == mujoco.mjtGeom.mjGEOM_SPHERE
+    world.place_object((0.12, 0.12, 0.05))
+    origin, axes = world.pad_frame("thumb")
+    world.place_wall(origin + (0.001 + world.wall_half_thickness()) * axes[:, 2], normal=-axes[:, 2])
+    world.set_joint_torque("thumb_flex2", 0.1)
+    world.advance(0.6)
+    xy, fn, _ = world.pad_contacts("thumb")
+    assert len(fn) == 1
+    pressure = world.tactile_pressure("thumb")
+    cop = centre_of_pressure(pressure)
+    np.testing.assert_allclose(cop, xy[0], atol=0.3e-3)
+    assert np.all(np.abs(cop) < 6e-3)                                   # well inside the taxels
+    assert 4 <= np.count_nonzero(pressure) < 40
+
+
+def test_dome_projection_keeps_the_force_and_moves_smoothly_with_the_contact():
+    force = 2.0
+    cops = []
+    for y in np.linspace(-3e-3, 3e-3, 61):
+        p = pressure_from_dome((0.0, y), force, dome_radius=0.02, compression=1e-3)
+        assert p.sum() * TAXEL_AREA_M2 == pytest.approx(force, rel=1e-12)
+        cops.append(centre_of_pressure(p)[1])
+    steps = np.diff(cops)
+    assert np.all(steps > 0.0)                              # follows the contact, no jumps back
+    assert steps.max() < 3 * steps.mean()                  # and no jumps forward
+    small = pressure_from_dome((0.0, 0.0), force, dome_radius=0.02, compression=0.2e-3)
+    large = pressure_from_dome((0.0, 0.0), force, dome_radius=0.02, compression=2e-3)
+    assert np.count_nonzero(small) < np.count_nonzero(large)    # pressed deeper, a wider patch
+    assert not pressure_from_dome((0.0, 0.0), 0.0, dome_radius=0.02, compression=1e-3).any()
+
+
+def test_partial_slip_factor_grows_from_one_to_one_and_a_half_toward_gross_slip():
+    loads = np.linspace(0.0, 1.0, 101)
+    factors = [partial_slip_factor(x) for x in loads]
+    assert factors[0] == 1.0 and factors[-1] == pytest.approx(1.5)
+    assert np.all(np.diff(factors) > 0.0)
+    assert partial_slip_factor(2.0) == pytest.approx(1.5)       # sliding: held at the limit
+
+
+def test_pad_face_option_is_checked():
+    with pytest.raises(ConfigError, match="pad_face must be one of flat, dome"):
+        HandWorld.packaged(physics_dt=0.001, pad_face="round")

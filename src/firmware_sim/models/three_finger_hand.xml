@@ -40,6 +40,13 @@
   origin at the centre of the contact face, z out of the pad toward the object, y toward the
   finger base (taxel row 0), x = y cross z (taxel columns), as on the reference rig.
 
+  Pad face: flat here (a 30 x 27 mm box). On the cylinder it makes a line contact that is never
+  exactly parallel: MuJoCo puts it at the two ends of the pad, their split (the centre of
+  pressure) set by micro-radians of tilt and jumping by millimetres from frame to frame with no
+  slip. HandWorld's world option pad_face="dome" makes each pad a 20 mm sphere with its apex at
+  the pad face centre instead (one contact point in the pad's interior; sphere-cylinder and
+  sphere-box are exact colliders) and projects the layer's patch and shear onto the taxels.
+
   Contacts: pads are frictionless MuJoCo contacts (condim 1, priority 2) and their Coulomb
   friction with the object is firmware_sim.world.friction's bristle model, as on the reference
   rig; the pad-wall contact is frictionless (the wall is pushed along its normal). The object

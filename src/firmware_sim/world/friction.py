@@ -74,6 +74,10 @@ class PadFriction:
 
     def __init__(self, *, pad_geom: int, pad_site: int, tip_body: int) -> None:
         self.pad_geom, self.pad_site, self.tip_body = pad_geom, pad_site, tip_body
+        #: A domed pad touches at one point, but its layer presses a disc (radius
+        #: sqrt(2 R N / k)) that resists twisting: (dome radius m, layer stiffness N/m), set by
+        #: the world that has such pads; None: the torsion radius is the contact points' alone.
+        self.dome: tuple[float, float] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -153,6 +157,9 @@ class PadFrictionSet:
             cx, cy = sx / N, sy / N
             p.normal, p.cop = N, (cx, cy)
             p.r_torsion = (2.0 / 3.0) * sum(f * math.hypot(x - cx, y - cy) for x, y, f in local) / N
+            if p.dome is not None:  # the layer's disc under a domed pad (uniform disc: 2/3 a)
+                radius, stiffness = p.dome
+                p.r_torsion = max(p.r_torsion, (2.0 / 3.0) * math.sqrt(2.0 * radius * N / stiffness))
 
     @property
     def in_contact(self) -> bool:

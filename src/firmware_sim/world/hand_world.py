@@ -17,7 +17,11 @@ Construction options (``HandWorld.from_file(path, object_shape=..., added_mass=.
 the ``world_options`` of the experiment runner's ``open_rig``):
 - ``object_shape``: ``"cylinder"`` (default: the paper's paper-wrapped cylinder, 50 mm
   diameter x 100 mm) or ``"cube"`` (the slippery cube; 40 mm unless ``object_size``);
-- ``added_mass``: kg added to ``object_mass`` (the paper's 0/100/200/300 g weights).
+- ``added_mass``: kg added to ``object_mass`` (the paper's 0/100/200/300 g weights);
+- ``pad_face``: ``"flat"`` (default: the model's 30 x 27 mm box) or ``"dome"`` (a 20 mm
+  sphere with its apex at the face centre: one contact point in the pad's interior, and the
+  tactile image is the layer's patch around it, shifted by the layer's shear; see
+  :meth:`HandWorld.tactile_pressure`).
 """
 
 from __future__ import annotations
@@ -32,7 +36,9 @@ import mujoco
 import numpy as np
 
 from handbus.errors import ConfigError
+from handbus.protocol.tactile_layout import TAXEL_XY
 
+from .tactile_projection import pressure_from_dome
 from .world import _OBJ, World
 
 __all__ = ["HandWorld", "HandGeometry", "JointDrive", "FingerGeometry", "FINGERS", "FINGER_JOINTS",
@@ -44,6 +50,17 @@ FINGERS = ("thumb", "index", "middle")
 #: The joints of a finger, base to tip (FingerKinematics order: abduction, flexion 1-3).
 FINGER_JOINTS = ("abd", "flex1", "flex2", "flex3")
 OBJECT_SHAPES = ("cylinder", "cube")
+#: Pad faces: the model's flat box, or a dome (world option pad_face="dome").
+PAD_FACES = ("flat", "dome")
+#: Radius of the domed pad face (m), about a fingertip's.
+DOME_RADIUS_M = 0.02
+#: Shear over normal stiffness of the fingertip's viscoelastic layer: a thin bonded layer of
+#: a nearly incompressible elastomer is confined in compression and free in shear, so it is
+#: several times softer in shear (shape factor; 1/10 assumed: 5 mm/N against the slide's
+#: 0.5 mm/N along the normal).
+LAYER_SHEAR_TO_NORMAL_STIFFNESS = 0.1
+#: A pad whose friction is at this share of mu N is sliding (the bristle model clips at 1).
+SLIDING_LOAD = 0.999
 #: Edge of the slippery cube (m) unless object_size says otherwise.
 DEFAULT_CUBE_EDGE_M = 0.04
 
@@ -146,9 +163,21 @@ class HandWorld(World):
         options = dict(options)
         shape = options.pop("object_shape", "cylinder")
         added = options.pop("added_mass", 0.0)
+        pad_face = options.pop("pad_face", "flat")
         if options:
             raise ConfigError(f"{where}: unknown world option(s) {', '.join(sorted(options))} "
-                              f"(the three-finger hand takes object_shape, added_mass)")
+                              f"(the three-finger hand takes object_shape, added_mass, pad_face)")
+        if pad_face not in PAD_FACES:
+            raise ConfigError(f"{where}: pad_face must be one of {', '.join(PAD_FACES)}, got {pad_face!r}")
+        if pad_face == "dome":
+            for f in FINGERS:
+                pad = spec.geom(f"pad_{f}")
+                face = spec.site(f"pad_{f}_surface")
+                # the sphere's apex on the flat face's centre: its centre DOME_RADIUS_M behind
+                # it, along the pad normal (the site's z, out of the pad: -z of the tip frame)
+                pad.type = mujoco.mjtGeom.mjGEOM_SPHERE
+                pad.size = [DOME_RADIUS_M, 0.0, 0.0]
+                pad.pos = [float(face.pos[0]), float(face.pos[1]), float(face.pos[2]) + DOME_RADIUS_M]
         if shape not in OBJECT_SHAPES:
             raise ConfigError(f"{where}: object_shape must be one of {', '.join(OBJECT_SHAPES)}, got {shape!r}")
         if isinstance(added, bool) or not isinstance(added, (int, float)) or not math.isfinite(added) or added < 0:
@@ -269,6 +298,86 @@ class HandWorld(World):
                 d.qvel[m.jnt_dofadr[j]] = 0.0
             self._teleported()
 
+    # ------------------------------------------------------------------ the tactile pads
+    def tactile_pressure(self, pad: str) -> np.ndarray:
+        """Pressure (Pa) at the 86 taxels of a fingertip pad (TAXEL_XY order).
+
+        The domed pad touches the object at one point (MuJoCo's contact, the normal force
+        exactly MuJoCo's); the viscoelastic layer spreads it over the patch the dome presses
+        into it (``pressure_from_dome``: compression = force / the layer's stiffness, the
+        ``<finger>_tip`` slide's 2000 N/m), and the layer's shear carries that patch along
+        the friction force: the third paper's slip mechanism (Sec. IV-A: the viscoelastic
+        media shear, the centre of pressure moves before the object slips). Shear
+        displacement = the friction bristle's elastic force (friction.py; its damping is the
+        object's stick dynamics) / the layer's shear stiffness
+        (LAYER_SHEAR_TO_NORMAL_STIFFNESS x the slide's: 5 mm/N; the bristle is stiffer: it
+        is the object's stick, the layer is what the taxels under it see) times the
+        Mindlin-Cattaneo partial-slip factor (:func:`partial_slip_factor`: the rim of the
+        contact slips first, so the compliance grows as the load nears mu N).
+        While the object slides (gross slip), the layer's surface sticks to it and is
+        dragged along until its shear holds mu N, then lets go and sticks again: the
+        stick-slip of an elastomer, which moves the patch by up to mu N / shear stiffness
+        as the object slides.
+        (That state is sampled when an image is taken; it restarts whenever the pad loses
+        contact or the slip reference is marked.)
+        A flat (box) pad keeps the reference rig's projection."""
+        s = self._pad_key(pad)
+        g = self._pad_geom[s]
+        if int(self.model.geom_type[g]) != mujoco.mjtGeom.mjGEOM_SPHERE:
+            return super().tactile_pressure(pad)
+        xy, fn, _ = self.pad_contacts(pad)
+        total = float(fn.sum()) if len(fn) else 0.0
+        if total <= 0.0:
+            self.__dict__.get("_layer_drag_state", {}).pop(s, None)     # nothing to drag
+            return np.zeros(len(TAXEL_XY))
+        normal_stiffness = self._geometry.fingers[s].pad_stiffness
+        layer_stiffness = normal_stiffness * LAYER_SHEAR_TO_NORMAL_STIFFNESS
+        with self._lock:
+            state = self._pads[s]
+            friction = state.force.copy()                 # on the object, pad frame (N)
+            limit = self._friction.mu * state.normal      # mu N (N)
+            load = float(np.hypot(*friction)) / limit if limit > 0.0 else 0.0
+            drag = self._layer_drag(s, limit / layer_stiffness, sliding=load >= SLIDING_LOAD)
+            # the bristle's elastic force (its damping is the object's stick dynamics, not a
+            # load the layer stores)
+            elastic = self._friction.gains.k_t * np.array([state.z1, state.z2])
+        shear = elastic / layer_stiffness * partial_slip_factor(load)
+        centre = (fn @ xy) / total + shear + drag
+        compression = total / normal_stiffness
+        return pressure_from_dome(centre, total, dome_radius=float(self.model.geom_size[g, 0]),
+                                  compression=compression)
+
+    def _layer_drag(self, pad: str, reach: float, *, sliding: bool) -> np.ndarray:
+        """Where the sliding object has dragged the layer's surface (m, pad frame): the slide
+        since the last image is added while the pad slides (its friction at mu N), and the
+        surface lets go and sticks again each time the drag passes ``reach`` (mu N over the
+        shear stiffness). Sticking, it stays where it was left (rolling is not sliding)."""
+        states = self.__dict__.setdefault("_layer_drag_state", {})
+        here = self.object_slip(pad)
+        last, drag = states.get(pad, (here, np.zeros(2)))
+        if reach <= 0.0:
+            drag = np.zeros(2)
+        elif sliding:
+            drag = drag + (here - last)
+            length = float(np.hypot(*drag))
+            if length > reach:
+                drag = drag * (math.fmod(length, reach) / length)
+        states[pad] = (here, drag)
+        return drag
+
+    def reset(self) -> None:
+        m = self.model
+        for f in FINGERS:               # a domed pad's layer disc resists twisting (friction.py)
+            g = self._pad_geom[f]
+            if int(m.geom_type[g]) == mujoco.mjtGeom.mjGEOM_SPHERE:
+                tip = self._joint[f"{f}_tip"]
+                self._pads[f].dome = (float(m.geom_size[g, 0]), float(m.jnt_stiffness[tip]))
+        super().reset()
+
+    def mark_slip_reference(self) -> None:
+        super().mark_slip_reference()
+        self.__dict__.pop("_layer_drag_state", None)     # the layer's stick-slip restarts with it
+
     # ------------------------------------------------------------------ the arm
     def set_arm_target(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
         """Set-point of the manipulator's vertical slide (m, m/s, m/s^2; up positive, 0 =
@@ -341,6 +450,17 @@ class HandWorld(World):
     def __repr__(self) -> str:
         return (f"HandWorld({self._path.name}, t={self.time:.4f} s, dt={self._dt}, "
                 f"object {self.object_mass:g} kg mu {self.object_friction:g})")
+
+
+def partial_slip_factor(load: float) -> float:
+    """Tangential compliance of a Hertzian contact relative to its initial one at ``load`` =
+    tangential force / (mu x normal force) (Mindlin-Cattaneo: the displacement is
+    3 mu N / (16 G a) (1 - (1 - load)^(2/3)), the initial stiffness 8 G a): 1 at no load,
+    rising to 1.5 at the onset of gross slip (load >= 1)."""
+    x = min(max(float(load), 0.0), 1.0)
+    if x < 1e-6:
+        return 1.0
+    return 1.5 * (1.0 - (1.0 - x) ** (2.0 / 3.0)) / x
 
 
 def world_class_for(path: str | Path) -> type[World]:

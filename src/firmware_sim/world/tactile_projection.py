@@ -22,11 +22,13 @@ import numpy as np
 
 from handbus.protocol.tactile_layout import COLUMNS, PITCH_M, ROWS, TAXEL_AREA_M2, TAXEL_ROW_COL, TAXEL_XY
 
-__all__ = ["pressure_from_contacts", "centre_of_pressure"]
+__all__ = ["pressure_from_contacts", "pressure_from_dome", "centre_of_pressure"]
 
 #: Default widening of the contact patch (0.75 pitch): a point contact midway between four
 #: taxel centres (2.1 mm from each) still reaches all four.
 DEFAULT_PATCH_RADIUS_M = 0.75 * PITCH_M
+#: Smallest loaded disc under a domed pad (pressure_from_dome): 1.5 pitch.
+MIN_DOME_PATCH_RADIUS_M = 1.5 * PITCH_M
 
 
 def _convex_hull(points: np.ndarray) -> np.ndarray:
@@ -201,3 +203,38 @@ def centre_of_pressure(pressure: np.ndarray, taxel_xy: np.ndarray = TAXEL_XY) ->
         return np.array([np.nan, np.nan])
     return (p @ taxel_xy) / s
 
+
+
+def pressure_from_dome(
+    centre: np.ndarray,
+    total_force: float,
+    *,
+    dome_radius: float,
+    compression: float,
+    taxel_xy: np.ndarray = TAXEL_XY,
+    taxel_area: float = TAXEL_AREA_M2,
+) -> np.ndarray:
+    """Pressure (Pa) at each taxel under a domed pad pressed onto an object at one point.
+
+    The pad's elastic layer as a Winkler foundation: a dome of radius ``dome_radius`` (m)
+    pressed ``compression`` (m) into it loads the disc of radius a = sqrt(2 R d) with the
+    paraboloid p(r) ~ d - r^2 / (2 R) around ``centre`` (pad frame, m: the contact point,
+    moved by the layer's shear). The image is scaled so that ``sum(p) * taxel_area ==
+    total_force``. The disc is at least 1.5 pitch in radius (a light touch still reaches
+    the taxels around it: the layer spreads the load), so the image and its centre of
+    pressure move continuously with ``centre`` and with the force.
+    """
+    out = np.zeros(len(taxel_xy))
+    force = float(total_force)
+    if not force > 0.0:
+        return out
+    if not (dome_radius > 0.0 and compression > 0.0):
+        raise ValueError(f"dome_radius and compression must be > 0 m, got {dome_radius!r}, {compression!r}")
+    c = np.asarray(centre, dtype=float).reshape(2)
+    r2 = ((np.asarray(taxel_xy) - c) ** 2).sum(axis=1)
+    depth = max(compression, MIN_DOME_PATCH_RADIUS_M ** 2 / (2.0 * dome_radius)) - r2 / (2.0 * dome_radius)
+    w = np.clip(depth, 0.0, None)
+    if w.sum() <= 0.0:  # contact off the sensing area: the nearest taxel takes it
+        w[int(np.argmin(r2))] = 1.0
+    out[:] = force * w / (w.sum() * taxel_area)
+    return out

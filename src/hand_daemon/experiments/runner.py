@@ -140,13 +140,16 @@ IN_PROCESS_HEARTBEAT_TIMEOUT_S = 3.0
 IN_PROCESS_WATCHDOG_MS = 3000
 
 
-def lock_step_virtual(spec: RigSpec, channel: str, period_s: float) -> RigSpec:
+def lock_step_virtual(spec: RigSpec, channel: str, period_s: float, *, comms_timeout_s: float | None = None) -> RigSpec:
     """The rig file's rig on a private virtual channel, lock-step at ``period_s``, with its
     communication timers relaxed for one process. The [bus] bit rate stays: the bus budget
-    is checked against the real bus this rig would have."""
+    is checked against the real bus this rig would have. ``comms_timeout_s``: relax the
+    heartbeats and drive watchdogs to at least this (s) instead (a long run of many nodes)."""
+    heartbeat_s = max(IN_PROCESS_HEARTBEAT_TIMEOUT_S, comms_timeout_s or 0.0)
+    watchdog_ms = max(IN_PROCESS_WATCHDOG_MS, round(1000 * (comms_timeout_s or 0.0)))
     nodes = tuple(dataclasses.replace(
-        n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, IN_PROCESS_HEARTBEAT_TIMEOUT_S),
-        watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, IN_PROCESS_WATCHDOG_MS))
+        n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, heartbeat_s),
+        watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, watchdog_ms))
         for n in spec.nodes)
     spec = dataclasses.replace(spec, nodes=nodes)
     return spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step", period_s)
@@ -154,19 +157,22 @@ def lock_step_virtual(spec: RigSpec, channel: str, period_s: float) -> RigSpec:
 
 async def open_rig(*, object_mass: float | None = None, object_friction: float | None = None,
                    rig_path: Path | str | None = None, period_s: float | None = RIG_PERIOD_S,
-                   presence_timeout_s: float = 10.0, world_options: dict | None = None) -> EmulatedRig:
+                   presence_timeout_s: float = 10.0, world_options: dict | None = None,
+                   comms_timeout_s: float | None = None) -> EmulatedRig:
     """The emulated reference rig (or ``rig_path``'s) with the object's mass (kg) and Coulomb
     friction overriding the rig file's [sim], brought up through the drivers. Close it with
     ``await emu.close()``. ``period_s`` None: the rig file's [clock] period (the three-finger
     rig's is 9 ms, what its bus carries). ``world_options``: the world's own construction
-    options (three-finger hand: ``object_shape`` "cylinder"/"cube", ``added_mass`` kg)."""
+    options (three-finger hand: ``object_shape`` "cylinder"/"cube", ``added_mass`` kg).
+    ``comms_timeout_s``: heartbeats and drive watchdogs at least this (s; see lock_step_virtual)."""
     path = Path(rig_path) if rig_path is not None else REFERENCE_RIG
     if not path.is_file():
         raise ConfigError(f"rig file not found: {path} (the experiments run on rigs/reference.toml "
                           f"of the repository: install it editable with pip install -e .)")
     channel = f"handctl-{uuid.uuid4()}"     # private: parallel runs never hear each other
     loaded = load_rig(path)
-    spec = lock_step_virtual(loaded, channel, loaded.clock.period_s if period_s is None else period_s)
+    spec = lock_step_virtual(loaded, channel, loaded.clock.period_s if period_s is None else period_s,
+                             comms_timeout_s=comms_timeout_s)
     world = build_world(spec, object_mass=object_mass, object_friction=object_friction, **(world_options or {}))
     host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel), world=world)
     host.start()

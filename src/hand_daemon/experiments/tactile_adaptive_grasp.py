@@ -52,6 +52,8 @@ PARAMS = (
           "names the filter, not its length)", minimum=1.0, maximum=32.0),
     Param("cube", 1.0, "", "1: also run the slippery cube with both controllers (Fig. 15), 0: skip it",
           minimum=0.0, maximum=1.0),
+    Param("dome_pads", 0.0, "", "1: domed fingertip pads (one contact inside the pad, the tactile image "
+          "shifted by the layer's shear), 0: the model's flat pads", minimum=0.0, maximum=1.0),
     Param("cube_mass", 0.1, "kg", "mass of the slippery cube (assumed)", exclusive_minimum=0.0, maximum=0.5),
     Param("cube_friction", 0.2, "", "Coulomb mu of the powdered cube on the pads (assumed)",
           exclusive_minimum=0.0, maximum=2.0),
@@ -78,6 +80,8 @@ def validate(params: dict) -> None:
     if params["cop_average_frames"] != int(params["cop_average_frames"]):
         raise ValueError(f"{NAME}: --param cop_average_frames must be a whole number of images, "
                          f"got {params['cop_average_frames']:g}")
+    if params["dome_pads"] not in (0.0, 1.0):
+        raise ValueError(f"{NAME}: --param dome_pads must be 0 or 1, got {params['dome_pads']:g}")
     if params["cube"] not in (0.0, 1.0):
         raise ValueError(f"{NAME}: --param cube must be 0 or 1, got {params['cube']:g}")
     lift_end = params["lift_start"] + params["lift_time"]

@@ -26,24 +26,18 @@ evaluation (object height against the hand's, the pads' contact forces).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
-import uuid
 
-import can
 import numpy as np
 
 from controllers.laws.paper3_slip_extractor import SlipExtractor
 from controllers.runtime import ControlLoop, StepTicker
 from handbus.protocol.cia402 import Mode
 from handbus.protocol.tactile_layout import TAXEL_ROW_COL, TAXEL_XY
-from handbus.rig_file import load_rig
-from devices.rig import Rig
-from firmware_sim.assembly import build_emulated_rig, build_world
 from hand_daemon.experiments import tactile_adaptive_hand as hand
 from hand_daemon.experiments.base import ExperimentContext, ExperimentError
-from hand_daemon.experiments.runner import EmulatedRig, lock_step_virtual, rig_bus_budget
+from hand_daemon.experiments.runner import open_rig, rig_bus_budget
 from hand_daemon.experiments.tactile_adaptive_control import (LAW_LABELS, HandGraspController,
                                                               TactileGraspForce)
 from hand_daemon.experiments.tactile_adaptive_report import LiftTrace
@@ -72,46 +66,11 @@ K_PP = 50.0
 K_VP = (30.0, 30.0, 30.0, 0.075)
 
 
-#: Heartbeat timeout, drive watchdog and SYNC answer timeout for the in-process run (s).
-#: All count wall time
-#: (docs/design-decisions.md): the rig file's 0.5 s suits a real bus, but 19 emulated nodes
-#: in lock-step on a loaded two-core machine miss it (seen: "heartbeat lost" from every
-#: node mid-run at a load average of 15; a SYNC step unanswered for 1 s), which stops the
-#: run for nothing physical.
-IN_PROCESS_TIMEOUT_S = 5.0
-
-
-async def open_hand_rig(rig_path, *, object_mass: float, object_friction: float, object_shape: str) -> EmulatedRig:
-    """runner.open_rig for the three-finger rig, with IN_PROCESS_TIMEOUT_S for the
-    heartbeats and watchdogs (the rest as the rig file says): brought up, lock-step at the
-    rig file's period, on a private virtual channel."""
-    channel = f"handctl-{uuid.uuid4()}"
-    loaded = load_rig(rig_path)
-    relaxed = tuple(dataclasses.replace(n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, IN_PROCESS_TIMEOUT_S),
-                                        watchdog_ms=(max(n.watchdog_ms, round(1000 * IN_PROCESS_TIMEOUT_S))
-                                                     if n.watchdog_ms else n.watchdog_ms))
-                    for n in loaded.nodes)
-    spec = lock_step_virtual(dataclasses.replace(loaded, nodes=relaxed), channel, loaded.clock.period_s)
-    world = build_world(spec, object_mass=object_mass, object_friction=object_friction, object_shape=object_shape)
-    host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel), world=world)
-    host.start()
-    host_bus = None
-    try:
-        host_bus = can.Bus(interface="virtual", channel=channel)
-        rig = await Rig.open(spec, bus=host_bus)
-    except BaseException:
-        if host_bus is not None:
-            host_bus.shutdown()
-        host.stop()
-        host.bus.shutdown()
-        raise
-    emu = EmulatedRig(spec, rig, host, world, host_bus)
-    try:
-        await rig.bring_up(presence_timeout_s=10.0)
-    except BaseException:
-        await emu.close()
-        raise
-    return emu
+#: How long a lock-step SYNC step may go unanswered, and the heartbeats and drive watchdogs
+#: (wall time, s): 19 emulated nodes in one interpreter on a loaded two-core machine have
+#: been seen to miss rig.step's 1 s and the in-process 3 s watchdog (load average 10: every
+#: drive's RPDO_TIMEOUT mid-run), which stops the run for nothing physical.
+STEP_TIMEOUT_S = 5.0
 
 
 def _object_radius(world, shape: str) -> float:
@@ -156,7 +115,10 @@ async def lift(ctx: ExperimentContext, params: dict, *, rig_path, object_kind: s
     trace = LiftTrace(label, object_kind, LAW_LABELS[law], mass, friction, params["lift_height"],
                       params["lift_start"], params["lift_start"] + params["lift_time"])
     progress("bring-up", 0.0)
-    emu = await open_hand_rig(rig_path, object_mass=mass, object_friction=friction, object_shape=object_kind)
+    emu = await open_rig(object_mass=mass, object_friction=friction, rig_path=rig_path, period_s=None,
+                         world_options={"object_shape": object_kind,
+                                        "pad_face": "dome" if params.get("dome_pads") else "flat"},
+                         comms_timeout_s=STEP_TIMEOUT_S)
     async with emu:
         rig, world, spec = emu.rig, emu.world, emu.spec
         servos = [n.name for n in spec.nodes_of("servo_amp")]
@@ -181,7 +143,7 @@ async def lift(ctx: ExperimentContext, params: dict, *, rig_path, object_kind: s
             devices[w.ft] = rig.ft(w.ft)
             devices[w.tactile] = rig.tactile(w.tactile)
         period = rig.period_s
-        loop = ControlLoop(devices, StepTicker(functools.partial(rig.step, timeout_s=IN_PROCESS_TIMEOUT_S), period),
+        loop = ControlLoop(devices, StepTicker(functools.partial(rig.step, timeout_s=STEP_TIMEOUT_S), period),
                            period,
                            bus_budget=rig_bus_budget(spec, torque_commands=True))
         loop.activate(controller)
