@@ -192,6 +192,14 @@ async def test_a_device_fault_takes_the_rig_to_fault_until_an_explicit_reset(bro
     sim_pid = int(re.search(r"hand-sim pid (\d+)", daemon.log()).group(1))
     async with Api(broker, "t1") as api:
         await api.subscribe("events/fault")
+        # The daemon is shared by this module's tests: on a loaded machine an earlier one may
+        # have left it in fault (an RPDO watchdog EMCY); start this one from ready.
+        for _ in range(60):
+            if status_of(broker, "t1")["state"] in ("ready", "armed"):
+                break
+            await api.request("reset")
+            await asyncio.sleep(0.5)
+        await api.request("disarm")
         await api.ok("arm")
         os.kill(sim_pid, signal.SIGSTOP)
         try:
