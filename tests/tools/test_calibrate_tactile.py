@@ -54,10 +54,20 @@ def test_a_taxel_stuck_at_a_mid_code_is_found_through_the_library():
 
 
 def test_refusals(capsys):
-    assert main(["calibrate", "tactile", "tactile_left"]) == 2                 # no daemon path
-    assert "needs --direct" in capsys.readouterr().err
+    assert main(["calibrate", "tactile", "tactile_left", "--images", "0"]) == 2
+    assert "1..200" in capsys.readouterr().err
     assert main(["calibrate", "tactile", "tactile_left", "--direct", "--rig", str(RIG),
                  "--sim-dead-taxels", "1"]) == 2
     assert "only with --sim" in capsys.readouterr().err
     assert main(["calibrate", "tactile", "tactile_left", "--sim", "--sim-dead-taxels", "99"]) == 2
     assert "0..85" in capsys.readouterr().err
+
+
+def test_baseline_only_finds_a_saturated_taxel_without_pressing(capsys):
+    # (the same --baseline-only through a daemon: tests/daemon/test_daemon_tactile_capture.py)
+    rc = main(["calibrate", "tactile", "tactile_left", "--sim", "--no-progress", "--baseline-only",
+               "--sim-stuck-taxels", "40", "--sim-dead-taxels", "3"])
+    stdout = capsys.readouterr().out
+    assert rc == 1, stdout
+    assert "saturated (at code 255 even unloaded): taxel(s) 40" in stdout
+    assert "dead and stuck taxels not checked" in stdout          # a dead taxel cannot show unloaded

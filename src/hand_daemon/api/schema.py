@@ -53,6 +53,9 @@ COMMAND_PARAMS: dict[str, dict] = {
     "record_stop": _object(),
     "estop": _object({"reason": {"type": "string", "maxLength": 200}}),
     "reset": _object(),
+    # Averages raw tactile images for calibration (handctl calibrate tactile); moves nothing.
+    "tactile_capture": _object({"device": _NAME, "images": {"type": "integer", "minimum": 1, "maximum": 200}},
+                               ("device",)),
 }
 assert set(COMMAND_PARAMS) == set(COMMANDS), "every command of api/topics.py needs a schema"
 

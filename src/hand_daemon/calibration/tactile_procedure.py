@@ -1,10 +1,14 @@
-"""The tactile check of `handctl calibrate tactile`, on a brought-up rig in this process.
+"""The tactile check of `handctl calibrate tactile`, on a rig in this process or through a daemon.
 
     baseline (pad unloaded, the driver's capture_baseline) -> an even pressure at two levels
     -> each taxel classified dead / stuck / saturated / ok (tactile_check)
 
 Images arrive at 38.8 Hz; after each change of load the first ``settle`` whole images are
 let go by (one may have been scanned half before the change).
+
+Where the images come from is a small interface (``LocalImages`` on a rig in this process,
+``DaemonImages`` through a running daemon's ``tactile_capture``), so the same procedure and
+the same classification run in every mode of the tool.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from tqdm import tqdm
 
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 
-from hand_daemon.calibration.tactile_check import TaxelReport, classify
+from hand_daemon.calibration.tactile_check import CODE_MAX, ZERO_CODE, TaxelReport, classify
 
 #: The two even test pressures, Pa: 30 and 60 kPa, a quarter and a half of the 127.5 kPa span.
 LEVELS_PA = (30_000.0, 60_000.0)
@@ -54,15 +58,80 @@ async def collect_codes(array, n: int, *, discard: int = 1, timeout_s: float = 3
     return np.array([np.frombuffer(c, dtype=np.uint8) for c in images], dtype=float)
 
 
+def baseline_report(baseline_codes: np.ndarray) -> TaxelReport:
+    """What the unloaded images alone tell: the baseline and the taxels saturated already
+    (dead and stuck need the pad pressed; ``response_pa`` is NaN: not measured)."""
+    base = np.asarray(baseline_codes, dtype=float).reshape(-1)
+    saturated = [int(t) for t in np.flatnonzero(base >= CODE_MAX - ZERO_CODE)]
+    return TaxelReport(base * PRESSURE_LSB_PA, np.full(base.shape, np.nan), saturated=saturated)
+
+
+def describe_baseline(report: TaxelReport) -> str:
+    lines = [f"baseline: mean {report.baseline_pa.mean():.0f} Pa, largest {report.baseline_pa.max():.0f} Pa "
+             f"(taxel {int(np.argmax(report.baseline_pa))})"]
+    if report.saturated:
+        lines.append(f"saturated (at code {CODE_MAX} even unloaded): taxel(s) {', '.join(map(str, report.saturated))}")
+    else:
+        lines.append("none saturated unloaded")
+    lines.append("dead and stuck taxels not checked (--baseline-only: the pad was not pressed)")
+    return "\n".join(lines)
+
+
+class LocalImages:
+    """Images from the driver of a rig brought up in this process (--direct, --sim)."""
+
+    def __init__(self, rig, name: str, *, progress: bool = True):
+        self.name = name
+        self._array = rig.tactile(name)
+        self._progress = progress
+
+    async def baseline(self, n: int) -> np.ndarray:
+        await collect_codes(self._array, 1, discard=1)      # let a possibly loaded image go by
+        # The driver's own capture, so the baseline it subtracts is the one checked here.
+        return await self._array.capture_baseline(n, progress=self._progress) / PRESSURE_LSB_PA
+
+    async def mean_codes(self, n: int) -> np.ndarray:
+        return (await collect_codes(self._array, n, discard=2)).mean(axis=0)
+
+
+class DaemonImages:
+    """Images averaged by a running hand-daemon (its ``tactile_capture`` command), for the
+    default mode of handctl calibrate tactile: the daemon owns the bus."""
+
+    def __init__(self, daemon, name: str):
+        self.name = name
+        self._daemon = daemon
+
+    async def mean_codes(self, n: int) -> np.ndarray:
+        result = await self._daemon.request("tactile_capture", {"device": self.name, "images": n},
+                                            timeout_s=20.0 + n * 0.25)
+        return np.asarray(result["mean"], dtype=float) / PRESSURE_LSB_PA
+
+    async def baseline(self, n: int) -> np.ndarray:
+        return await self.mean_codes(n)
+
+
+async def run_check(images, presser, *, n: int = 5, levels_pa=LEVELS_PA, progress: bool = True,
+                    baseline_only: bool = False) -> TaxelReport:
+    """The check on a capture source ``images`` (LocalImages, DaemonImages: ``await
+    baseline(n)`` and ``await mean_codes(n)``, each an (86,) mean raw code) with ``presser``
+    (load_appliers) pressing the pad between the captures. ``baseline_only``: no pressing,
+    only the saturated taxels can be told (baseline_report)."""
+    await presser.release()
+    baseline = await images.baseline(n)
+    if baseline_only:
+        return baseline_report(baseline)
+    levels = []
+    for level in tqdm(levels_pa, desc=f"{images.name} load levels", file=sys.stderr, disable=not progress,
+                      leave=False):
+        await presser.press(level)
+        levels.append((await images.mean_codes(n))[None, :])
+    await presser.release()
+    return classify(baseline[None, :], levels)
+
+
 async def check_tactile(rig, name: str, presser, *, images: int = 5, levels_pa=LEVELS_PA,
                         progress: bool = True) -> TaxelReport:
-    array = rig.tactile(name)
-    await presser.release()
-    await collect_codes(array, 1, discard=1)            # let a possibly loaded image go by
-    baseline_pa = await array.capture_baseline(images, progress=progress)
-    levels = []
-    for level in tqdm(levels_pa, desc=f"{name} load levels", file=sys.stderr, disable=not progress, leave=False):
-        await presser.press(level)
-        levels.append(await collect_codes(array, images, discard=2))
-    await presser.release()
-    return classify((baseline_pa / PRESSURE_LSB_PA)[None, :], levels)
+    """The whole check on a rig brought up in this process."""
+    return await run_check(LocalImages(rig, name, progress=progress), presser, n=images, levels_pa=levels_pa,
+                           progress=progress)

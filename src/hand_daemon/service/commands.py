@@ -19,6 +19,8 @@ import json
 import logging
 import time
 from pathlib import Path
+
+import numpy as np
 from typing import TYPE_CHECKING
 
 from controllers.runtime.errors import ControlLoopError
@@ -28,8 +30,11 @@ from devices.ft_board import FtBoard
 from devices.tactile import TactileArray
 from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode, PowerState
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from hand_daemon.api import schema
 from hand_daemon.api.topics import COMMANDS
+from hand_daemon.calibration.tactile_check import CODE_MAX
+from hand_daemon.calibration.tactile_procedure import TactileCheckFailed, collect_codes
 from hand_daemon.service import controllers as ctl
 from hand_daemon.service.state_machine import RigState, StateError
 
@@ -316,6 +321,38 @@ class CommandHandlers:
     async def cmd_estop(self, p: dict) -> dict:
         self.d.estop(p.get("reason", "estop command"))
         return {"state": self.d.state.state.value}
+
+    async def cmd_tactile_capture(self, p: dict) -> dict:
+        """The mean and spread of ``images`` raw images of a tactile array, for calibration
+        (handctl calibrate tactile). It only listens to the stream the driver already
+        receives, so it moves nothing and needs no arming, and is no long command: captures
+        of both arrays may run at once. Checks: the device (``unknown_device``), its health
+        (``device_fault``: lost heartbeat, stream off), then the state (``wrong_state``
+        outside ready/armed/running: after a fault the images cannot be trusted)."""
+        drv = self._device(p["device"], (TactileArray,), "tactile array")
+        hb = self.d.rig.presence.get(drv.name)
+        if hb is not None and hb.timeouts and not hb.alive:
+            raise CommandError("device_fault", f"tactile_capture refused: {drv.name}'s heartbeat is lost; "
+                               f"check its cable and power, then reset")
+        if not drv.streaming:
+            raise CommandError("device_fault", f"tactile_capture refused: {drv.name} is not streaming images "
+                               f"(restart the daemon to bring it up again)")
+        state = self.d.state.state
+        if state not in (RigState.READY, RigState.ARMED, RigState.RUNNING):
+            raise StateError("wrong_state", f"tactile_capture refused: the rig is in {state.value} "
+                             f"({self.d.state.reason}); send reset first")
+        n = p.get("images", 20)
+        try:
+            # discard=1: the first image after the request may have been scanned half before it.
+            codes = await collect_codes(drv, n, discard=1, timeout_s=self.d.sensor_idle_timeout_s)
+        except TactileCheckFailed as exc:
+            raise CommandError("device_fault", f"tactile_capture: {exc}") from None
+        pressure = codes * PRESSURE_LSB_PA
+        return {"device": drv.name, "images": n,
+                "mean": [round(float(v), 1) for v in pressure.mean(axis=0)],
+                "std": [round(float(v), 1) for v in pressure.std(axis=0)],
+                "saturated": [int(t) for t in np.flatnonzero((codes >= CODE_MAX).any(axis=0))],
+                "timestamp": round(time.time(), 3)}
 
     async def cmd_reset(self, p: dict) -> dict:
         if self.d.state.state not in (RigState.FAULT, RigState.ESTOP):

@@ -4,6 +4,7 @@
     handctl calibrate ft ft_left --direct --rig rigs/reference.toml --matrix vendor_10001.toml
     handctl calibrate ft ft_left                             # through a running daemon: tare only
     handctl calibrate tactile tactile_left --sim --sim-dead-taxels 3,17 --sim-stuck-taxels 40
+    handctl calibrate tactile tactile_left                   # through a running daemon (prompts)
 
 F/T (docs/calibration.md, "handctl calibrate"): tare; tune the six gain registers so the
 rated load (--rated-load, default the fourth paper's Table 1: Fx, Fy 25 N, Fz 50 N, Mx, My,
@@ -22,7 +23,11 @@ tare is possible.
 
 Tactile: the baseline (pad unloaded), then an even pressure at two levels; each taxel that
 does not follow the load is reported dead (reads 0), stuck (a constant code) or saturated
-(255 even unloaded). --direct or --sim only.
+(255 even unloaded). On the emulated rig (--sim) the tool presses the pad itself; on a real
+rig, --direct or through a running daemon (the default, images averaged by the daemon's
+tactile_capture command), it asks a person to press it ("press the whole pad evenly with
+about 30 kPa ..., then press Enter"). --baseline-only takes the unloaded baseline alone: it
+finds saturated taxels, not dead or stuck ones.
 
 Exit status: 0 done (and verified / all taxels healthy), 1 verification failed or bad
 taxels found or the rig failed, 2 bad input (said before anything moves).
@@ -72,11 +77,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help="samples let go by after each load change (default 10)")
     ft.add_argument("--no-progress", action="store_true", help="no progress bars")
 
-    tac = sub.add_parser("tactile", help="tactile array: baseline, dead and stuck taxels (--direct or --sim)",
-                         description="Baseline a tactile array and find dead or stuck taxels (--direct or --sim).")
+    tac = sub.add_parser("tactile", help="tactile array: baseline, dead and stuck taxels",
+                         description="Baseline a tactile array and find dead or stuck taxels: through a running "
+                                     "daemon (the default; you press the pad when asked), --direct (you press "
+                                     "it) or --sim (the tool presses the emulated pad).")
     tac.add_argument("name", metavar="NAME", help="the tactile array's node name in the rig file (tactile_left)")
     add_mode_arguments(tac)
     tac.add_argument("--images", type=int, default=5, metavar="N", help="images averaged per level (default 5)")
+    tac.add_argument("--baseline-only", action="store_true",
+                     help="only the unloaded baseline (finds saturated taxels; dead and stuck need the pad pressed)")
     tac.add_argument("--sim-dead-taxels", metavar="I,J,...", help="--sim only: make these taxels dead (read 0)")
     tac.add_argument("--sim-stuck-taxels", metavar="I,J,...[:CODE]",
                      help="--sim only: make these taxels stuck at CODE (default 255, saturated)")
@@ -229,24 +238,48 @@ def _taxels(text: str, flag: str) -> tuple[list[int], int | None]:
 
 def _run_tactile(args) -> int:
     mode = mode_of(args)
-    if mode == DAEMON:
-        raise BadInput("calibrate tactile needs --direct (stop the daemon first) or --sim: the daemon's API has "
-                       "no raw tactile images")
     if (args.sim_dead_taxels or args.sim_stuck_taxels) and mode != SIM:
         raise BadInput("--sim-dead-taxels and --sim-stuck-taxels inject faults into the emulator: only with --sim")
-    if args.images < 1:
-        raise BadInput(f"--images must be >= 1, got {args.images}")
+    if not 1 <= args.images <= 200:
+        raise BadInput(f"--images must be 1..200 (the daemon's tactile_capture limit), got {args.images}")
     spec = rig_spec_for(args)
+    if mode == DAEMON:
+        if spec is not None:        # else the daemon checks the name (unknown_device)
+            check_node(spec, args.name, ("tactile_array",), "tactile array")
+        return asyncio.run(_tactile_through_daemon(args, spec))
     node = check_node(spec, args.name, ("tactile_array",), "tactile array")
     dead = _taxels(args.sim_dead_taxels, "--sim-dead-taxels")[0] if args.sim_dead_taxels else []
     stuck, code = _taxels(args.sim_stuck_taxels, "--sim-stuck-taxels") if args.sim_stuck_taxels else ([], None)
     return asyncio.run(_tactile_local(args, node, dead, stuck, code))
 
 
+async def _tactile_through_daemon(args, spec) -> int:
+    from hand_daemon.calibration.load_appliers import NoOperator, PromptedPadPressure
+    from hand_daemon.calibration.tactile_check import TactileCheckError
+    from hand_daemon.calibration.tactile_procedure import DaemonImages, run_check
+    from hand_daemon.cli.rig_modes import daemon_client
+    from hand_daemon.tools.daemon_client import DaemonError
+
+    presser = PromptedPadPressure()
+    async with daemon_client(args, spec) as daemon:
+        try:
+            report = await run_check(DaemonImages(daemon, args.name), presser, n=args.images,
+                                     progress=not args.no_progress, baseline_only=args.baseline_only)
+        except DaemonError as exc:
+            if exc.code in ("unknown_device", "bad_params"):
+                raise BadInput(str(exc)) from None
+            raise
+        except (TactileCheckError, NoOperator) as exc:
+            print(f"handctl: calibrate tactile {args.name}: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+    print(f"{args.name} (through the daemon of rig '{daemon.rig}'):")
+    return _tactile_report(args, report)
+
+
 async def _tactile_local(args, node, dead, stuck, code) -> int:
     from hand_daemon.calibration.load_appliers import (EmulatedPadPressure, NoOperator, PromptedPadPressure)
-    from hand_daemon.calibration.tactile_check import TactileCheckError, describe
-    from hand_daemon.calibration.tactile_procedure import TactileCheckFailed, check_tactile
+    from hand_daemon.calibration.tactile_check import TactileCheckError
+    from hand_daemon.calibration.tactile_procedure import LocalImages, TactileCheckFailed, run_check
     from hand_daemon.cli.rig_modes import local_rig
 
     async with local_rig(args, f"handctl calibrate tactile {args.name}") as local:
@@ -261,19 +294,28 @@ async def _tactile_local(args, node, dead, stuck, code) -> int:
             presser = PromptedPadPressure()
         try:
             async with local.rig.ticking():
-                report = await check_tactile(local.rig, args.name, presser, images=args.images,
-                                             progress=not args.no_progress)
+                images = LocalImages(local.rig, args.name, progress=not args.no_progress)
+                report = await run_check(images, presser, n=args.images, progress=not args.no_progress,
+                                         baseline_only=args.baseline_only)
         except (TactileCheckFailed, TactileCheckError, NoOperator) as exc:
             print(f"handctl: calibrate tactile {args.name}: {exc}", file=sys.stderr)
             return EXIT_FAILED
         finally:
             presser.close()
     print(f"{args.name}:")
-    print(describe(report))
+    return _tactile_report(args, report)
+
+
+def _tactile_report(args, report) -> int:
+    from hand_daemon.calibration.tactile_check import describe
+    from hand_daemon.calibration.tactile_procedure import describe_baseline
+
+    print(describe_baseline(report) if args.baseline_only else describe(report))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({
             "array": args.name, "baseline_pa": [round(float(v), 1) for v in report.baseline_pa],
+            "checked": "baseline" if args.baseline_only else "baseline and load response",
             "dead": report.dead, "stuck": [{"taxel": t, "code": c} for t, c in report.stuck],
             "saturated": report.saturated}, indent=1) + "\n")
         print(f"wrote {args.out}")
