@@ -101,6 +101,8 @@ class Rig:
         self._sync_counter = 1
         self._cycle_waiters: dict[str, asyncio.Future] = {}
         self._sample_waiters: dict[str, asyncio.Future] = {}
+        #: Lock-step: SDO transfers in flight finish before a step's SYNC (`_settle_requests`).
+        self.settle_sdo_in_step = True
         self._sync_task: asyncio.Task | None = None
         self._ticking = 0
         self._tick_task: asyncio.Task | None = None
@@ -268,7 +270,8 @@ class Rig:
         this cycle's sample in every run, not the previous one when the machine is busy."""
         async with self._step_lock:
             loop = asyncio.get_running_loop()
-            await self._settle_requests(loop)
+            if self.settle_sdo_in_step:
+                await self._settle_requests(loop)
             waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
             samples = {b.name: loop.create_future() for b in self.ft_boards if b.sync_stream and not b.faulted}
             self._cycle_waiters = dict(waiting)
@@ -294,17 +297,13 @@ class Rig:
                 self._sample_waiters.clear()
 
     def _request_channels(self) -> list:
-        channels = []
-        for drv in self.drivers.values():
-            for attr in ("sdo", "_commands"):
-                channel = getattr(drv, attr, None)
-                if channel is not None and hasattr(channel, "busy"):
-                    channels.append(channel)
-        return channels
+        # SDO clients only: a sensor command (an F/T board's or a tactile array's) may be
+        # answered only as the world moves on (seen on the three-finger rig), and holding
+        # the world for it stalled the step instead of settling it.
+        return [drv.sdo for drv in self.drivers.values() if hasattr(getattr(drv, "sdo", None), "busy")]
 
     async def _settle_requests(self, loop) -> None:
-        """Lock-step: let the SDO transfers and sensor commands in flight finish before the
-        world advances. On a real bus such an exchange takes a few hundred microseconds, well
+        """Lock-step: let the SDO transfers in flight finish before the world advances. On a real bus such an exchange takes a few hundred microseconds, well
         inside one period; here it would take however many SYNCs the machine's scheduling let
         pass, so a table move (three SDO writes, then its start) began a varying number of
         periods later from run to run. Bounded by REQUEST_SETTLE_S (a transfer that never

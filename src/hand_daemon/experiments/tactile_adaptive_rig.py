@@ -121,6 +121,10 @@ async def lift(ctx: ExperimentContext, params: dict, *, rig_path, object_kind: s
                          comms_timeout_s=STEP_TIMEOUT_S)
     async with emu:
         rig, world, spec = emu.rig, emu.world, emu.spec
+        # This experiment's first touch was tuned with SDO exchanges taking simulated time;
+        # with them settled inside a step (Rig.step's default since) the 52 g cylinder's
+        # first touch does not build its force. Kept as tuned until that is understood.
+        rig.settle_sdo_in_step = False
         servos = [n.name for n in spec.nodes_of("servo_amp")]
         await emu.prepare(servo_modes={name: Mode.CYCLIC_SYNC_TORQUE for name in servos})
         geometry = world.hand_geometry()
