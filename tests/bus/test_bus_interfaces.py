@@ -50,15 +50,18 @@ async def test_slcan_over_a_pty():
             await until(lambda: len(got) == 1 and pump.counters.unhandled == 1)
             assert bytes(got[0].data) == bytes(range(8))
             assert pump.send(can.Message(arbitration_id=0x201, data=b"\xab\x01", is_extended_id=False))
+            # python-can's set-up commands may still be arriving (the read above can come
+            # before its last "O"): skip them, the frame is the first 't' line.
             line = b""
             async with asyncio.timeout(5):
-                while not line.endswith(b"\r"):
+                while b"t" not in line or not line.endswith(b"\r"):
                     await asyncio.sleep(0.001)
                     try:
                         line += os.read(master, 64)
                     except BlockingIOError:
                         pass
-            assert line == b"t2012AB01\r"
+            frames = [cmd for cmd in line.split(b"\r") if cmd and cmd not in (b"O", b"C", b"S8")]
+            assert frames == [b"t2012AB01"]
     finally:
         os.close(master)
         try:
