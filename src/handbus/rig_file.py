@@ -8,6 +8,8 @@ ConfigError naming the file, the node and the key.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -109,6 +111,17 @@ class RigSpec:
             if value is not None:
                 bus[key] = value
         return RigSpec(self.name, self.source, bus, self.clock, self.sim, self.nodes, self.calibration_dir, self.description)
+
+    def with_comm_timeouts(self, *, heartbeat_timeout_s: float, watchdog_ms: int) -> "RigSpec":
+        """A copy whose heartbeat consumers and drive watchdogs allow at least these. For a host
+        and an emulator sharing one machine (or one interpreter), where a scheduling stall is
+        not a lost node; never for a rig file describing real hardware. A disabled watchdog
+        (0) stays disabled."""
+        nodes = tuple(dataclasses.replace(
+            n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, heartbeat_timeout_s),
+            watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, int(watchdog_ms)))
+            for n in self.nodes)
+        return dataclasses.replace(self, nodes=nodes)
 
     def with_clock(self, mode: str | None = None, period_s: float | None = None) -> "RigSpec":
         clock = ClockSpec(mode or self.clock.mode, period_s or self.clock.period_s)

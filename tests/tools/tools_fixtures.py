@@ -7,21 +7,16 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import can
+from handbus.bus.config import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 def start_hand_sim(rig_path: Path, port: int, *extra: str) -> subprocess.Popen:

@@ -9,9 +9,7 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
-import socket
 import subprocess
 import sys
 import uuid
@@ -20,15 +18,11 @@ from pathlib import Path
 import can
 
 from handbus.rig_file import load_rig
+from handbus.bus.config import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 def start_hand_sim(rig_path: Path, *extra: str) -> subprocess.Popen:
@@ -55,10 +49,7 @@ def relaxed_timers(spec):
     emulator and the host sharing one interpreter: give the communication timers (heartbeat
     consumer, firmware watchdog) room, so the tests check protocol behaviour, not the
     guest's speed."""
-    nodes = tuple(dataclasses.replace(n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, 10.0),
-                                      watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, 10000))
-                  for n in spec.nodes)
-    return dataclasses.replace(spec, nodes=nodes)
+    return spec.with_comm_timeouts(heartbeat_timeout_s=10.0, watchdog_ms=10000)
 
 
 @contextlib.contextmanager

@@ -18,7 +18,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import subprocess
 import sys
 import time
@@ -36,6 +35,7 @@ from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
 from hand_daemon.experiments.grasp_under_slip import CloseOnObject, SlipGraspController, servo_for
 from hand_daemon.experiments.runner import REFERENCE_RIG, rig_bus_budget
+from handbus.bus.config import free_udp_port
 
 GRAVITY = 9.81
 #: Where the reference gripper's fingers touch its object, motor rad from open (the object's
@@ -73,11 +73,6 @@ async def _while_looping(loop: ControlLoop, work) -> None:
         if not task.done():
             task.cancel()
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 @contextlib.contextmanager

@@ -16,7 +16,6 @@ experiment with a progress callback, and writes ``metrics.json`` next to its fig
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import json
 import math
 import time
@@ -147,11 +146,7 @@ def lock_step_virtual(spec: RigSpec, channel: str, period_s: float, *, comms_tim
     heartbeats and drive watchdogs to at least this (s) instead (a long run of many nodes)."""
     heartbeat_s = max(IN_PROCESS_HEARTBEAT_TIMEOUT_S, comms_timeout_s or 0.0)
     watchdog_ms = max(IN_PROCESS_WATCHDOG_MS, round(1000 * (comms_timeout_s or 0.0)))
-    nodes = tuple(dataclasses.replace(
-        n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, heartbeat_s),
-        watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, watchdog_ms))
-        for n in spec.nodes)
-    spec = dataclasses.replace(spec, nodes=nodes)
+    spec = spec.with_comm_timeouts(heartbeat_timeout_s=heartbeat_s, watchdog_ms=watchdog_ms)
     return spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step", period_s)
 
 

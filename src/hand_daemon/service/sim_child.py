@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import asyncio
 import ctypes
-import dataclasses
 import logging
 import signal
-import socket
 import sys
 from pathlib import Path
+from handbus.bus.config import free_udp_port
 
 log = logging.getLogger(__name__)
 
@@ -32,16 +31,8 @@ SIM_WATCHDOG_MS = 2000
 
 def relaxed_timers(spec):
     """``spec`` with heartbeat timeouts and drive watchdogs of at least the SIM_ values."""
-    nodes = tuple(dataclasses.replace(n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, SIM_HEARTBEAT_TIMEOUT_S),
-                                      watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, SIM_WATCHDOG_MS))
-                  for n in spec.nodes)
-    return dataclasses.replace(spec, nodes=nodes)
+    return spec.with_comm_timeouts(heartbeat_timeout_s=SIM_HEARTBEAT_TIMEOUT_S, watchdog_ms=SIM_WATCHDOG_MS)
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 def _die_with_parent() -> None:   # runs in the child between fork and exec

@@ -32,11 +32,19 @@ import can
 
 from handbus.errors import ConfigError
 
-__all__ = ["BusConfig", "open_bus", "DEFAULT_BITRATE", "DEFAULT_UDP_GROUP"]
+__all__ = ["BusConfig", "open_bus", "free_udp_port", "DEFAULT_BITRATE", "DEFAULT_UDP_GROUP"]
 
 DEFAULT_BITRATE = 1_000_000
 #: python-can's own default group is IPv6, which containers and CI often lack.
 DEFAULT_UDP_GROUP = "239.74.163.2"
+
+
+def free_udp_port() -> int:
+    """A UDP port nothing on this machine uses now: a private udp_multicast bus (on one
+    port, buses hear each other whatever their groups, so the port is what isolates one)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("", 0))
+        return s.getsockname()[1]
 
 _KEYS = ("interface", "channel", "bitrate", "options")
 # Interfaces whose bit rate is set outside the process (ip link for socketcan) or does not
