@@ -189,6 +189,8 @@ async def test_disable_quick_stop_and_fault_reset():
         await until(lambda: amp.faulted)
         n = len(controlwords(peer))
         await amp.fault_reset()
+        # the peer hears the RPDOs on its own bus thread: wait until the reset edge is in
+        await until(lambda: len(controlwords(peer)) > n)
         words = controlwords(peer)
         assert words[n - 1] == 0x00 and words[n] == 0x80    # last word low, so one high = edge
         assert amp.power_state == PowerState.SWITCH_ON_DISABLED and not amp.faulted
