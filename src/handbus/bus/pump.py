@@ -597,11 +597,9 @@ class FramePump:
         """The dispatch loop frame by frame, for a batch with something unusable in it:
         whatever cannot even be counted is dropped and counted as malformed."""
         c = self.counters
-        subs_get = self._subs.get
         window_add = c.window.add
         echo_tag = self._echo_tag
         echo_fp = self._echo_fp
-        taps = self._taps
         now = time.time
         for msg in batch:
             try:
@@ -628,19 +626,24 @@ class FramePump:
             except Exception:  # noqa: BLE001 - not a frame we can even count: skip it
                 self._on_malformed(msg)
                 continue
-            sub = subs_get(key)
-            if sub is None:
-                self._on_unhandled(key, msg)
-            else:
-                node = sub.node
-                node.frames_in += 1
-                node.bits_in += bits
-                try:
-                    sub.callback(msg)
-                except Exception:  # noqa: BLE001 - a driver bug must not stop the bus
-                    self._callback_failed(sub, msg)
-            if taps:
-                self._run_callbacks(taps, msg, "tap")
+            self._deliver(key, bits, msg)
+
+    def _deliver(self, key: int, bits: int, msg: can.Message) -> None:
+        """Hand one counted frame to its subscriber and the taps (the hot loop of
+        ``_dispatch`` inlines this; the checked path calls it)."""
+        sub = self._subs.get(key)
+        if sub is None:
+            self._on_unhandled(key, msg)
+        else:
+            node = sub.node
+            node.frames_in += 1
+            node.bits_in += bits
+            try:
+                sub.callback(msg)
+            except Exception:  # noqa: BLE001 - a driver bug must not stop the bus
+                self._callback_failed(sub, msg)
+        if self._taps:
+            self._run_callbacks(self._taps, msg, "tap")
 
     def _on_malformed(self, msg) -> None:
         self.counters.malformed += 1
