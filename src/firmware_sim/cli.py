@@ -3,10 +3,13 @@
     hand-sim --rig rigs/reference.toml                       # the rig file's bus and clock
     hand-sim --rig rigs/reference.toml --clock free-running
     hand-sim --rig rigs/reference.toml --interface socketcan --channel vcan0
+    hand-sim --rig rigs/reference.toml --control-socket /tmp/hand-sim/control.sock
 
 The drivers (or cansend/candump) talk to it exactly as to the real rig. It prints one
 `ready` line when every node is booted, a status line every --status-every seconds, and
-stops cleanly on Ctrl-C or SIGTERM.
+stops cleanly on Ctrl-C or SIGTERM. With --control-socket another process (hand-daemon --sim)
+can put known test loads on the emulated F/T sensors (firmware_sim.control_socket), as a
+calibration fixture would.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--object-mass", type=float, help="kg, overrides [sim] object_mass")
     p.add_argument("--object-friction", type=float, help="mu, overrides [sim] object_friction")
     p.add_argument("--duration", type=float, help="exit after this many wall seconds (default: run until stopped)")
+    p.add_argument("--control-socket", metavar="PATH",
+                   help="serve test loads on the F/T sensors on this Unix socket (JSON lines; "
+                        "firmware_sim.control_socket): how hand-daemon --sim calibrates")
     p.add_argument("--status-every", type=float, default=0.0, help="print a JSON status line every N wall seconds")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -64,6 +70,15 @@ def main(argv: list[str] | None = None) -> int:
     except HandbusError as exc:
         print(f"hand-sim: {exc}", file=sys.stderr)
         return 2
+    control = None
+    if args.control_socket:
+        from firmware_sim.control_socket import ControlSocket
+        try:
+            control = ControlSocket(args.control_socket, spec, world).start()
+        except OSError as exc:
+            bus.shutdown()
+            print(f"hand-sim: --control-socket {args.control_socket}: {exc}", file=sys.stderr)
+            return 2
     stop = host.stop_event
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -87,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         host.run_forever()
     finally:
+        if control is not None:
+            control.close()
         bus.shutdown()
     print(json.dumps(status(host)), flush=True)
     return 0

@@ -83,3 +83,43 @@ def test_motion_needs_armed_estop_always_and_faults_need_a_reset():
         sm.arm()                                        # no arming out of a fault
     sm.reset([])
     assert sm.state == RigState.READY
+
+
+# -- the F/T calibration commands (arrays of six) -----------------------------------------
+six_ish = st.lists(st.integers(-2, 70000) | st.floats(-100, 100, allow_nan=False) | st.none() | st.booleans(),
+                   min_size=0, max_size=8)
+ft_requests = st.fixed_dictionaries(
+    {"device": st.sampled_from(["ft_left", ""])},
+    optional={"registers": six_ish | st.text(max_size=3), "wrench": six_ish | st.none(),
+              "samples": st.integers(-1, 600), "discard": st.integers(-1, 600), "calibration": st.text(max_size=3)})
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(name=st.sampled_from(["ft_info", "ft_capture", "ft_gains", "ft_calibration", "sim_load"]), value=ft_requests)
+def test_the_validator_agrees_with_jsonschema_on_the_ft_commands(name, value):
+    jsonschema = _jsonschema()
+    ours = True
+    try:
+        schema.check_params(name, value)
+    except schema.SchemaError:
+        ours = False
+    assert ours == jsonschema.Draft202012Validator(schema.COMMAND_PARAMS[name]).is_valid(value), (name, value)
+
+
+def test_ft_command_errors_name_the_item_and_the_limit():
+    schema.check_params("ft_gains", {"device": "ft_left", "registers": [84, 83, 84, 168, 169, 167]})
+    schema.check_params("sim_load", {"device": "ft_left", "wrench": [0, 0, 20.5, 0, 0, 0.01]})
+    schema.check_params("sim_load", {"device": "ft_left", "wrench": None})
+    with pytest.raises(schema.SchemaError, match=r"'registers\[2\]' = 0 is below the minimum 1"):
+        schema.check_params("ft_gains", {"device": "ft_left", "registers": [84, 83, 0, 168, 169, 167]})
+    with pytest.raises(schema.SchemaError, match=r"'registers' needs at least 6 item\(s\), got 5"):
+        schema.check_params("ft_gains", {"device": "ft_left", "registers": [84] * 5})
+    with pytest.raises(schema.SchemaError, match=r"'wrench' takes at most 6 item\(s\), got 7"):
+        schema.check_params("sim_load", {"device": "ft_left", "wrench": [0] * 7})
+    with pytest.raises(schema.SchemaError, match=r"'wrench\[0\]' must be number"):
+        schema.check_params("sim_load", {"device": "ft_left", "wrench": ["1", 0, 0, 0, 0, 0]})
+    with pytest.raises(schema.SchemaError, match="'samples' = 501 is above the maximum 500"):
+        schema.check_params("ft_capture", {"device": "ft_left", "samples": 501})
+    with pytest.raises(schema.SchemaError, match="missing required parameter 'wrench'"):
+        schema.check_params("sim_load", {"device": "ft_left"})
+    assert "not_sim" in schema.ERROR_CODES

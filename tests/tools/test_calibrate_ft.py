@@ -137,11 +137,17 @@ def test_load_beyond_rated_and_bad_syntax_are_refused(capsys):
     assert "AXIS=VALUE" in capsys.readouterr().err
 
 
-def test_full_calibration_through_a_daemon_is_refused_with_the_reason(capsys):
-    rc = main(["calibrate", "ft", "ft_left", "--fit"])
+def test_full_calibration_through_a_daemon_goes_for_the_daemon(capsys):
+    """No longer refused as tare-only (tests/tools/test_calibrate_ft_daemon.py runs it through
+    a real daemon): with no broker at the URL, the tool says it cannot reach one."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        url = f"mqtt://127.0.0.1:{s.getsockname()[1]}"
+    rc = main(["calibrate", "ft", "ft_left", "--fit", "--mqtt", url, "--timeout", "2"])
     err = capsys.readouterr().err
-    assert rc == 2
-    assert "needs --direct" in err and "--sim" in err and "only tare" in err
+    assert rc != 0 and rc != 2, err
+    assert "cannot reach the MQTT broker" in err and "only tare" not in err
 
 
 def test_unknown_sensor_names_the_ones_there_are(capsys):

@@ -235,6 +235,19 @@ class FtBoard:
         self.serial = serial
         self._converter = converter
 
+    async def use_calibration(self, calibration: Calibration) -> None:
+        """Convert with ``calibration`` from now on (a new file from `handctl calibrate ft`,
+        installed without a restart): checked against the board as configure() checks it
+        (serial, ADC bits). The tare is cleared (it was made with the old calibration): tare
+        again. On a refusal the previous calibration stays in use."""
+        previous = self._calibration
+        self._calibration = calibration
+        try:
+            await self.configure()
+        except BaseException:
+            self._calibration = previous
+            raise
+
     def _require_converter(self, action: str) -> WrenchConverter:
         if self._converter is None:
             raise NotConfigured(f"{self.name}: cannot {action} before configure(): "

@@ -29,6 +29,11 @@ def _object(properties: dict | None = None, required: tuple[str, ...] = (), *, e
     return schema
 
 
+def _six(item: dict) -> dict:
+    """An array of exactly six ``item``s (a wrench Fx..Mz, the six gain registers)."""
+    return {"type": "array", "items": item, "minItems": 6, "maxItems": 6}
+
+
 #: Parameters of each command (the JSON payload of cmd/<name>; empty payload = {}).
 COMMAND_PARAMS: dict[str, dict] = {
     "info": _object(),
@@ -56,11 +61,23 @@ COMMAND_PARAMS: dict[str, dict] = {
     # Averages raw tactile images for calibration (handctl calibrate tactile); moves nothing.
     "tactile_capture": _object({"device": _NAME, "images": {"type": "integer", "minimum": 1, "maximum": 200}},
                                ("device",)),
+    # The F/T calibration through the daemon (handctl calibrate ft): the board's calibration
+    # and gains, raw samples, new gain registers, a new calibration, and (--sim only) a known
+    # test load on the emulated sensor (null takes it off).
+    "ft_info": _object({"device": _NAME}, ("device",)),
+    "ft_capture": _object({"device": _NAME, "samples": {"type": "integer", "minimum": 1, "maximum": 500},
+                           "discard": {"type": "integer", "minimum": 0, "maximum": 500}}, ("device",)),
+    "ft_gains": _object({"device": _NAME, "registers": _six({"type": "integer", "minimum": 1, "maximum": 65535})},
+                        ("device", "registers")),
+    "ft_calibration": _object({"device": _NAME, "calibration": {"type": "string", "minLength": 1, "maxLength": 20000}},
+                              ("device", "calibration")),
+    "sim_load": _object({"device": _NAME, "wrench": {**_six(_NUMBER), "type": ["array", "null"]}},
+                        ("device", "wrench")),
 }
 assert set(COMMAND_PARAMS) == set(COMMANDS), "every command of api/topics.py needs a schema"
 
 ERROR_CODES = ("bad_json", "unknown_command", "bad_params", "not_armed", "wrong_state", "device_fault",
-               "unknown_device", "busy", "timeout", "internal")
+               "unknown_device", "busy", "timeout", "not_sim", "internal")
 STATES = ("offline", "ready", "armed", "running", "fault", "estop")
 
 REPLY = {
@@ -136,6 +153,14 @@ def validate(value: Any, schema: dict, path: str = "") -> None:
             raise SchemaError(f"{_where(path)} must not be empty")
         if "maxLength" in schema and len(value) > schema["maxLength"]:
             raise SchemaError(f"{_where(path)} is longer than {schema['maxLength']} characters")
+    if isinstance(value, list):
+        if len(value) < schema.get("minItems", 0):
+            raise SchemaError(f"{_where(path)} needs at least {schema['minItems']} item(s), got {len(value)}")
+        if "maxItems" in schema and len(value) > schema["maxItems"]:
+            raise SchemaError(f"{_where(path)} takes at most {schema['maxItems']} item(s), got {len(value)}")
+        if "items" in schema:
+            for i, item in enumerate(value):
+                validate(item, schema["items"], f"{path}[{i}]")
     if isinstance(value, dict):
         props = schema.get("properties", {})
         for key in schema.get("required", ()):

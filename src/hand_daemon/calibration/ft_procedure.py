@@ -12,7 +12,16 @@ background all along (``rig.ticking()`` in lock-step).
 
 The math lives in ft_gain_tuning, ft_matrix_fit and ft_verify; the loads and who applies
 them in load_plans and load_appliers. This module only runs the steps in order and talks to
-the board (the driver's commands: stop the stream, write the gain registers, start again).
+the board through a small "board access" object, so the procedure is one whichever way the
+board is reached:
+
+- ``LocalBoard``: the driver of a rig brought up in this process (--direct, --sim): stop the
+  stream, write the gain registers, start again; samples from the driver's listeners.
+- ``DaemonBoard``: a running hand-daemon's commands over MQTT (ft_info, ft_capture, ft_gains,
+  tare): the daemon owns the bus and does the same on its driver.
+
+Both have ``name``, ``serial``, ``calibration``, ``gain_registers`` and ``await measure(n,
+discard=)``, ``await write_gains(registers)``, ``await tare(n, progress=)``.
 """
 
 from __future__ import annotations
@@ -108,14 +117,88 @@ async def collect(board, n: int, *, discard: int = 0, timeout_s: float = 2.0) ->
     return Measurement(np.asarray(counts, dtype=float), np.asarray(saturated, dtype=bool))
 
 
-class FtCalibrator:
-    """Runs the plan on ``board`` (a devices.ft_board.FtBoard of a brought-up rig)."""
+class LocalBoard:
+    """Board access to the F/T board ``name`` of a rig brought up in this process."""
 
-    def __init__(self, rig, name: str, applier, plan: FtCalibrationPlan, *,
+    def __init__(self, rig, name: str):
+        self.name = name
+        self._rig = rig
+        self._board = rig.ft(name)
+        self._node = rig.spec.node(name)
+
+    @property
+    def serial(self) -> int:
+        return self._board.serial
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._board.calibration
+
+    @property
+    def gain_registers(self) -> tuple[int, ...]:
+        return tuple(self._board.gain_registers)
+
+    async def measure(self, n: int, *, discard: int = 0) -> Measurement:
+        return await collect(self._board, n, discard=discard)
+
+    async def write_gains(self, registers: tuple[int, ...]) -> None:
+        board = self._board
+        sync = self._rig.lock_step and self._node.sync
+        await board.stop()                     # the board takes gains only while stopped
+        for channel, register in enumerate(registers):
+            await board.write_gain(channel, int(register))
+        await board.start(sync=sync)
+
+    async def tare(self, n: int, *, progress: bool = True) -> np.ndarray:
+        return await self._board.tare(n, progress=progress)
+
+
+class DaemonBoard:
+    """Board access to the F/T board ``name`` through a running hand-daemon (``daemon``: a
+    connected hand_daemon.tools.daemon_client.DaemonClient). ``await load()`` first: it
+    fetches the serial, the gains and the calibration the daemon converts with (ft_info)."""
+
+    def __init__(self, daemon, name: str):
+        self.name = name
+        self._daemon = daemon
+        self.serial: int | None = None
+        self.calibration: Calibration | None = None
+        self.gain_registers: tuple[int, ...] = ()
+        self.emulated = False            # the daemon runs --sim: its emulator can apply loads
+
+    async def load(self) -> "DaemonBoard":
+        from hand_daemon.calibration.calibration_text import calibration_from_toml
+
+        info = await self._daemon.request("ft_info", {"device": self.name})
+        self.serial = int(info["serial"])
+        self.gain_registers = tuple(int(g) for g in info["gain_registers"])
+        self.calibration = calibration_from_toml(info["calibration"], source=info.get("calibration_source", "daemon"))
+        self.emulated = bool(info.get("sim"))
+        return self
+
+    async def measure(self, n: int, *, discard: int = 0) -> Measurement:
+        result = await self._daemon.request("ft_capture", {"device": self.name, "samples": n, "discard": discard},
+                                            timeout_s=20.0 + (n + discard) * 0.05)
+        self.gain_registers = tuple(int(g) for g in result["gain_registers"])
+        return Measurement(np.asarray(result["counts"], dtype=float).reshape(-1, 6),
+                           np.asarray(result["saturated"], dtype=bool).reshape(-1, 6))
+
+    async def write_gains(self, registers: tuple[int, ...]) -> None:
+        result = await self._daemon.request("ft_gains", {"device": self.name, "registers": [int(r) for r in registers]},
+                                            timeout_s=20.0)
+        self.gain_registers = tuple(int(g) for g in result["gain_registers"])
+
+    async def tare(self, n: int, *, progress: bool = True) -> np.ndarray:
+        result = await self._daemon.request("tare", {"device": self.name, "samples": n}, timeout_s=20.0 + n * 0.05)
+        return np.asarray(result["offset"], dtype=float)
+
+
+class FtCalibrator:
+    """Runs the plan on ``board`` (a board access: LocalBoard or DaemonBoard, see the module doc)."""
+
+    def __init__(self, board, applier, plan: FtCalibrationPlan, *,
                  progress: bool = True, report: Callable[[str], None] = print):
-        self.rig = rig
-        self.board = rig.ft(name)
-        self.node = rig.spec.node(name)
+        self.board = board
         self.applier = applier
         self.plan = plan
         self.progress = progress
@@ -132,7 +215,7 @@ class FtCalibrator:
             await self.applier.remove()
         else:
             await self.applier.apply(load)
-        return await collect(self.board, self.plan.samples, discard=self.plan.settle)
+        return await self.board.measure(self.plan.samples, discard=self.plan.settle)
 
     async def _measure_all(self, loads: list[KnownLoad], what: str) -> tuple[Measurement, list[Measurement]]:
         """The zero load, then each load, then the zero again: (zero, per-load)."""
@@ -151,17 +234,12 @@ class FtCalibrator:
         return zero, out
 
     async def _write_gains(self, registers: tuple[int, ...]) -> None:
-        board = self.board
-        sync = self.rig.lock_step and self.node.sync
-        await board.stop()                     # the board takes gains only while stopped
-        for channel, register in enumerate(registers):
-            await board.write_gain(channel, int(register))
-        await board.start(sync=sync)
+        await self.board.write_gains(tuple(int(r) for r in registers))
 
     async def tare(self) -> np.ndarray:
         await self.applier.remove()
         # skip what is still in flight from a previous state before averaging
-        await collect(self.board, 1, discard=self.plan.settle)
+        await self.board.measure(1, discard=self.plan.settle)
         return await self.board.tare(TARE_SAMPLES, progress=self.progress)
 
     # -- the gains --------------------------------------------------------------------------

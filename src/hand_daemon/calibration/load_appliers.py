@@ -6,6 +6,8 @@ off for good.
 
 - ``EmulatedFtLoads``: the emulator's F/T test load (firmware_sim.world.test_loads) at the
   sensor's site from the rig file (the node's ``sim.site``).
+- ``DaemonSimLoads``: the same test load, asked of a running `hand-daemon --sim` (its
+  ``sim_load`` command, which reaches the hand-sim child's control socket).
 - ``PromptedLoads``: prints what to hang ("hang 5.099 kg pulling along +Fz"), waits for
   Enter; the event loop (and so the rig's SYNC) keeps running while it waits.
 - ``EmulatedPadPressure`` / ``PromptedPadPressure``: the same for a tactile pad's even
@@ -52,6 +54,31 @@ class EmulatedFtLoads:
 
     def close(self) -> None:
         self._load.close()
+
+
+class DaemonSimLoads:
+    """Known wrenches at the emulated F/T sensor ``name`` behind a running hand-daemon --sim
+    (``daemon``: a connected DaemonClient); each call returns once the emulator has stepped
+    past the change."""
+
+    def __init__(self, daemon, name: str):
+        self._daemon = daemon
+        self._name = name
+        self.description = "emulated load frame across the sensor, applied by the daemon's emulator (sim_load)"
+
+    async def apply(self, load: KnownLoad) -> None:
+        await self._daemon.request("sim_load", {"device": self._name, "wrench": [float(v) for v in load.wrench]},
+                                   timeout_s=20.0)
+
+    async def remove(self) -> None:
+        await self._daemon.request("sim_load", {"device": self._name, "wrench": None}, timeout_s=20.0)
+
+    async def aclose(self) -> None:
+        """Take the load off (the emulator keeps a load until told otherwise)."""
+        await self.remove()
+
+    def close(self) -> None:
+        pass
 
 
 class PromptedLoads:

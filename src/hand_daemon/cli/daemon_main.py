@@ -3,6 +3,7 @@
     hand-daemon --rig rigs/reference.toml --sim                    # emulated rig, embedded broker
     hand-daemon --rig rigs/reference.toml --mqtt mqtt://daemon:PASS@127.0.0.1:1883
     hand-daemon --rig lab.toml --mqtt mqtts://daemon:PASS@broker.lab:8883 --tls-ca ca.crt
+    hand-daemon --rig rigs/reference.toml --sim --sim-port 43200   # emulated bus on a known udp port
     hand-daemon --rig rigs/reference.toml --sim --telemetry-rate gripper=200 --telemetry-rate tactile_array=0
 
 Credentials: in the URL, or in $HANDBUS_MQTT_URL (keeps the password off the command line).
@@ -30,6 +31,10 @@ def _parser() -> argparse.ArgumentParser:
                    "(default $HANDBUS_MQTT_URL, else an embedded broker on 127.0.0.1)")
     p.add_argument("--sim", action="store_true", help="run the emulated rig (hand-sim child, private "
                    "udp_multicast port, free-running clock) behind the same drivers")
+    p.add_argument("--sim-port", type=int, metavar="PORT",
+                   help="with --sim: the udp_multicast port of the hand-sim child (default: a free port, "
+                        "private to this daemon); give one to attach a bus monitor or a test node "
+                        "to the emulated bus (emulated rigs on one port hear each other)")
     p.add_argument("--rig-id", help="the rig's topic level handbus/v1/<id>/... (default: the rig file's name)")
     p.add_argument("--record", type=Path, metavar="DIR", help="record the bus and telemetry into DIR from the start")
     p.add_argument("--telemetry-rate", action="append", default=[], metavar="NAME=HZ",
@@ -66,6 +71,11 @@ def main(argv: list[str] | None = None) -> int:
             parse_broker_url(args.mqtt)
         except ValueError as exc:
             parser.error(str(exc))
+    if args.sim_port is not None:
+        if not args.sim:
+            parser.error(f"--sim-port {args.sim_port}: only with --sim (a real rig's port is in its rig file)")
+        if not 1 <= args.sim_port <= 65535:
+            parser.error(f"--sim-port {args.sim_port}: must be 1..65535")
     if not 0 <= args.broker_port <= 65535:
         parser.error(f"--broker-port {args.broker_port}: must be 0..65535")
     tls = None
@@ -78,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
                             record_dir=args.record, telemetry_rates=args.telemetry_rate, broker_port=args.broker_port,
                             broker_password_file=args.broker_password_file, broker_acl_file=args.broker_acl_file,
                             tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
-                            spin_s=args.spin_s, max_backoff_s=args.max_backoff)
+                            spin_s=args.spin_s, max_backoff_s=args.max_backoff,
+                            sim_port=args.sim_port)
     try:
         daemon = Daemon(options)
         from hand_daemon.service.telemetry import parse_rates

@@ -7,9 +7,15 @@ parameters against the schema (``bad_params``, api/schema.py), the state machine
 ``unknown_device``; limits from the rig file: ``bad_params``), and only then an action.
 
 Concurrency: quick commands run at once. Commands that take a while (enable, disable,
-grasp, tare, table jogs, recording) hold the daemon's "long command" slot; a second one
-meanwhile is refused with ``busy`` (naming the one in progress) rather than queued behind
-it. ``estop`` never waits for anything.
+grasp, tare, ft_gains, table jogs, recording) hold the daemon's "long command" slot; a
+second one meanwhile is refused with ``busy`` (naming the one in progress) rather than
+queued behind it. ``estop`` never waits for anything.
+
+The F/T calibration through the daemon (handctl calibrate ft; the procedure is
+hand_daemon.calibration.ft_procedure with its DaemonBoard): ``ft_info``, ``ft_capture``
+(raw counts), ``ft_gains`` (new gain registers), ``ft_calibration`` (install a new file in
+the running driver) and, under --sim, ``sim_load`` (a known test load on the emulated
+sensor, through the hand-sim child's control socket).
 """
 
 from __future__ import annotations
@@ -28,14 +34,17 @@ from devices.cia402.ball_screw_table import BallScrewTable
 from devices.cia402.servo_amp import VELOCITY_MODES, ServoAmp
 from devices.ft_board import FtBoard
 from devices.tactile import TactileArray
-from handbus.errors import HandbusError
+from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.cia402 import Mode, PowerState
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from hand_daemon.api import schema
 from hand_daemon.api.topics import COMMANDS
+from hand_daemon.calibration.calibration_text import calibration_from_toml, calibration_to_toml
+from hand_daemon.calibration.ft_procedure import CalibrationFailed, collect
 from hand_daemon.calibration.tactile_check import CODE_MAX
 from hand_daemon.calibration.tactile_procedure import TactileCheckFailed, collect_codes
 from hand_daemon.service import controllers as ctl
+from hand_daemon.service.sim_child import SimControlError
 from hand_daemon.service.state_machine import RigState, StateError
 
 if TYPE_CHECKING:
@@ -43,7 +52,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-LONG_COMMANDS = frozenset({"enable", "disable", "grasp", "tare", "record_start", "record_stop"})
+LONG_COMMANDS = frozenset({"enable", "disable", "grasp", "tare", "ft_gains", "record_start", "record_stop"})
 TABLE_SPEED_M_S = 0.01        # default table jog speed
 TABLE_ACCEL_M_S2 = 0.5
 
@@ -157,6 +166,22 @@ class CommandHandlers:
             state = drv.power_state.name if drv.power_state else "unknown"
             raise CommandError("wrong_state", f"{drv.name} is not enabled for velocity ({state}): "
                                f"send enable {{\"device\": \"{drv.name}\"}} first")
+
+    def _sensing(self, command: str, drv) -> None:
+        """The checks of a command that reads a sensor's stream: its health (``device_fault``:
+        lost heartbeat, stream off), then the state (``wrong_state`` in fault/estop: the
+        samples cannot be trusted)."""
+        hb = self.d.rig.presence.get(drv.name)
+        if hb is not None and hb.timeouts and not hb.alive:
+            raise CommandError("device_fault", f"{command} refused: {drv.name}'s heartbeat is lost; "
+                               f"check its cable and power, then reset")
+        if not drv.streaming:
+            raise CommandError("device_fault", f"{command} refused: {drv.name} is not streaming "
+                               f"(restart the daemon to bring it up again)")
+        state = self.d.state.state
+        if state not in (RigState.READY, RigState.ARMED, RigState.RUNNING):
+            raise StateError("wrong_state", f"{command} refused: the rig is in {state.value} "
+                             f"({self.d.state.reason}); send reset first")
 
     # -- commands --------------------------------------------------------------------------
     async def cmd_info(self, p: dict) -> dict:
@@ -330,17 +355,7 @@ class CommandHandlers:
         (``device_fault``: lost heartbeat, stream off), then the state (``wrong_state``
         outside ready/armed/running: after a fault the images cannot be trusted)."""
         drv = self._device(p["device"], (TactileArray,), "tactile array")
-        hb = self.d.rig.presence.get(drv.name)
-        if hb is not None and hb.timeouts and not hb.alive:
-            raise CommandError("device_fault", f"tactile_capture refused: {drv.name}'s heartbeat is lost; "
-                               f"check its cable and power, then reset")
-        if not drv.streaming:
-            raise CommandError("device_fault", f"tactile_capture refused: {drv.name} is not streaming images "
-                               f"(restart the daemon to bring it up again)")
-        state = self.d.state.state
-        if state not in (RigState.READY, RigState.ARMED, RigState.RUNNING):
-            raise StateError("wrong_state", f"tactile_capture refused: the rig is in {state.value} "
-                             f"({self.d.state.reason}); send reset first")
+        self._sensing("tactile_capture", drv)
         n = p.get("images", 20)
         try:
             # discard=1: the first image after the request may have been scanned half before it.
@@ -353,6 +368,99 @@ class CommandHandlers:
                 "std": [round(float(v), 1) for v in pressure.std(axis=0)],
                 "saturated": [int(t) for t in np.flatnonzero((codes >= CODE_MAX).any(axis=0))],
                 "timestamp": round(time.time(), 3)}
+
+    # -- F/T calibration ---------------------------------------------------------------
+    def _not_read_by_controllers(self, command: str, drv) -> None:
+        users = self.d.controllers_using(drv.name)
+        if users:
+            raise StateError("wrong_state", f"{command} refused: {drv.name} is read by {', '.join(users)} "
+                             f"(running); send release (or disarm) first")
+
+    async def cmd_ft_info(self, p: dict) -> dict:
+        """What handctl calibrate ft needs to compute with: the serial, the board's gain
+        registers, the calibration the driver converts with (the file's TOML text) and the
+        tare. Reads nothing from the bus; any state."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        cal = drv.calibration
+        return {"device": drv.name, "serial": drv.serial, "gain_registers": list(drv.gain_registers),
+                "streaming": drv.streaming, "tare": [round(float(v), 6) for v in drv.tare_offset],
+                "calibration": calibration_to_toml(cal), "calibration_source": cal.source,
+                "sim": self.d.sim_child is not None}
+
+    async def cmd_ft_capture(self, p: dict) -> dict:
+        """The next ``samples`` raw samples of an F/T board after ``discard`` were let go by:
+        counts and saturation flags per gauge, saturated samples included (a clipped channel
+        is what the gain tuning must see). Moves nothing, not a long command."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        self._sensing("ft_capture", drv)
+        n, discard = p.get("samples", 40), p.get("discard", 0)
+        try:
+            m = await collect(drv, n, discard=discard, timeout_s=self.d.sensor_idle_timeout_s)
+        except CalibrationFailed as exc:
+            raise CommandError("device_fault", f"ft_capture: {exc}") from None
+        return {"device": drv.name, "samples": n, "counts": m.counts.astype(int).tolist(),
+                "saturated": m.saturated.tolist(), "gain_registers": list(drv.gain_registers),
+                "t": round(self.d.sampler.rig_time, 6), "timestamp": round(time.time(), 3)}
+
+    async def cmd_ft_gains(self, p: dict) -> dict:
+        """Write the six gain registers: stop the board's stream (it takes gains only while
+        stopped), write them, start it again as the rig does (SYNC or free-running at the rig
+        file's rate). Refused while a controller reads the board: its forces would jump."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        self._sensing("ft_gains", drv)
+        self._not_read_by_controllers("ft_gains", drv)
+        node = self.d.rig.spec.node(drv.name)
+        sync = self.d.rig.lock_step and node.sync
+        previous = list(drv.gain_registers)
+        await drv.stop()
+        try:
+            for channel, register in enumerate(p["registers"]):
+                await drv.write_gain(channel, int(register))
+        finally:                               # whatever happened, the stream runs again
+            if not sync:
+                await drv.set_rate(node.rate_hz)
+            await drv.start(sync=sync)
+        return {"device": drv.name, "gain_registers": list(drv.gain_registers), "previous": previous}
+
+    async def cmd_ft_calibration(self, p: dict) -> dict:
+        """Install a calibration (the TOML text of docs/calibration.md) in the running driver:
+        checked by the file loader, then against the board (serial, ADC). The tare is cleared
+        (it belonged to the old calibration): send tare with the sensor unloaded."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        self._not_read_by_controllers("ft_calibration", drv)
+        try:
+            cal = calibration_from_toml(p["calibration"], source=f"ft_calibration for {drv.name}")
+        except ConfigError as exc:
+            raise CommandError("bad_params", f"ft_calibration: {exc}; nothing changed") from None
+        if cal.serial != drv.serial:
+            raise CommandError("bad_params", f"ft_calibration: the calibration is for sensor serial {cal.serial}, "
+                               f"but {drv.name} is serial {drv.serial}; nothing changed")
+        try:
+            await drv.use_calibration(cal)
+        except ConfigError as exc:
+            raise CommandError("bad_params", f"ft_calibration: {exc}; nothing changed") from None
+        if drv.name not in self.d.untared:
+            self.d.untared.append(drv.name)
+        return {"device": drv.name, "serial": cal.serial, "gain_registers": list(drv.gain_registers),
+                "calibration_source": cal.source, "tared": False}
+
+    async def cmd_sim_load(self, p: dict) -> dict:
+        """A known test load across the emulated F/T sensor (a load frame: the sensor feels it,
+        nothing moves), or none (``wrench: null``). Only under --sim; the reply comes once the
+        emulator has stepped past the change (firmware_sim.control_socket)."""
+        sim = self.d.sim_child
+        if sim is None:
+            raise CommandError("not_sim", "sim_load refused: this daemon drives a real rig (started without "
+                               "--sim); a person applies the loads there (handctl calibrate ft prompts for each)")
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        wrench = p["wrench"]
+        request = ({"op": "ft_unload", "node": drv.name} if wrench is None
+                   else {"op": "ft_load", "node": drv.name, "wrench": [float(v) for v in wrench]})
+        try:
+            reply = await sim.control(request)
+        except SimControlError as exc:
+            raise CommandError("device_fault", f"sim_load: {exc}") from None
+        return {"device": drv.name, "wrench": reply["wrench"], "sim_time": reply["sim_time"]}
 
     async def cmd_reset(self, p: dict) -> dict:
         if self.d.state.state not in (RigState.FAULT, RigState.ESTOP):

@@ -75,6 +75,7 @@ class DaemonOptions:
     tare_at_start: bool = True
     spin_s: float = 0.0005
     max_backoff_s: float = 5.0
+    sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
 
 
 class DaemonTicker:
@@ -153,6 +154,11 @@ class Daemon:
     def status_changed(self) -> None:
         if self.link is not None:
             self.link.status_changed()
+
+    @property
+    def sim_child(self) -> SimChild | None:
+        """The hand-sim child under --sim (its control socket loads the emulated sensors), else None."""
+        return self._sim
 
     def info(self) -> dict:
         nodes = []
@@ -495,7 +501,7 @@ class Daemon:
         self._load_recorder()        # before the rig: importing it (pyarrow) blocks the event loop
         spec = self.spec
         if self.opts.sim:
-            self._sim = SimChild(self.opts.rig_path)
+            self._sim = SimChild(self.opts.rig_path, port=self.opts.sim_port)
             await self._sim.start()
             spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock("free-running"))
         cfg = BusConfig.resolve(spec.bus, source=str(spec.source))

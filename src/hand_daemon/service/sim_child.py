@@ -6,15 +6,22 @@ paces itself to wall time, as hardware would, and the daemon talks to it over a 
 exactly as to hardware. The child's output goes to the daemon's log. ``stop()`` sends
 SIGTERM and, if it does not end in time, SIGKILL; the child is also asked to die with the
 daemon (PR_SET_PDEATHSIG) so a daemon killed with -9 leaves no emulator behind.
+
+The child also serves its control socket (firmware_sim.control_socket; a Unix socket in a
+private temporary directory): ``await control({"op": "ft_load", ...})`` puts a known test
+load on an emulated F/T sensor, how the daemon's ``sim_load`` command calibrates over MQTT.
 """
 
 from __future__ import annotations
 
 import asyncio
 import ctypes
+import json
 import logging
+import shutil
 import signal
 import sys
+import tempfile
 from pathlib import Path
 from handbus.bus.config import free_udp_port
 
@@ -42,11 +49,17 @@ def _die_with_parent() -> None:   # runs in the child between fork and exec
         pass
 
 
+class SimControlError(Exception):
+    """The child refused a control request or could not be reached; the message says why."""
+
+
 class SimChild:
     def __init__(self, rig_path: Path, *, port: int | None = None, ready_timeout_s: float = 60.0):
         self.rig_path = Path(rig_path)
         self.port = port or free_udp_port()
         self.ready_timeout_s = ready_timeout_s
+        self._control_dir = Path(tempfile.mkdtemp(prefix="hand-sim-"))   # 0700: only this user
+        self.control_socket = self._control_dir / "control.sock"
         self.proc: asyncio.subprocess.Process | None = None
         self._drain: list[asyncio.Task] = []
 
@@ -59,6 +72,7 @@ class SimChild:
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "firmware_sim.cli", "--rig", str(self.rig_path),
             "--interface", "udp_multicast", "--port", str(self.port), "--clock", "free-running",
+            "--control-socket", str(self.control_socket),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, preexec_fn=_die_with_parent,
             start_new_session=True)   # a Ctrl-C to the terminal reaches the daemon only; it stops the child
         log.info("hand-sim pid %d on udp_multicast port %d (free-running)", self.proc.pid, self.port)
@@ -90,6 +104,33 @@ class SimChild:
         while line := await stream.readline():
             log.log(level, "hand-sim: %s", line.decode(errors="replace").rstrip())
 
+    async def control(self, request: dict, *, timeout_s: float = 15.0) -> dict:
+        """One request on the child's control socket (firmware_sim.control_socket); its reply
+        without ``ok``, or SimControlError with the child's message."""
+        if not self.alive:
+            raise SimControlError("the hand-sim child is not running (see the daemon's log)")
+        try:
+            reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(self.control_socket)), timeout_s)
+        except (OSError, asyncio.TimeoutError) as exc:
+            raise SimControlError(f"cannot reach hand-sim's control socket {self.control_socket}: {exc}") from None
+        try:
+            writer.write(json.dumps(request).encode() + b"\n")
+            await writer.drain()
+            line = await asyncio.wait_for(reader.readline(), timeout_s)
+        except (OSError, asyncio.TimeoutError) as exc:
+            raise SimControlError(f"hand-sim's control socket did not answer {request.get('op')!r} "
+                                  f"within {timeout_s:g} s: {exc or 'timeout'}") from None
+        finally:
+            writer.close()
+        try:
+            reply = json.loads(line)
+        except ValueError:
+            raise SimControlError(f"hand-sim's control socket answered {line[:200]!r}, not JSON") from None
+        if not reply.get("ok"):
+            raise SimControlError(str(reply.get("error", "refused without a reason")))
+        reply.pop("ok")
+        return reply
+
     @property
     def alive(self) -> bool:
         return self.proc is not None and self.proc.returncode is None
@@ -97,6 +138,7 @@ class SimChild:
     async def stop(self, timeout_s: float = 5.0) -> int | None:
         proc = self.proc
         if proc is None:
+            shutil.rmtree(self._control_dir, ignore_errors=True)
             return None
         if proc.returncode is None:
             proc.send_signal(signal.SIGTERM)
@@ -109,4 +151,5 @@ class SimChild:
         for task in self._drain:
             task.cancel()
         await asyncio.gather(*self._drain, return_exceptions=True)
+        shutil.rmtree(self._control_dir, ignore_errors=True)
         return proc.returncode

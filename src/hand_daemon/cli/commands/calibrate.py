@@ -2,7 +2,8 @@
 
     handctl calibrate ft ft_left --sim --fit                 # the whole F/T calibration, emulated rig
     handctl calibrate ft ft_left --direct --rig rigs/reference.toml --matrix vendor_10001.toml
-    handctl calibrate ft ft_left                             # through a running daemon: tare only
+    handctl calibrate ft ft_left --fit                       # the same through a running daemon
+    handctl calibrate ft ft_left --tare-only                 # through a running daemon: tare only
     handctl calibrate tactile tactile_left --sim --sim-dead-taxels 3,17 --sim-stuck-taxels 40
     handctl calibrate tactile tactile_left                   # through a running daemon (prompts)
 
@@ -12,14 +13,18 @@ Mz 0.3 N*m) uses 70-95 % of each channel's ADC range without clipping; then the 
 fitted by least squares from known loads (--fit; residuals per axis and the condition
 number are reported), a vendor's (--matrix FILE), or the current one; verify against known
 loads per axis (applied vs measured, error in % of rated); write the calibration file
-(--out; default out/calibration/ft_SERIAL.toml with --sim, the rig's calibration directory
-with --direct, the previous file kept as .bak). On the emulated rig (--sim) the tool applies
-the known loads itself; on a real rig it asks for each one ("hang 5.099 kg pulling along
-+Fz, then press Enter").
+(--out; default out/calibration/ft_SERIAL.toml on an emulated rig, the rig's calibration
+directory on a real one, the previous file kept as .bak). On an emulated rig the tool has
+the known loads applied itself; on a real rig it asks for each one ("hang 5.099 kg pulling
+along +Fz, then press Enter").
 
-The full F/T calibration needs --direct or --sim: it writes gain registers and needs the
-raw counts, which only the bus owner has. Through a running daemon (the default) only the
-tare is possible.
+Through a running daemon (the default) the same procedure runs over MQTT: the daemon owns
+the bus and does the board's part (raw counts: ft_capture; gain registers: ft_gains; tare);
+under `hand-daemon --sim` it also applies the known loads in its emulator (sim_load), on a
+real rig a person does when prompted. The new file is written here (a real rig's
+calibration directory needs --rig, else out/calibration/) and installed in the daemon's
+running driver (ft_calibration), which is then tared with it. --direct (stop the daemon
+first) and --sim (an emulated rig in this process) run it without a daemon.
 
 Tactile: the baseline (pad unloaded), then an even pressure at two levels; each taxel that
 does not follow the load is reported dead (reads 0), stuck (a constant code) or saturated
@@ -37,25 +42,28 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import sys
 from pathlib import Path
 
 from hand_daemon.cli.common import EXIT_FAILED, EXIT_PASSED, BadInput, Parser
-from hand_daemon.cli.rig_modes import DAEMON, SIM, add_mode_arguments, check_node, mode_of, rig_spec_for
+from hand_daemon.cli.rig_modes import DAEMON, DIRECT, SIM, add_mode_arguments, check_node, mode_of, rig_spec_for
 
 NAME = "calibrate"
 HELP = "calibrate an F/T board (tare, gains, matrix, verify) or check a tactile array"
 ORDER = 40
 
-_FULL_ONLY = ("fit", "matrix", "load", "out", "keep_gains", "rated_load", "no_verify")
+#: The daemon's ft_capture takes at most this many samples (and as many discarded) per request.
+MAX_DAEMON_SAMPLES = 500
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="sensor", required=True, metavar="SENSOR", parser_class=Parser)
     ft = sub.add_parser("ft", help="F/T board: tare, gains, matrix (fit or vendor), verify, file",
-                        description="Calibrate an F/T board. Full calibration (gain tuning, matrix fit, "
-                                    "verify) needs --direct or --sim; through a daemon only tare.")
+                        description="Calibrate an F/T board: tare, gain tuning, matrix (fit or vendor), verify, "
+                                    "file; through a running daemon (the default; a --sim daemon applies the "
+                                    "loads, on a real rig you do when asked), --direct or --sim.")
     ft.add_argument("name", metavar="NAME", help="the F/T board's node name in the rig file (ft_left)")
     add_mode_arguments(ft)
     ft.add_argument("--rated-load", type=float, nargs=6, metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
@@ -69,10 +77,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help="a known load for --fit, e.g. Fz=20 or Fx=10,My=0.05 (N, N*m); repeat; replaces "
                          "the default plan (each axis at +-60%% of rated, plus two mixed loads)")
     ft.add_argument("--keep-gains", action="store_true", help="do not tune the gain registers")
-    ft.add_argument("--tare-only", action="store_true", help="only tare (what a daemon can do)")
+    ft.add_argument("--tare-only", action="store_true", help="only tare the board")
     ft.add_argument("--no-verify", action="store_true", help="skip the verification against known loads")
     ft.add_argument("--out", type=Path, metavar="FILE", help="where to write the calibration file")
-    ft.add_argument("--samples", type=int, default=40, metavar="N", help="samples averaged per load (default 40)")
+    ft.add_argument("--samples", type=int, default=40, metavar="N",
+                    help="samples averaged per load (default 40; at most 500 through a daemon)")
     ft.add_argument("--settle", type=int, default=10, metavar="N",
                     help="samples let go by after each load change (default 10)")
     ft.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -146,47 +155,121 @@ def _ft_plan(args):
 def _run_ft(args) -> int:
     mode = mode_of(args)
     spec = rig_spec_for(args)
-    if spec is not None:
-        node = check_node(spec, args.name, ("ft_board",), "F/T board")
-    else:
-        node = None
-    if mode == DAEMON:
-        given = [f"--{k.replace('_', '-')}" for k in _FULL_ONLY if getattr(args, k)]
-        if given:
-            raise BadInput(f"{', '.join(given)}: the full F/T calibration (gain tuning, matrix fit, verify) needs "
-                           f"--direct (stop the daemon first) or --sim; through a running daemon only tare")
-        return asyncio.run(_ft_through_daemon(args, spec))
+    node = check_node(spec, args.name, ("ft_board",), "F/T board") if spec is not None else None
     plan = None if args.tare_only else _ft_plan(args)
-    if plan is not None and plan.vendor is not None and node.serial is not None and plan.vendor.serial != node.serial:
+    if (plan is not None and plan.vendor is not None and node is not None and node.serial is not None
+            and plan.vendor.serial != node.serial):
         raise BadInput(f"--matrix {args.matrix}: the file is for sensor serial {plan.vendor.serial}, but "
                        f"'{args.name}' is serial {node.serial} in {spec.source}")
+    if mode == DAEMON:
+        if args.samples > MAX_DAEMON_SAMPLES or args.settle > MAX_DAEMON_SAMPLES:
+            raise BadInput(f"--samples and --settle are at most {MAX_DAEMON_SAMPLES} through a daemon (its "
+                           f"ft_capture limit), got {args.samples} and {args.settle}")
+        return asyncio.run(_ft_through_daemon(args, spec, node, plan))
     return asyncio.run(_ft_local(args, mode, node, plan))
 
 
-async def _ft_through_daemon(args, spec) -> int:
+async def _ft_through_daemon(args, spec, node, plan) -> int:
+    """The same procedure through a running hand-daemon: its ft_info/ft_capture/ft_gains/tare
+    commands reach the board (DaemonBoard), the loads come from its emulator (sim_load) when
+    it runs --sim, else from a person (prompts); the new file is written here and installed in
+    the daemon's driver (ft_calibration), then the sensor is tared with it."""
+    from hand_daemon.calibration.ft_procedure import CalibrationFailed, DaemonBoard, FtCalibrator
+    from hand_daemon.calibration.load_appliers import DaemonSimLoads, NoOperator, PromptedLoads
     from hand_daemon.cli.rig_modes import daemon_client
+    from hand_daemon.tools.daemon_client import DaemonError
 
     async with daemon_client(args, spec) as daemon:
-        result = await daemon.request("tare", {"device": args.name, "samples": 100})
-    print(f"{args.name}: tared through the daemon of rig '{daemon.rig}': {json.dumps(result)}")
-    print("(the full calibration, with gain tuning, matrix fit and verification, needs --direct or --sim)")
+        try:
+            board = await DaemonBoard(daemon, args.name).load()
+        except DaemonError as exc:
+            if exc.code in ("unknown_device", "bad_params"):
+                raise BadInput(str(exc)) from None
+            raise
+        if plan is None:
+            result = await daemon.request("tare", {"device": args.name, "samples": 100})
+            print(f"{args.name}: tared through the daemon of rig '{daemon.rig}': "
+                  f"{', '.join(f'{v:+.4g}' for v in result['offset'])} (N, N*m)")
+            return EXIT_PASSED
+        if plan.vendor is not None and plan.vendor.serial != board.serial:
+            raise BadInput(f"--matrix {args.matrix}: the file is for sensor serial {plan.vendor.serial}, but "
+                           f"'{args.name}' of rig '{daemon.rig}' is serial {board.serial}")
+        emulated = board.emulated
+        applier = DaemonSimLoads(daemon, args.name) if emulated else PromptedLoads()
+        print(f"{args.name}: calibrating through the daemon of rig '{daemon.rig}'"
+              f"{' (emulated: the daemon applies the loads)' if emulated else ''}")
+        try:
+            result = await FtCalibrator(board, applier, plan, progress=not args.no_progress).run(
+                do_verify=not args.no_verify)
+        except (CalibrationFailed, NoOperator, DaemonError) as exc:
+            print(f"handctl: calibrate ft {args.name}: {exc}", file=sys.stderr)
+            if emulated:
+                with contextlib.suppress(Exception):     # the load off; the failure is what to report
+                    await applier.remove()
+            return EXIT_FAILED
+        out = _default_out(args, SIM if emulated else DIRECT, node, spec, result.calibration.serial)
+        path = _report_and_write(args, plan, result, out)
+        if path is None:
+            return EXIT_FAILED
+        installed = await daemon.request("ft_calibration", {"device": args.name,
+                                                            "calibration": path.read_text(encoding="utf-8")})
+        await applier.remove()
+        tare = await daemon.request("tare", {"device": args.name, "samples": 100})
+    print(f"installed in the daemon's driver of {args.name} (serial {installed['serial']}, gain registers "
+          f"{installed['gain_registers']}) and tared with it: {', '.join(f'{v:+.4g}' for v in tare['offset'])}")
     return EXIT_PASSED
 
 
-async def _ft_local(args, mode: str, node, plan) -> int:
-    from hand_daemon.calibration.ft_procedure import (CalibrationFailed, FtCalibrator, FtCalibrationPlan,
-                                                       fit_report, write_calibration)
+def _default_out(args, mode: str, node, spec, serial: int) -> Path:
+    """--out, else out/calibration/ft_SERIAL.toml for an emulated rig, else the rig file's
+    calibration (the node's file or ft_SERIAL.toml in its calibration directory). Through a
+    daemon of a real rig without --rig the rig file is unknown here: out/calibration/ too."""
+    from handbus.ft_calibration import calibration_path
+
+    if args.out is not None:
+        return args.out
+    if mode == SIM or spec is None:
+        if mode != SIM:
+            print("(no --rig given: writing to out/calibration/; copy it into the rig's calibration directory "
+                  "or give --rig / --out)")
+        return Path("out") / "calibration" / f"ft_{serial}.toml"
+    return node.calibration if node.calibration is not None else calibration_path(spec.calibration_dir, serial)
+
+
+def _report_and_write(args, plan, result, out: Path) -> Path | None:
+    """Print the fit, the matrix source and the verification; write the file unless the
+    verification failed (then None)."""
+    from hand_daemon.calibration.ft_procedure import fit_report, write_calibration
     from hand_daemon.calibration.ft_verify import table
+
+    if result.fit is not None:
+        print(fit_report(result.fit, plan.rated))
+    elif plan.matrix == "vendor":
+        print(f"matrix: from {args.matrix}")
+    else:
+        print("matrix: kept the current calibration's (give --fit or --matrix to replace it)")
+    if result.verification is not None:
+        print(table(result.verification))
+        if not result.verification.passed:
+            print(f"verification failed on {', '.join(result.verification.failing_axes())}: calibration NOT written",
+                  file=sys.stderr)
+            return None
+    path = write_calibration(result.calibration, out)
+    print(f"wrote {path} (gain registers {list(result.registers)})")
+    return path
+
+
+async def _ft_local(args, mode: str, node, plan) -> int:
+    from hand_daemon.calibration.ft_procedure import CalibrationFailed, FtCalibrator, FtCalibrationPlan, LocalBoard
     from hand_daemon.calibration.load_appliers import EmulatedFtLoads, NoOperator, PromptedLoads
     from hand_daemon.cli.rig_modes import local_rig
-    from handbus.ft_calibration import calibration_path
 
     progress = not args.no_progress
     async with local_rig(args, f"handctl calibrate ft {args.name}") as local:
         applier = EmulatedFtLoads(local.emu, node) if local.emulated else PromptedLoads()
         try:
             async with local.rig.ticking():
-                calibrator = FtCalibrator(local.rig, args.name, applier, plan or FtCalibrationPlan(),
+                calibrator = FtCalibrator(LocalBoard(local.rig, args.name), applier, plan or FtCalibrationPlan(),
                                           progress=progress)
                 if plan is None:
                     tare = await calibrator.tare()
@@ -198,28 +281,8 @@ async def _ft_local(args, mode: str, node, plan) -> int:
             return EXIT_FAILED
         finally:
             applier.close()
-        serial = result.calibration.serial
-        if result.fit is not None:
-            print(fit_report(result.fit, plan.rated))
-        elif plan.matrix == "vendor":
-            print(f"matrix: from {args.matrix}")
-        else:
-            print("matrix: kept the current calibration's (give --fit or --matrix to replace it)")
-        if result.verification is not None:
-            print(table(result.verification))
-        if args.out is not None:
-            out = args.out
-        elif mode == SIM:
-            out = Path("out") / "calibration" / f"ft_{serial}.toml"
-        else:
-            out = node.calibration if node.calibration is not None else calibration_path(local.spec.calibration_dir, serial)
-    if result.verification is not None and not result.verification.passed:
-        print(f"verification failed on {', '.join(result.verification.failing_axes())}: calibration NOT written",
-              file=sys.stderr)
-        return EXIT_FAILED
-    path = write_calibration(result.calibration, out)
-    print(f"wrote {path} (gain registers {list(result.registers)})")
-    return EXIT_PASSED
+        out = _default_out(args, mode, node, local.spec, result.calibration.serial)
+    return EXIT_PASSED if _report_and_write(args, plan, result, out) is not None else EXIT_FAILED
 
 
 # -- tactile ----------------------------------------------------------------------------------
