@@ -1,12 +1,18 @@
 """Events: what happened on the rig that a client should hear about once, not poll for.
 
 Kinds (topics events/<kind>, api/topics.py EVENT_KINDS): ``fault`` (a device faulted,
-with the reason), ``emcy`` (an EMCY frame from a drive, decoded), ``bus_error`` (an error
-frame or a new transmit drop on the bus), ``overrun`` (control periods whose work took
-longer than the period, reported at most once a second with the count since the last
-report), ``state`` (every state change), ``recorder`` (the recorder is behind: it says so
-instead of dropping silently). Each event: {"kind", "time" (unix s), "t" (rig time, s),
-...fields}.
+with the reason; device ``bus`` for a bus off), ``emcy`` (an EMCY frame from a drive,
+decoded; published before the ``fault`` it causes), ``bus_error`` (an error frame or a new
+transmit drop on the bus), ``overrun`` (control periods whose work took longer than the
+period, reported at most once a second with the count since the last report), ``state``
+(every state change), ``recorder`` (the recorder is behind: it says so instead of dropping
+silently). Each event: {"kind", "time" (unix s), "t" (rig time, s), ...fields}.
+
+What faults the rig (the daemon stops every axis, then waits for ``reset``): a drive fault,
+any EMCY with a non-zero code (the driver latches it, even a warning such as 0x8210 that
+the drive itself only flags; the drive's error-reset EMCY 0x0000 does not unlatch it), a
+sensor fault or lost heartbeat, and a bus off. Other error frames (error passive, protocol
+violations...) and transmit drops are reported only.
 
 Driver callbacks run inside the frame pump's dispatch: they only hand the event on
 (``emit`` queues it); the daemon reacts to faults from its own task.
@@ -19,6 +25,7 @@ import time
 from typing import Callable
 
 from devices.network.emcy import describe_emcy
+from handbus.bus.bus_errors import BusErrorKind
 
 log = logging.getLogger(__name__)
 
@@ -56,16 +63,30 @@ class EventSource:
         original = consumer.on_emcy
 
         def on_emcy(emcy, original=original, name=drive.name):
-            if original is not None:
-                original(emcy)       # the driver latches its fault first
-            self.emit("emcy", device=name, code=f"0x{int(emcy.code):04X}", register=int(emcy.error_register),
-                      description=describe_emcy(emcy))
+            # The event is queued before the driver reacts (it latches a fault, whose listener
+            # queues the ``fault`` event), so clients hear the cause before the effect; the
+            # ``finally`` keeps the latch even if queueing the event failed.
+            try:
+                self.emit("emcy", device=name, code=f"0x{int(emcy.code):04X}", register=int(emcy.error_register),
+                          description=describe_emcy(emcy))
+            finally:
+                if original is not None:
+                    original(emcy)
 
         consumer.on_emcy = on_emcy
         self._undo.append(lambda: setattr(consumer, "on_emcy", original))
 
     def _bus_error(self, err) -> None:
         self.emit("bus_error", kinds=sorted(k.value for k in err.kinds), description=str(err))
+        if BusErrorKind.BUS_OFF in err.kinds:
+            # Bus off: nothing the loop sends arrives and its feedback goes stale. A controller
+            # left running would integrate on that stale feedback and send the result the moment
+            # the controller rejoins (SocketCAN restart-ms: often before any heartbeat timeout),
+            # so the rig faults now, like for a device fault, and waits for a reset.
+            reason = (f"bus off: the CAN controller left the bus ({err}); check the wiring and "
+                      f"termination, then reset")
+            self.emit("fault", device="bus", reason=reason)
+            self._on_fault("bus", reason)
 
     def poll(self, loop_stats, recorder_stats=None) -> None:
         """Once a second from the daemon: overruns, transmit drops, sensor faults."""
