@@ -241,6 +241,36 @@ async def test_fault_statusword_while_enabled_is_reported_once():
         assert len(reasons) == 1 and "statusword 0x0218" in reasons[0]
 
 
+async def test_drive_leaving_operation_enabled_on_its_own_is_a_fault():
+    """A drive-side stop whose EMCY never arrived (lost in a stall): the peer drops to
+    SWITCH_ON_DISABLED by itself while the host still sends "enable operation"."""
+    async with bus_with_peer(NODE) as (pump, peer):
+        amp, clock = await enabled_amp(pump, peer)
+        reasons = []
+        amp.add_fault_listener(lambda drive, reason: reasons.append(reason))
+        amp.command_velocity(1.0)
+        peer.state = PowerState.SWITCH_ON_DISABLED      # no EMCY, no fault statusword
+        clock.max_cycles = clock.cycles + 5
+        clock.start()
+        await until(lambda: amp.power_state == PowerState.SWITCH_ON_DISABLED and amp.faulted)
+        assert len(reasons) == 1 and "left OPERATION_ENABLED on its own" in reasons[0]
+        with pytest.raises(NotReady):
+            amp.command_velocity(1.0)
+
+
+async def test_host_disable_and_quick_stop_are_not_faults():
+    async with bus_with_peer(NODE) as (pump, peer):
+        amp, clock = await enabled_amp(pump, peer)
+        clock.start()
+        amp.quick_stop()
+        await until(lambda: amp.power_state == PowerState.QUICK_STOP_ACTIVE)
+        await amp.disable()
+        await amp.enable(Mode.CYCLIC_SYNC_VELOCITY)
+        await amp.disable()
+        clock.stop()
+        assert not amp.faulted and amp.power_state == PowerState.SWITCH_ON_DISABLED
+
+
 async def test_boot_up_after_configure_is_a_fault_needing_reconfiguration():
     async with bus_with_peer(NODE) as (pump, peer):
         amp = make_amp(pump)

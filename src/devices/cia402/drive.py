@@ -280,6 +280,7 @@ class Cia402Drive:
             log.debug("%s: ignoring malformed TPDO1: %s", self.name, exc)
             return
         state = decode_state(statusword)
+        previous = self.power_state
         self.statusword = statusword
         self.power_state = state
         self.mode_display = mode_display
@@ -288,10 +289,24 @@ class Cia402Drive:
         if state in (PowerState.FAULT, PowerState.FAULT_REACTION_ACTIVE):
             self._set_fault(f"drive reports {state.name} (statusword 0x{statusword:04X})",
                             from_drive=True)
+        elif previous == PowerState.OPERATION_ENABLED != state and self._holding_enabled():
+            # The host still sends "enable operation" and started no walk, yet the drive
+            # dropped out: a drive-side stop (its RPDO/SYNC watchdog, whose EMCY may have been
+            # lost with the frames of a stall; an internal limit). Latch it like a fault, so
+            # the rig stops and a person resets, instead of staying "enabled" with a dead axis.
+            self._set_fault(f"drive left OPERATION_ENABLED on its own: now {state.name} (statusword "
+                            f"0x{statusword:04X}) while the host held it enabled; reset, then enable",
+                            from_drive=True)
         if self._walk is not None:
             self._advance_walk(state)
         if self._waiters:
             self._check_waiters()
+
+    def _holding_enabled(self) -> bool:
+        """The host's last controlword was "enable operation" (bits 0-3 set, no fault-reset
+        edge; the halt bit does not matter) and no power-state walk is under way."""
+        word = self._controlword
+        return self._walk is None and self.fault is None and word is not None and word & 0x8F == 0x0F
 
     def _on_tpdo2(self, msg) -> None:
         try:
