@@ -31,6 +31,8 @@ def test_every_check_passes_and_the_figure_is_written(run):
     failed = [c for c in metrics["checks"] if not c["passed"]]
     assert status == 0, f"failed checks: {failed}"
     assert len(metrics["checks"]) == 8
+    tau_check = next(c for c in metrics["checks"] if c["name"].startswith("force step time constant"))
+    assert "without gear friction" in tau_check["measured"] and "21-39 ms" in tau_check["expected"]
     png = out / "wall-push.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 60_000
     assert metrics["figure"] == "wall-push.png"
@@ -61,10 +63,17 @@ def test_force_tracking_and_the_step_time_constant(run):
     assert (lo, hi) == (pytest.approx(0.020), pytest.approx(0.050))
     assert lo <= step["time_constant_s"] <= hi
     assert 0.0 < step["t63_s"] < 0.06
+    # the finger's own loop without gear friction steps near the paper's 30 ms, at 9 ms as at the
+    # paper's 0.25 ms (the period is not what slows the step); the emulated gear friction makes
+    # the measured step slower than that model
+    model = step["finger_model_no_gear_friction"]
+    assert 0.021 <= model["time_constant_s"] <= 0.039 and model["spectral_radius"] < 0.97
+    assert model["paper_period_time_constant_s"] == pytest.approx(model["time_constant_s"], rel=0.1)
+    assert step["time_constant_s"] > model["time_constant_s"] + 0.005
     # the one-axis loop model brackets the measured step: the normal's mass with the other
     # components free (light, fast) and held (heavy, a slower ringing pair)
-    model = step["loop_model_time_constant_s"]
-    assert 0.01 < model["other_components_free"] < step["time_constant_s"] < model["other_components_held"] < 0.1
+    one_axis = step["loop_model_time_constant_s"]
+    assert 0.01 < one_axis["other_components_free"] < step["time_constant_s"] < one_axis["other_components_held"] < 0.1
     # the observer keeps the loop's integral gain g_dis at 9 ms (the exact pole map: 79.6 1/s)
     observer = m["observer"]
     assert observer["discretisation"] == "integral"
@@ -104,6 +113,26 @@ def test_the_step_fit_recovers_a_known_time_constant():
     assert fit.time_constant_s == pytest.approx(0.04, rel=1e-3)
     assert fit.jump == pytest.approx(0.2, abs=1e-3)
     assert fit.overshoot == 0.0
+
+
+def test_the_finger_loop_model_reproduces_the_rigid_contact_limit_and_the_bus_rate_step():
+    setup = wp.FingerSetup.of(HandWorld.packaged(physics_dt=0.001))
+    # on a (nearly) rigid fingertip at the paper's 0.25 ms the model is paper3_modes' calibration:
+    # the first-order step (1 + kappa)/(kappa g_dis) = 30 ms after a jump of kappa/(1 + kappa)
+    rigid = wp.finger_step_model(setup, wp.Gains(), 0.25e-3, pad_stiffness=1e5)
+    assert rigid.spectral_radius < 1.0
+    assert rigid.fit.time_constant_s == pytest.approx(0.030, rel=0.05)
+    assert rigid.fit.jump == pytest.approx(0.3125 / 1.3125, abs=0.05)
+    # on the 2000 N/m layer at 9 ms: near 30 ms, and a faster observer steps faster
+    fits = [wp.finger_step_model(setup, wp.Gains(g_dis=g), 0.009).fit.time_constant_s
+            for g in (120.0, 140.0, 160.0)]
+    assert all(0.021 <= tau <= 0.039 for tau in fits) and fits[0] > fits[1] > fits[2]
+    # a stiffer layer than about 4000 N/m is unstable at 9 ms: why the finger's layer is soft
+    assert wp.finger_step_model(setup, wp.Gains(), 0.009, pad_stiffness=3000.0).spectral_radius < 1.0
+    assert wp.finger_step_model(setup, wp.Gains(), 0.009, pad_stiffness=5000.0).spectral_radius > 1.0
+    # the response is the model's own: starts at 0, settles at the unit step
+    model = wp.finger_step_model(setup, wp.Gains(), 0.009)
+    assert model.response[0] == 0.0 and model.response[-1] == pytest.approx(1.0, abs=0.1)
 
 
 def test_the_schedule_is_the_papers():

@@ -23,8 +23,10 @@ The loop runs at the rig's SYNC period, 9 ms (111 Hz), what the 1 Mbit/s bus car
 rig (rig file [clock], docs/rig_model.md), not the paper's 0.25 ms. The paper's gains are kept
 (g_dis = 140 rad/s in its 120-160, K_PP = 50, K_VP = 30, K_PF = 1500 with paper3_modes' unit);
 the sampled loop is checked stable on this finger before anything moves (paper3_stability,
-the fingertip's mass along the wall normal, the 2000 N/m fingertip layer). What the slower
-loop and the soft fingertip change is the force step: see the time-constant check.
+the fingertip's mass along the wall normal, the 2000 N/m fingertip layer). The force step is
+slower than the paper's 30 ms, and not because of the period: the finger's sampled loop without
+gear friction (finger_step_model) steps in 28 ms at 9 ms as at 0.25 ms; the Table I gear
+friction on joints that must turn through the soft layer stalls it (TIME_CONSTANT_BAND).
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.laws.paper3_disturbance_observer import (PAPER_G_DIS_RANGE_RAD_S, RobustAccelerationController,
+from controllers.laws.paper3_disturbance_observer import (PAPER_G_DIS_RANGE_RAD_S, PAPER_PERIOD_S,
+                                                          RobustAccelerationController, observer_gain,
                                                           stuck_ramp_rate)
 from controllers.laws.paper3_kinematics import ContactSpace, FingerKinematics
 from controllers.laws.paper3_modes import PAPER_K_PF, PAPER_K_PF_UNIT, PAPER_K_PP, PAPER_K_VP, ForcePositionModes, Mode
@@ -86,16 +89,32 @@ MAX_POSITION_JUMP_M = 0.2e-3
 #: The observer's low-pass map (paper3_disturbance_observer): "integral" keeps the loop's
 #: integral gain g_dis at 9 ms (g_dis T = 1.26). The exact pole map ("lowpass") integrates at
 #: (1 - e^-1.26)/9 ms = 79.6 1/s instead of 140, and that gain is what drives the command
-#: through the gear friction while the joints stick: the force step took 80 ms with it, 47 ms
+#: through the gear friction while the joints stick: the force step took 80 ms with it, 45 ms
 #: with "integral" (docs/rig_model.md, "three-finger rig").
 DOB_DISCRETISATION = "integral"
-#: The paper's force step time constant (Fig. 9c) and the band accepted around it: 20-50 ms.
-#: At the bus-limited 9 ms the loop needs the soft 2000 N/m fingertip layer (a stiffer one is
-#: unstable at this rate, paper3_stability), so the joints must turn to change the force
-#: (0.5 mm per N) against the Table I gear friction (0.08 N m per joint, 3.7 N of fingertip
-#: force for a reversing distal joint), which stalls the rise once (docs/rig_model.md).
+#: The paper's force step time constant (Fig. 9c) and the band accepted for the measured step
+#: around it: 20-50 ms. What sets the measured 45 ms (finger_step_model, and runs of this
+#: experiment with the emulator changed, docs/rig_model.md "What sets the force step"):
+#: - not the loop period: the finger's sampled loop without gear friction steps in 27.6 ms at
+#:   9 ms and 28.5 ms at the paper's 0.25 ms, and the emulated run at a 1 ms period (bus
+#:   budget bypassed) measures 44.9 ms against 45.1 ms at 9 ms;
+#: - not the wall: the plate is rigid (the fingertip point moves 0.5008 mm per N of force, the
+#:   layer's 0.5000: the pad-wall contact gives under 0.001 mm per N), as the paper's metal
+#:   plate; with friction on the wall (mu 0.8, frictionless here) the step measured 44 ms;
+#: - g_dis moves it little (120 / 160 rad/s: 50 / 40 ms), the observer map "lowpass" 80 ms;
+#: - the Table I gear friction does: with it off the emulated step takes 28 ms (ringing, no
+#:   friction damps the position loops then). The normal push through eq. 5 (J^T) also tilts the
+#:   pad (103 rad/s^2 against 9 m/s^2 per N); holding the tilt (its position loop, or the flat
+#:   pad rocking back onto the wall) turns flex 3 back against its 0.08 N m (3.7 N of fingertip
+#:   force when it reverses) and the force stalls until the observer has integrated through.
+#:   The joints must move because the fingertip layer is soft (2000 N/m: 0.5 mm per N), which
+#:   the 9 ms loop needs (the finger's loop is unstable from about 4000 N/m, finger_step_model).
+#: So 20-50 ms is the honest band for the measured step on this finger with Table I's friction,
+#: and the check also asks the frictionless loop model for the paper's 30 ms within +-30 %
+#: (the spread of the paper's own g_dis range: 120-160 rad/s give 31-26 ms in that model).
 PAPER_TIME_CONSTANT_S = 0.030
 TIME_CONSTANT_BAND = (2.0 / 3.0, 5.0 / 3.0)
+MODEL_TIME_CONSTANT_BAND = (0.7, 1.3)
 
 
 # -- the finger, from the emulator's model (the rig's data sheet) ---------------------------
@@ -504,6 +523,93 @@ def predicted_time_constants(setup: FingerSetup, gains: Gains, period_s: float) 
     return out
 
 
+@dataclass(frozen=True)
+class FingerStepModel:
+    """The force step of the whole finger's sampled loop without gear friction (finger_step_model)."""
+
+    fit: StepFit
+    spectral_radius: float
+    period_s: float
+    times_s: np.ndarray          # after the step, the run's tick grid
+    response: np.ndarray         # share of the step at those times
+
+
+def finger_step_model(setup: FingerSetup, gains: Gains, period_s: float, *, q=START_POSTURE,
+                      pad_stiffness: float | None = None) -> FingerStepModel:
+    """The force step as run here, on the whole finger, linearised and without gear friction.
+
+    Unlike the one-axis loop of paper3_stability (a single mass: its two cases bracket the
+    finger at 16 and 76 ms), this is the four joints: each joint the nominal inertia J_n the
+    observer assumes (MuJoCo's mass matrix at the start posture has it on the diagonal within
+    7 %; with the full matrix instead the fitted step differs by 0.1 ms), the fingertip layer
+    (``pad_stiffness``, the finger's damping) between the fingertip point and the rigid wall
+    along CNT x (a point contact: no moment about the fingertip point; the flat pad rocks on
+    its edges), integrated exactly over the period with the torque held. The controller as
+    FingerForcePosition runs it at ``q``: eqs. 6-7 (linearised: P = J_s q), the normal in
+    force mode (eq. 8), y, z and the tilt in position mode (eqs. 9-10, K_VP per component),
+    eq. 5, the observer of eqs. 2-4 with DOB_DISCRETISATION, lock-step (the command acts over
+    the period after the reading).
+    The unit step's response is fitted as the run's (fit_step).
+
+    What it shows (docs/rig_model.md): at 9 ms this loop steps in about 28 ms, as at the
+    paper's 0.25 ms; the period is not what slows the emulated step, the gear friction is."""
+    from scipy.linalg import expm
+
+    q = np.asarray(q, dtype=float)
+    k = setup.pad_stiffness if pad_stiffness is None else float(pad_stiffness)
+    c = setup.pad_damping
+    cnt = setup.contact_frame(q)
+    rotate = np.zeros((6, 6))
+    rotate[:3, :3] = rotate[3:, 3:] = cnt.T
+    jac = (rotate @ setup.kinematics().jacobian(q))[list(COMPONENTS)]
+    normal = jac[NORMAL]
+    inertia = setup.nominal_inertia
+    n = inertia.size
+    k_vp = np.array(gains.k_vp_axes(setup.task_inertia(q)))
+    kappa = gains.k_pf * PAPER_K_PF_UNIT
+    b = float(observer_gain(gains.g_dis, period_s, DOB_DISCRETISATION))
+    # plant J_n q'' = tau - J_x^T (k x + c x'), x = J_x q; the torque held over the period
+    a = np.zeros((3 * n, 3 * n))
+    a[:n, n:2 * n] = np.eye(n)
+    a[n:2 * n, :n] = -np.outer(normal, normal) * k / inertia[:, None]
+    a[n:2 * n, n:2 * n] = -np.outer(normal, normal) * c / inertia[:, None]
+    a[n:2 * n, 2 * n:] = np.diag(1.0 / inertia)
+    exp = expm(a * period_s)
+    phi, gamma = exp[:2 * n, :2 * n], exp[:2 * n, 2 * n:]
+
+    def tick(state: np.ndarray, force_cmd: float) -> tuple[np.ndarray, float]:
+        # state: q, q', q' of the tick before, the observer's estimate, the torque last issued
+        qs, qd, qd_prev, estimate, issued = np.split(state, 5)
+        p, pd = jac @ qs, jac @ qd
+        force = k * p[NORMAL] + c * pd[NORMAL]
+        target = k_vp * (gains.k_pp * -p - pd)                       # eqs. 10, 12 (P_cmd = 0)
+        target[NORMAL] = force_cmd                                    # eq. 8
+        measured = np.zeros(len(COMPONENTS))
+        measured[NORMAL] = force
+        a_ref = jac.T @ (kappa * (target - measured)) / inertia       # eq. 5
+        estimate = (1.0 - b) * estimate + b * (issued - inertia * (qd - qd_prev) / period_s)
+        torque = inertia * a_ref + estimate
+        moved = phi @ np.concatenate([qs, qd]) + gamma @ torque
+        return np.concatenate([moved[:n], moved[n:], qd, estimate, torque]), force
+
+    size = 5 * n
+    matrix = np.column_stack([tick(unit, 0.0)[0] for unit in np.eye(size)])
+    radius = float(np.max(np.abs(np.linalg.eigvals(matrix))))
+    # the response on the run's tick grid: the first tick at or after the step issues the command
+    first = math.ceil(STEP_AT_S / period_s - 1e-9) * period_s
+    ticks = int(math.ceil((STEP_AT_S + STEP_FIT_S - first) / period_s)) + 1
+    trace = Trace("finger model")
+    state = np.zeros(size)
+    for i in range(-3, ticks):
+        force = 0.0
+        if i >= 0:
+            state, force = tick(state, 1.0)
+        trace.t.append(first + i * period_s)
+        trace.force.append(force)
+    times = trace.array("t") - STEP_AT_S
+    return FingerStepModel(fit_step(trace, STEP_AT_S, 0.0, 1.0), radius, period_s, times, trace.array("force"))
+
+
 def max_tick_change(trace: Trace, name: str, at: float) -> float:
     sel = _window(trace, at - SWITCH_WINDOW_S, at + SWITCH_WINDOW_S)
     values = trace.array(name)[sel]
@@ -523,7 +629,10 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
     settled = proposed.array("force")[_window(proposed, STEP_AT_S + 1.0, END_S)]
     fit = fit_step(proposed, STEP_AT_S, f_max, f_step)
     predicted = predicted_time_constants(setup, gains, period_s)
+    model = finger_step_model(setup, gains, period_s)
+    model_paper_rate = finger_step_model(setup, gains, PAPER_PERIOD_S)
     lo, hi = (b * PAPER_TIME_CONSTANT_S for b in TIME_CONSTANT_BAND)
+    model_lo, model_hi = (b * PAPER_TIME_CONSTANT_S for b in MODEL_TIME_CONSTANT_BAND)
     switch_times = [t for t, _ in proposed.switches]
     jumps = {f"{at:g} s": {"force_N": max_tick_change(proposed, "force", at),
                            "force_target_N": max_tick_change(proposed, "target", at),
@@ -547,12 +656,13 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
               abs(float(np.mean(settled)) - f_step) <= 0.05 * f_step,
               f"{float(np.mean(settled)):.4f} N (mean {STEP_AT_S + 1:g}-{END_S:g} s)", f"{f_step:g} N within 5 %"),
         Check("force step time constant near the paper's 30 ms",
-              lo <= fit.time_constant_s <= hi,
-              f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms; "
-              f"one-axis loop model {1e3 * min(predicted):.0f}-{1e3 * max(predicted):.0f} ms",
-              f"{1e3 * lo:.0f}-{1e3 * hi:.0f} ms: the {1e3 * period_s:g} ms loop the bus allows needs the soft "
-              f"fingertip layer, and the 0.08 N m gear friction stalls the rise on it once (observer "
-              f"'{DOB_DISCRETISATION}': integral gain {stuck_ramp_rate(gains.g_dis, period_s, DOB_DISCRETISATION):.0f} 1/s)"),
+              lo <= fit.time_constant_s <= hi and model_lo <= model.fit.time_constant_s <= model_hi,
+              f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms; the finger's loop "
+              f"without gear friction {1e3 * model.fit.time_constant_s:.1f} ms at {1e3 * period_s:g} ms "
+              f"({1e3 * model_paper_rate.fit.time_constant_s:.1f} ms at the paper's {1e3 * PAPER_PERIOD_S:g} ms)",
+              f"measured {1e3 * lo:.0f}-{1e3 * hi:.0f} ms: the 0.08 N m gear friction stalls the rise once (the "
+              f"joints must turn 0.5 mm per N on the soft layer; same at 1 ms); loop model "
+              f"{1e3 * model_lo:.0f}-{1e3 * model_hi:.0f} ms (30 ms +-30 %)"),
         Check("mode switches at the paper's times (t = 2 and 6 s)",
               len(switch_times) == 2 and all(abs(a - b) <= period_s for a, b in zip(switch_times,
                                                                                    (FCP_FROM_S, FORCE_FROM_S))),
@@ -574,6 +684,11 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
                        "t63_s": fit.t63_s, "overshoot_share": fit.overshoot, "fit_rms_residual_N": fit.rms_residual_n,
                        "loop_model_time_constant_s": {"other_components_free": predicted[0],
                                                       "other_components_held": predicted[1]},
+                       "finger_model_no_gear_friction": {
+                           "time_constant_s": model.fit.time_constant_s, "t63_s": model.fit.t63_s,
+                           "overshoot_share": model.fit.overshoot, "spectral_radius": model.spectral_radius,
+                           "paper_period_time_constant_s": model_paper_rate.fit.time_constant_s,
+                           "paper_period_t63_s": model_paper_rate.fit.t63_s},
                        "rigid_contact_formula_s": (1 + gains.k_pf * PAPER_K_PF_UNIT)
                                                   / (gains.k_pf * PAPER_K_PF_UNIT * gains.g_dis)},
         "switches": [{"t_s": t, "to": m} for t, m in proposed.switches],
@@ -671,6 +786,10 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     size = params["f_step"] - params["f_max"]
     ax.plot(x, params["f_step"] - size * (1 - jump) * np.exp(-x / (1e3 * tau)), color="green", lw=1.2,
             label=f"first-order fit: tau = {1e3 * tau:.1f} ms")
+    model = params.get("finger_model")
+    if model is not None:
+        ax.plot(1e3 * model.times_s, params["f_max"] + size * model.response, color="gray", lw=1.0, ls="-.",
+                label=f"finger loop model, no gear friction: tau = {1e3 * model.fit.time_constant_s:.1f} ms")
     ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
                 "the observer integrates through it", xy=(120, 1.27), xytext=(150, 0.35), fontsize=8,
                 arrowprops=dict(arrowstyle="->", lw=0.8))
@@ -678,7 +797,7 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     ax.set_xlabel("time after the step at t = 7.6 s [ms]")
     ax.set_ylabel("fingertip force x [N]")
     ax.set_title("Fig. 9 (c) force step response (paper: tau about 30 ms)")
-    ax.legend(loc="center right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=7.5)
     ax.grid(True, alpha=0.3)
 
     ax = axes[2, 1]
@@ -771,11 +890,14 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
         f"{metrics['first_contact_s']['position_control']:.3f} s",
         f"force step       {params['f_max']:g} -> {params['f_step']:g} N: tau {1e3 * fit['time_constant_s']:.1f} ms "
         f"(fit)",
-        f"                 63 % at {1e3 * fit['t63_s']:.1f} ms",
+        f"                 63 % at {1e3 * fit['t63_s']:.1f} ms; no gear friction (model) "
+        f"{1e3 * fit['finger_model_no_gear_friction']['time_constant_s']:.1f} ms",
         f"fingertip mass   {metrics['fingertip_mass_along_normal_kg'][0]:.2f}-"
         f"{metrics['fingertip_mass_along_normal_kg'][1]:.2f} kg along the pad normal",
     ])
-    figure = plot(proposed, comparison, fit, dict(params, summary=summary), period, Path(ctx.out_dir) / f"{NAME}.png")
+    finger_model = finger_step_model(setup, gains, period)
+    figure = plot(proposed, comparison, fit, dict(params, summary=summary, finger_model=finger_model), period,
+                  Path(ctx.out_dir) / f"{NAME}.png")
     ctx.progress("done", 1.0)
     return ExperimentResult(metrics=metrics, checks=checks, figure=figure, simulated_s=float(simulated))
 
