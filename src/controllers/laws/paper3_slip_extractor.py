@@ -14,10 +14,13 @@ Per tactile image k (38.8 Hz), for one fingertip pad:
    ``slip_average_frames`` images (used by eq. 20).
 
 Units: taxel positions are given in metres; e and the thresholds h_C are in
-``length_unit`` metres, by default millimetres, the only unit in which Table II's h_C
-(0.1, 0.01, 0.005) and the grasp law's sigmoid offsets (O_S = 2.0, O_sn = 0.012) are
-meaningful for a 3 mm pitch pad (the paper does not state it). The paper gives no window
-lengths for its moving averages; 3 and 8 images (77 ms and 0.2 s) are assumed.
+``length_unit`` metres. The paper names no unit for its centre of pressure; Table II's
+values are in its sensor's own. The default (millimetres) is kept for callers that think
+in SI; the tactile-adaptive-grasp experiment reads them in taxel pitches (3 mm), the
+sensor's unit: on the emulated hand, millimetres put the held pads' quantisation noise
+(one pressure code flipping moves the centre of pressure by ~3 um, e_S 0.15-0.4 mm) above
+Table II's 0.075 suppression threshold, so the force never came down. The paper gives no
+window lengths for its moving averages; 3 and 8 images (77 ms and 0.2 s) are assumed.
 
 The layout is data, given to the constructor: ``taxel_row_col`` (n, 2) the grid row and
 column of each taxel in the order of the pressure vector, ``taxel_xy`` (n, 2) their

@@ -43,7 +43,9 @@
   Pad face: flat here (a 30 x 27 mm box). On the cylinder it makes a line contact that is never
   exactly parallel: MuJoCo puts it at the two ends of the pad, their split (the centre of
   pressure) set by micro-radians of tilt and jumping by millimetres from frame to frame with no
-  slip. HandWorld's world option pad_face="dome" makes each pad a 20 mm sphere with its apex at
+  slip; HandWorld therefore images a flat pad as its layer's pressure under the object (a
+  Winkler layer, tipped by the friction through the layer's thickness), not by that split.
+  HandWorld's world option pad_face="dome" makes each pad a 20 mm sphere with its apex at
   the pad face centre instead (one contact point in the pad's interior; sphere-cylinder and
   sphere-box are exact colliders) and projects the layer's patch and shear onto the taxels.
 

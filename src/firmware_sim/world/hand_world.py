@@ -18,7 +18,8 @@ the ``world_options`` of the experiment runner's ``open_rig``):
 - ``object_shape``: ``"cylinder"`` (default: the paper's paper-wrapped cylinder, 50 mm
   diameter x 100 mm) or ``"cube"`` (the slippery cube; 40 mm unless ``object_size``);
 - ``added_mass``: kg added to ``object_mass`` (the paper's 0/100/200/300 g weights);
-- ``pad_face``: ``"flat"`` (default: the model's 30 x 27 mm box) or ``"dome"`` (a 20 mm
+- ``pad_face``: ``"flat"`` (default: the model's 30 x 27 mm box; its tactile image is the
+  pad layer's pressure under the object, see :meth:`HandWorld.tactile_pressure`) or ``"dome"`` (a 20 mm
   sphere with its apex at the face centre: one contact point in the pad's interior, and the
   tactile image is the layer's patch around it, shifted by the layer's shear; see
   :meth:`HandWorld.tactile_pressure`).
@@ -36,9 +37,9 @@ import mujoco
 import numpy as np
 
 from handbus.errors import ConfigError
-from handbus.protocol.tactile_layout import TAXEL_XY
+from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY
 
-from .tactile_projection import pressure_from_dome
+from .tactile_projection import pressure_from_contacts, pressure_from_dome
 from .world import _OBJ, World
 
 __all__ = ["HandWorld", "HandGeometry", "JointDrive", "FingerGeometry", "FINGERS", "FINGER_JOINTS",
@@ -61,6 +62,15 @@ DOME_RADIUS_M = 0.02
 LAYER_SHEAR_TO_NORMAL_STIFFNESS = 0.1
 #: A pad whose friction is at this share of mu N is sliding (the bristle model clips at 1).
 SLIDING_LOAD = 0.999
+#: Thickness of a flat pad's elastic layer over the taxels (m): the friction on its face
+#: tips the taxels' pressure by thickness x tangential / normal force. Assumed: the 4 mm of
+#: fingertip between the pad face and the F/T origin (pad and carrier, Fig. 8b's
+#: viscoelastic media); 2 mm made the slip of a 352 g cylinder at lift-off too faint for
+#: eqs. 16-17 to catch it within 5 mm.
+PAD_LAYER_THICKNESS_M = 0.004
+#: Where the taxel rays onto the object start, behind the pad face (m): deeper than any
+#: penetration of the stiff contact, so an object pressing into the face is still ahead.
+PAD_RAY_START_M = 0.005
 #: Edge of the slippery cube (m) unless object_size says otherwise.
 DEFAULT_CUBE_EDGE_M = 0.04
 
@@ -320,16 +330,32 @@ class HandWorld(World):
         as the object slides.
         (That state is sampled when an image is taken; it restarts whenever the pad loses
         contact or the slip reference is marked.)
-        A flat (box) pad keeps the reference rig's projection."""
+        A flat (box) pad's image is its layer's pressure under the object's surface, tipped
+        by the same shear force carried through the layer's thickness
+        (:meth:`_flat_layer_pressure`); where the object is under no taxel (the wall), the
+        reference rig's projection of the contact points."""
         s = self._pad_key(pad)
         g = self._pad_geom[s]
-        if int(self.model.geom_type[g]) != mujoco.mjtGeom.mjGEOM_SPHERE:
-            return super().tactile_pressure(pad)
         xy, fn, _ = self.pad_contacts(pad)
+        keep = fn > 0.0
+        xy, fn = xy[keep], fn[keep]
         total = float(fn.sum()) if len(fn) else 0.0
         if total <= 0.0:
             self.__dict__.get("_layer_drag_state", {}).pop(s, None)     # nothing to drag
             return np.zeros(len(TAXEL_XY))
+        shear = self._layer_shear(s)
+        if int(self.model.geom_type[g]) != mujoco.mjtGeom.mjGEOM_SPHERE:
+            return self._flat_layer_pressure(s, xy, fn, total, shear)
+        centre = (fn @ xy) / total + shear
+        compression = total / self._geometry.fingers[s].pad_stiffness
+        return pressure_from_dome(centre, total, dome_radius=float(self.model.geom_size[g, 0]),
+                                  compression=compression)
+
+    def _layer_shear(self, s: str) -> np.ndarray:
+        """How far (m, pad frame) the layer's shear carries the pressure it passes to the taxels:
+        the friction bristle's elastic force over the layer's shear stiffness, times the
+        partial-slip factor, plus the stick-slip drag while the pad slides (see
+        :meth:`tactile_pressure`)."""
         normal_stiffness = self._geometry.fingers[s].pad_stiffness
         layer_stiffness = normal_stiffness * LAYER_SHEAR_TO_NORMAL_STIFFNESS
         with self._lock:
@@ -341,11 +367,62 @@ class HandWorld(World):
             # the bristle's elastic force (its damping is the object's stick dynamics, not a
             # load the layer stores)
             elastic = self._friction.gains.k_t * np.array([state.z1, state.z2])
-        shear = elastic / layer_stiffness * partial_slip_factor(load)
-        centre = (fn @ xy) / total + shear + drag
-        compression = total / normal_stiffness
-        return pressure_from_dome(centre, total, dome_radius=float(self.model.geom_size[g, 0]),
-                                  compression=compression)
+        return elastic / layer_stiffness * partial_slip_factor(load) + drag
+
+    def _flat_layer_pressure(self, s: str, xy: np.ndarray, fn: np.ndarray, total: float,
+                             shear: np.ndarray) -> np.ndarray:
+        """A flat pad's image: the pressure the pad's elastic layer passes to the taxels.
+
+        Why not MuJoCo's contact points: MuJoCo touches the flat pad at the corners of the
+        contact (the two ends of the cylinder's line, the corners of the cube's face) and
+        splits the force between them by micro-radians of tilt of a nearly rigid contact;
+        the split, and with it the centre of pressure, jumps from image to image by
+        millimetres with nothing slipping (measured on a held cylinder: COP steps of
+        0.3-1.5 mm per image, the slip extractor reading e_S of 10-90 mm where Table II's
+        threshold is 0.075). The real pad is a soft layer on a rigid carrier, so:
+
+        1. Winkler layer: each taxel's layer element is compressed by how far the object's
+           surface reaches past its undeformed position (the gap from the taxel along the
+           pad normal to the object, cast as a ray onto the object's geom), and presses with
+           ``k_a`` times that compression, ``k_a`` the layer's per-area stiffness (the
+           ``<finger>_tip`` slide's stiffness over the 86 taxels: the whole face pressed
+           flat compresses as the slide does). The object's indentation is the one at which
+           the taxels carry MuJoCo's normal force exactly. The image follows the object's
+           pose relative to the pad continuously (tilt, roll, position).
+        2. Layer statics: the friction force the object puts on the layer's face, carried
+           by the layer of thickness ``PAD_LAYER_THICKNESS_M`` down to the taxels, tips the
+           pressure toward it: the taxels' centre of pressure moves by thickness x
+           tangential force / normal force (the moment balance of the layer). The force is
+           the layer's shear (``shear`` m x its shear stiffness): the bristle's elastic
+           force with the partial-slip factor while it sticks, and the stick-slip drag while
+           it slides (see :meth:`tactile_pressure`).
+        """
+        m, d = self.model, self.data
+        with self._lock:
+            self._sync()
+            i = self._pad_site[s]
+            origin = d.site_xpos[i].copy()
+            R = d.site_xmat[i].reshape(3, 3).copy()
+            og = self._object_geom
+            gpos, gmat = d.geom_xpos[og].copy(), d.geom_xmat[og].copy()
+            gsize, gtype = m.geom_size[og].copy(), int(m.geom_type[og])
+        normal = R[:, 2]
+        start = origin[None, :] + TAXEL_XY @ R[:, :2].T - PAD_RAY_START_M * normal[None, :]
+        gaps = np.full(len(TAXEL_XY), np.inf)
+        for k, point in enumerate(start):
+            hit = mujoco.mju_rayGeom(gpos, gmat, gsize, point, normal, gtype)
+            if hit >= 0.0:
+                gaps[k] = hit - PAD_RAY_START_M
+        finite = np.isfinite(gaps)
+        if not finite.any():                          # the object's surface under no taxel
+            return pressure_from_contacts(xy, fn)
+        stiffness = self._geometry.fingers[s].pad_stiffness / len(TAXEL_XY)     # N/m per taxel
+        depth = winkler_indentation(gaps[finite], total / stiffness)
+        compression = np.zeros(len(TAXEL_XY))
+        compression[finite] = np.clip(depth - gaps[finite], 0.0, None)
+        pressure = compression * (total / compression.sum()) / TAXEL_AREA_M2
+        layer_force = shear * self._geometry.fingers[s].pad_stiffness * LAYER_SHEAR_TO_NORMAL_STIFFNESS
+        return tilt_pressure(pressure, PAD_LAYER_THICKNESS_M * layer_force / total)
 
     def _layer_drag(self, pad: str, reach: float, *, sliding: bool) -> np.ndarray:
         """Where the sliding object has dragged the layer's surface (m, pad frame): the slide
@@ -461,6 +538,41 @@ def partial_slip_factor(load: float) -> float:
     if x < 1e-6:
         return 1.0
     return 1.5 * (1.0 - (1.0 - x) ** (2.0 / 3.0)) / x
+
+
+def winkler_indentation(gaps: np.ndarray, volume: float) -> float:
+    """How far (m) a rigid surface sinks into a layer of equal springs whose gaps to it are
+    ``gaps`` (m, one per spring) so that the springs' compressions sum to ``volume`` (m;
+    force over the per-spring stiffness): the level d with sum(max(0, d - gap)) == volume."""
+    h = np.sort(np.asarray(gaps, dtype=float))
+    if not volume > 0.0:
+        return float(h[0])
+    cumulative = np.cumsum(h)
+    for j in range(1, len(h) + 1):
+        level = (volume + cumulative[j - 1]) / j
+        if j == len(h) or level <= h[j]:
+            return float(level)
+    return float(h[-1])
+
+
+def tilt_pressure(pressure: np.ndarray, shift: np.ndarray, taxel_xy: np.ndarray = TAXEL_XY) -> np.ndarray:
+    """The image tipped so that its centre of pressure moves by ``shift`` (m, pad frame)
+    with its total unchanged: each loaded taxel scaled by 1 + g.(x - cop), g from the
+    image's second moments; as far as the loaded taxels allow (none goes negative)."""
+    p = np.asarray(pressure, dtype=float)
+    total = float(p.sum())
+    if total <= 0.0 or not np.any(shift):
+        return p
+    cop = (p @ taxel_xy) / total
+    offset = taxel_xy - cop
+    spread = (offset * p[:, None]).T @ offset / total
+    gradient = np.linalg.pinv(spread, rcond=1e-9) @ np.asarray(shift, dtype=float)
+    slope = offset @ gradient
+    reach = 1.0
+    falling = (slope < 0.0) & (p > 0.0)
+    if np.any(falling):
+        reach = min(1.0, float(np.min(0.999 / -slope[falling])))
+    return p * (1.0 + reach * slope)
 
 
 def world_class_for(path: str | Path) -> type[World]:

@@ -52,8 +52,12 @@ PARAMS = (
           "names the filter, not its length)", minimum=1.0, maximum=32.0),
     Param("cube", 1.0, "", "1: also run the slippery cube with both controllers (Fig. 15), 0: skip it",
           minimum=0.0, maximum=1.0),
+    Param("cop_unit", 3.0, "mm", "length unit of the centre of pressure in eq. 13 and Table II's thresholds: "
+          "the sensor's own, its taxel pitch (3 mm; the paper names no unit); 1 reads them in millimetres",
+          exclusive_minimum=0.0, maximum=10.0),
     Param("dome_pads", 0.0, "", "1: domed fingertip pads (one contact inside the pad, the tactile image "
-          "shifted by the layer's shear), 0: the model's flat pads", minimum=0.0, maximum=1.0),
+          "shifted by the layer's shear; they cannot hold the cube), 0: the model's flat pads",
+          minimum=0.0, maximum=1.0),
     Param("cube_mass", 0.1, "kg", "mass of the slippery cube (assumed)", exclusive_minimum=0.0, maximum=0.5),
     Param("cube_friction", 0.2, "", "Coulomb mu of the powdered cube on the pads (assumed)",
           exclusive_minimum=0.0, maximum=2.0),
