@@ -6,6 +6,7 @@ of this project's code) and aiomqtt."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import shutil
@@ -174,13 +175,19 @@ class Api:
         return self.messages.get(f"telemetry/{device}", [])
 
     async def wait_for(self, condition, timeout_s: float = 20.0, what: str = "condition"):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            value = condition()
-            if value:
-                return value
-            await asyncio.sleep(0.05)
-        raise AssertionError(f"{what} not reached within {timeout_s:g} s")
+        return await wait_until(condition, what, timeout_s)
+
+
+async def wait_until(condition, what: str = "condition", timeout_s: float = 20.0):
+    """The first truthy value of ``condition()``, polled every 50 ms; AssertionError after
+    ``timeout_s`` naming ``what`` (only a guard against hangs, never a timing check)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"{what} not reached within {timeout_s:g} s")
 
 
 @pytest.fixture(scope="module")
@@ -190,12 +197,20 @@ def broker(tmp_path_factory):
     m.stop()
 
 
-@pytest.fixture(scope="module")
-def daemon(broker, tmp_path_factory):
-    d = DaemonProcess(broker, "t1", tmp_path_factory.mktemp("daemon"))
+@contextlib.contextmanager
+def running_daemon(broker, rig: str, workdir: Path, **kwargs):
+    """A started, ready `hand-daemon --sim` for rig id ``rig``; on leaving, SIGTERM and the
+    exit code checked (0: the axes stopped and the recordings flushed)."""
+    d = DaemonProcess(broker, rig, workdir, **kwargs)
     try:
         d.wait_ready()
         yield d
     finally:
         code = d.terminate()
         assert code == 0, f"hand-daemon exit code {code}:\n{d.log()}"
+
+
+@pytest.fixture(scope="module")
+def daemon(broker, tmp_path_factory):
+    with running_daemon(broker, "t1", tmp_path_factory.mktemp("daemon")) as d:
+        yield d

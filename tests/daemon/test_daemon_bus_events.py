@@ -38,6 +38,7 @@ import can
 import pytest
 
 from daemon_fixtures import REFERENCE_RIG, Api, DaemonProcess, broker  # noqa: F401 - broker is a fixture
+from daemon_fixtures import wait_until as wait_for
 from hand_daemon.api import schema
 from hand_daemon.api.topics import EVENT_KINDS
 from handbus.bus.config import free_udp_port
@@ -166,14 +167,6 @@ def make_rig(broker, tmp_path):   # noqa: F811 - the module's broker fixture
                 assert topic == f"events/{message['kind']}" and message["kind"] in EVENT_KINDS, (topic, message)
 
 
-async def wait_for(condition, what: str, timeout_s: float = 20.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        await asyncio.sleep(0.05)
-    raise AssertionError(f"{what} not seen within {timeout_s:g} s")
 
 
 async def arm_and_jog(api: Api, rig: Rig, velocity: float = 20.0) -> None:

@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from handbus.ft_calibration import load_calibration
-from handbus.protocol.ft_board import ADC_MAX
-from hand_daemon.calibration.load_plans import RATED, gain_plan
 from hand_daemon.cli.handctl import main
+from tools_fixtures import rated_load_utilisation
 
 REPO = Path(__file__).resolve().parents[2]
 TRUE_LEFT = REPO / "rigs" / "calibration" / "ft_10001.toml"
@@ -47,15 +46,7 @@ def test_calibration_runs_and_writes_a_loadable_file(fitted):
 def test_gains_put_the_rated_load_at_70_to_95_percent_without_clipping(fitted):
     rc, _, _, out = fitted
     assert rc == 0
-    cal = load_calibration(out)
-    true = load_calibration(TRUE_LEFT)
-    gains = np.asarray(cal.gain_registers, dtype=float) / 100.0
-    zero = true.wrench_to_volts(np.zeros(6), gains) / true.lsb_volts
-    loaded = np.array([true.wrench_to_volts(np.asarray(ld.wrench), gains) / true.lsb_volts
-                       for ld in gain_plan(RATED)])
-    assert loaded.min() > 0 and loaded.max() < ADC_MAX          # no rated load clips
-    swing = loaded - zero
-    used = np.where(swing >= 0, swing / (ADC_MAX - zero), -swing / zero).max(axis=0)
+    used = rated_load_utilisation(load_calibration(out).gain_registers, TRUE_LEFT)
     assert np.all(used >= 0.70) and np.all(used <= 0.95), used
 
 

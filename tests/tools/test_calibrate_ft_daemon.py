@@ -25,12 +25,12 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "daemon"))
-from daemon_fixtures import Api, DaemonProcess, broker, cli_request, status_of  # noqa: E402,F401 (broker: a fixture)
+from daemon_fixtures import Api, broker, cli_request, running_daemon, status_of  # noqa: E402,F401 (broker: a fixture)
 
 from handbus.ft_calibration import dump_calibration, load_calibration  # noqa: E402
-from handbus.protocol.ft_board import ADC_MAX  # noqa: E402
 from hand_daemon.api import schema  # noqa: E402
-from hand_daemon.calibration.load_plans import RATED, gain_plan  # noqa: E402
+from hand_daemon.calibration.load_plans import RATED  # noqa: E402
+from tools_fixtures import rated_load_utilisation  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 TRUE_LEFT = REPO / "rigs" / "calibration" / "ft_10001.toml"
@@ -46,13 +46,8 @@ READBACK_TOLERANCE = 0.01
 
 @pytest.fixture(scope="module")
 def daemon(broker, tmp_path_factory):  # noqa: F811 (the broker fixture)
-    d = DaemonProcess(broker, RIG, tmp_path_factory.mktemp("daemon"))
-    try:
-        d.wait_ready()
+    with running_daemon(broker, RIG, tmp_path_factory.mktemp("daemon")) as d:
         yield d
-    finally:
-        code = d.terminate()
-        assert code == 0, f"hand-daemon exit code {code}:\n{d.log()}"
 
 
 def _handctl(broker, *args: str, cwd: Path | None = None, stdin: str = "") -> subprocess.CompletedProcess:
@@ -104,15 +99,8 @@ def test_gains_tuned_through_the_daemon_put_the_rated_load_at_70_to_95_percent(c
     done, out = calibrated
     _ok(done, daemon)
     cal = load_calibration(out)
-    true = load_calibration(TRUE_LEFT)
-    assert cal.gain_registers != true.gain_registers          # they were tuned, not kept
-    gains = np.asarray(cal.gain_registers, dtype=float) / 100.0
-    zero = true.wrench_to_volts(np.zeros(6), gains) / true.lsb_volts
-    loaded = np.array([true.wrench_to_volts(np.asarray(ld.wrench), gains) / true.lsb_volts
-                       for ld in gain_plan(RATED)])
-    assert loaded.min() > 0 and loaded.max() < ADC_MAX          # no rated load clips
-    swing = loaded - zero
-    used = np.where(swing >= 0, swing / (ADC_MAX - zero), -swing / zero).max(axis=0)
+    assert cal.gain_registers != load_calibration(TRUE_LEFT).gain_registers   # tuned, not kept
+    used = rated_load_utilisation(cal.gain_registers, TRUE_LEFT)
     assert np.all(used >= 0.70) and np.all(used <= 0.95), used
 
 

@@ -89,3 +89,24 @@ class Stepper:
 
 def listener_bus(channel: str) -> can.BusABC:
     return can.Bus(interface="virtual", channel=channel)
+
+
+def rated_load_utilisation(registers, true_calibration: Path):
+    """Per channel, the largest share of its ADC room (from the zero-load output to the rail
+    the load drives it towards) that any rated load of the gain plan uses at ``registers``,
+    computed with the emulator's TRUE calibration. AssertionError if a rated load clips."""
+    import numpy as np
+
+    from handbus.ft_calibration import load_calibration
+    from handbus.protocol.ft_board import ADC_MAX
+    from hand_daemon.calibration.load_plans import RATED, gain_plan
+
+    true = load_calibration(true_calibration)
+    gains = np.asarray(registers, dtype=float) / 100.0
+    zero = true.wrench_to_volts(np.zeros(6), gains) / true.lsb_volts
+    loaded = np.array([true.wrench_to_volts(np.asarray(ld.wrench), gains) / true.lsb_volts
+                       for ld in gain_plan(RATED)])
+    assert loaded.min() > 0 and loaded.max() < ADC_MAX, loaded     # no rated load clips
+    swing = loaded - zero
+    return np.where(swing >= 0, swing / (ADC_MAX - zero), -swing / zero).max(axis=0)
+
