@@ -9,6 +9,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 
 from daemon_fixtures import broker, daemon  # noqa: F401 (fixtures)
 from daemon_fixtures import Api, DaemonProcess, cli_request, status_of
@@ -146,6 +147,28 @@ async def test_grasp_holds_the_force_and_release_opens(broker, daemon):
         await api.ok("release")
         await api.wait_for(lambda: api.telemetry("ft_left")[-1]["fz"] < 0.2, timeout_s=60, what="fingers open")
         await api.ok("disarm")
+
+
+def _handctl_daemon(broker, *words: str) -> subprocess.CompletedProcess:
+    """`handctl daemon WORDS` as the README runs it: default --timeout."""
+    return subprocess.run([sys.executable, "-m", "hand_daemon.cli.handctl", "daemon", *words,
+                           "--mqtt", broker.url("operator"), "--rig-id", "t1"],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_the_readme_grasp_from_the_shell_waits_for_the_long_command(broker, daemon):
+    """`handctl daemon grasp force=2.0` answers when the grasp has settled (seconds, more than
+    the 5 s that tell whether a daemon is there): with the default --timeout it must wait."""
+    for words in (["set_params", "close_timeout=60"], ["arm"]):
+        done = _handctl_daemon(broker, *words)
+        assert done.returncode == 0, done.stderr
+    try:
+        done = _handctl_daemon(broker, "grasp", "force=2.0")
+        assert done.returncode == 0, done.stderr
+        assert "force_target: 2.0" in done.stdout, done.stdout
+    finally:
+        assert _handctl_daemon(broker, "release").returncode == 0
+        assert _handctl_daemon(broker, "disarm").returncode == 0
 
 
 def test_two_daemons_on_one_broker_never_see_each_others_commands(broker, daemon, tmp_path):

@@ -1,6 +1,12 @@
-"""handctl daemon: parameters parsed as NAME=VALUE, bad input refused before any network."""
+"""handctl daemon: parameters parsed as NAME=VALUE, bad input refused before any network;
+what an unanswered request says (a real embedded broker, no daemon behind it)."""
+
+import asyncio
 
 import pytest
+
+from hand_daemon.broker import EmbeddedBroker
+from hand_daemon.tools.daemon_client import DaemonClient, DaemonUnavailable
 
 from hand_daemon.cli import handctl
 from hand_daemon.cli.commands.daemon import parse_params
@@ -28,3 +34,16 @@ def test_no_daemon_answering_says_what_to_check(capsys):
     # nothing listens on this port: the client must fail with a message, not hang or trace
     assert handctl.main(["daemon", "status", "--mqtt", "mqtt://127.0.0.1:9", "--timeout", "1"]) == 1
     assert capsys.readouterr().err.strip()
+
+
+def test_an_unanswered_long_command_says_it_may_still_be_working():
+    async def scenario():
+        async with EmbeddedBroker(port=0) as broker:
+            url = f"mqtt://127.0.0.1:{broker.port}"
+            async with DaemonClient(url, rig="nobody", timeout_s=0.3) as daemon:
+                with pytest.raises(DaemonUnavailable, match="is it running with that rig id"):
+                    await daemon.request("info")
+                with pytest.raises(DaemonUnavailable, match="a long command: it may still be working"):
+                    await daemon.request("grasp", {"force": 1.0}, timeout_s=0.3)
+    asyncio.run(scenario())
+

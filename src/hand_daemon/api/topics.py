@@ -30,6 +30,12 @@ COMMANDS = (
 MOTION_COMMANDS = frozenset({"enable", "grasp", "release", "jog"})
 
 EVENT_KINDS = ("fault", "emcy", "bus_error", "overrun", "state", "recorder")
+#: Commands answered when the work is done, not when it starts (a grasp settles on the
+#: object, an enable walks the drive's power states...): one at a time per daemon, and a
+#: client waits up to LONG_COMMAND_TIMEOUT_S for their answer, not the few seconds that show
+#: whether a daemon is there at all. A table jog (to/by) is long too.
+LONG_COMMANDS = frozenset({"enable", "disable", "grasp", "tare", "ft_gains", "record_start", "record_stop"})
+LONG_COMMAND_TIMEOUT_S = 60.0
 
 _RIG_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 

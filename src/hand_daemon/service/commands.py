@@ -38,7 +38,7 @@ from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.cia402 import Mode, PowerState
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from hand_daemon.api import schema
-from hand_daemon.api.topics import COMMANDS
+from hand_daemon.api.topics import COMMANDS, LONG_COMMANDS
 from hand_daemon.calibration.calibration_text import calibration_from_toml, calibration_to_toml
 from hand_daemon.calibration.ft_procedure import CalibrationFailed, collect
 from hand_daemon.calibration.tactile_check import CODE_MAX
@@ -52,7 +52,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-LONG_COMMANDS = frozenset({"enable", "disable", "grasp", "tare", "ft_gains", "record_start", "record_stop"})
 TABLE_SPEED_M_S = 0.01        # default table jog speed
 TABLE_ACCEL_M_S2 = 0.5
 

@@ -113,7 +113,8 @@ def add_daemon_arguments(parser) -> None:
                         help="the daemon's rig id (default: the --rig file's [rig] name, else the one "
                              "daemon found on the broker)")
     parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                        help="seconds to wait for the daemon's answer (default 5)")
+                        help="seconds to wait for the daemon's answer (default 5; long commands such as "
+                             "grasp, enable and tare, which answer when done, wait at least 60)")
 
 
 def _tls_context(address: BrokerAddress) -> ssl.SSLContext | None:
@@ -243,7 +244,11 @@ class DaemonClient:
 
         if self._client is None:
             raise RuntimeError("use DaemonClient as `async with DaemonClient(...) as daemon:`")
-        timeout = self.timeout_s if timeout_s is None else timeout_s
+        long = command in topics.LONG_COMMANDS
+        if timeout_s is not None:
+            timeout = timeout_s
+        else:   # a long command answers when done: wait for that, not just for "is it there"
+            timeout = max(self.timeout_s, topics.LONG_COMMAND_TIMEOUT_S) if long else self.timeout_s
         correlation = secrets.token_bytes(8)
         props = Properties(PacketTypes.PUBLISH)
         props.ResponseTopic = self._reply_topic
@@ -256,8 +261,10 @@ class DaemonClient:
             raw = await asyncio.wait_for(fut, timeout)
         except asyncio.TimeoutError:
             raise DaemonUnavailable(f"{command}: no answer from a hand-daemon for rig '{self.rig}' "
-                                    f"within {timeout:g} s on {self.address.describe()} (is it running "
-                                    f"with that rig id? --rig-id, --timeout)") from None
+                                    f"within {timeout:g} s on {self.address.describe()} "
+                                    + (f"(a long command: it may still be working; see `handctl daemon "
+                                       f"status`, raise --timeout)" if long else
+                                       "(is it running with that rig id? --rig-id, --timeout)")) from None
         finally:
             self._pending.pop(correlation, None)
         try:
