@@ -106,10 +106,10 @@ def _args(url: str) -> list[str]:
 @pytest.mark.slow
 def test_through_the_daemon(daemon, capsys):
     url = daemon
-    # the F/T calibration through a daemon: the tare
-    assert main(["calibrate", "ft", "ft_left", *_args(url)]) == 0
+    # the F/T tare through a daemon (the full calibration through one: test_calibrate_ft_daemon)
+    assert main(["calibrate", "ft", "ft_left", "--tare-only", *_args(url)]) == 0
     out = capsys.readouterr().out
-    assert "tared through the daemon" in out and '"offset"' in out
+    assert "tared through the daemon" in out and "(N, N*m)" in out
     # motion refused until armed: the daemon's reason is shown, exit 1
     assert main(["jog", "servo", "gripper", *_args(url), "--velocity", "5", "--for", "0.5"]) == 1
     assert "not_armed" in capsys.readouterr().err
