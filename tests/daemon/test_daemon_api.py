@@ -11,6 +11,8 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 from daemon_fixtures import broker, daemon  # noqa: F401 (fixtures)
 from daemon_fixtures import Api, DaemonProcess, cli_request, status_of
 
@@ -206,6 +208,32 @@ def test_telemetry_streams_carry_seq_and_rig_time(broker, daemon):
     assert 0 < bus["load"] < 1 and bus["frames_per_s"]["TPDO1 node 1"] > 0 and "tx_dropped" in bus["errors"]
     loop = by_device["loop"][-1]
     assert loop["rate_hz"] > 0 and "overruns" in loop and "period_error_p99_s" in loop
+
+
+async def test_a_stalled_daemon_reports_overruns_as_an_event(broker, daemon):
+    """Short freezes of the daemon (SIGSTOP/SIGCONT, 15 ms each, far below any heartbeat or
+    watchdog timeout): a freeze that lands while a period is doing its work makes that work
+    take longer than the 2 ms period, an overrun. The daemon must publish it on events/overrun
+    (count since the last report, running total, the period) and count it in the loop stream.
+    Over 80 freezes at least one lands mid-work on a loop that spends a good share of each
+    period working; the rig must stay ready all along."""
+    async with Api(broker, "t1") as api:
+        await api.subscribe("events/overrun")
+        await api.subscribe("telemetry/loop")
+        await api.wait_for(lambda: api.telemetry("loop"), what="loop telemetry")
+        before = api.telemetry("loop")[-1]["overruns"]
+        for _ in range(80):
+            os.kill(daemon.proc.pid, signal.SIGSTOP)
+            await asyncio.sleep(0.015)
+            os.kill(daemon.proc.pid, signal.SIGCONT)
+            await asyncio.sleep(0.02)
+        event = (await api.wait_for(lambda: api.messages.get("events/overrun"), timeout_s=20,
+                                    what="an overrun event"))[-1]
+        assert event["kind"] == "overrun" and event["count"] >= 1 and event["total"] > before
+        assert event["period_s"] == pytest.approx(0.002)
+        await api.wait_for(lambda: api.telemetry("loop")[-1]["overruns"] >= event["total"], timeout_s=20,
+                           what="the loop stream counting the overruns")
+        assert status_of(broker, "t1")["state"] == "ready"
 
 
 async def test_a_device_fault_takes_the_rig_to_fault_until_an_explicit_reset(broker, daemon):
