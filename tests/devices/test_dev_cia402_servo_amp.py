@@ -186,7 +186,9 @@ async def test_disable_quick_stop_and_fault_reset():
         assert amp.power_state == PowerState.SWITCH_ON_DISABLED
         assert controlwords(peer)[-1] == 0x00
         peer.fault(EmcyCode.OVERCURRENT)
-        await until(lambda: amp.faulted)
+        # the EMCY latches the fault, the next TPDO1 shows FAULT: wait for both, or the reset
+        # walk would start from the SWITCH_ON_DISABLED of before and have no edge to send
+        await until(lambda: amp.faulted and amp.power_state == PowerState.FAULT)
         n = len(controlwords(peer))
         await amp.fault_reset()
         # the peer hears the RPDOs on its own bus thread: wait until the reset edge is in
