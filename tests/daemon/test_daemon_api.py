@@ -215,18 +215,22 @@ async def test_a_stalled_daemon_reports_overruns_as_an_event(broker, daemon):
     watchdog timeout): a freeze that lands while a period is doing its work makes that work
     take longer than the 2 ms period, an overrun. The daemon must publish it on events/overrun
     (count since the last report, running total, the period) and count it in the loop stream.
-    Over 80 freezes at least one lands mid-work on a loop that spends a good share of each
-    period working; the rig must stay ready all along."""
+    Where a freeze lands is chance: an idle loop works well under 1 % of each period (about
+    one freeze in 300 landed mid-work in six runs here), so the test freezes until the event
+    arrives, up to 4000 times (about 90 s; at 1 in 300 the chance of no hit is 2e-6). The rig
+    must stay ready all along."""
     async with Api(broker, "t1") as api:
         await api.subscribe("events/overrun")
         await api.subscribe("telemetry/loop")
         await api.wait_for(lambda: api.telemetry("loop"), what="loop telemetry")
         before = api.telemetry("loop")[-1]["overruns"]
-        for _ in range(80):
+        for _ in range(4000):
             os.kill(daemon.proc.pid, signal.SIGSTOP)
             await asyncio.sleep(0.015)
             os.kill(daemon.proc.pid, signal.SIGCONT)
-            await asyncio.sleep(0.02)
+            await asyncio.sleep(0.005)
+            if api.messages.get("events/overrun"):
+                break
         event = (await api.wait_for(lambda: api.messages.get("events/overrun"), timeout_s=20,
                                     what="an overrun event"))[-1]
         assert event["kind"] == "overrun" and event["count"] >= 1 and event["total"] > before
