@@ -8,11 +8,9 @@ ConfigError naming the file, the node and the key.
 
 from __future__ import annotations
 
-import dataclasses
-
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -117,11 +115,11 @@ class RigSpec:
         and an emulator sharing one machine (or one interpreter), where a scheduling stall is
         not a lost node; never for a rig file describing real hardware. A disabled watchdog
         (0) stays disabled."""
-        nodes = tuple(dataclasses.replace(
+        nodes = tuple(replace(
             n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, heartbeat_timeout_s),
             watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, int(watchdog_ms)))
             for n in self.nodes)
-        return dataclasses.replace(self, nodes=nodes)
+        return replace(self, nodes=nodes)
 
     def with_clock(self, mode: str | None = None, period_s: float | None = None) -> "RigSpec":
         clock = ClockSpec(mode or self.clock.mode, period_s or self.clock.period_s)

@@ -9,7 +9,8 @@ from __future__ import annotations
 import pytest
 
 from controllers.runtime import BusBudgetError
-from hand_daemon.bench.free_running import free_udp_port, hand_sim_process, run_free_running_grasp
+from handbus.bus.config import free_udp_port
+from hand_daemon.bench.free_running import hand_sim_process, run_free_running_grasp
 from hand_daemon.experiments.runner import REFERENCE_RIG
 
 pytestmark = pytest.mark.timeout(240)

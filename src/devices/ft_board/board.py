@@ -185,6 +185,23 @@ class FtBoard:
         if self._converter is not None:
             self._converter.with_gain(channel, int(register))
 
+    async def write_gains(self, registers, *, sync: bool, rate_hz: int | None = None) -> None:
+        """All six gain registers of a streaming board: stop the stream (the amp takes gains
+        only while stopped), write them, and start it again (``sync``; free-running at
+        ``rate_hz`` if given) whatever happened in between, so a refused register never
+        leaves the board silent."""
+        registers = tuple(registers)
+        if len(registers) != CHANNELS:
+            raise InvalidArgument(f"{self.name}: give {CHANNELS} gain registers, got {len(registers)}")
+        await self.stop()
+        try:
+            for channel, register in enumerate(registers):
+                await self.write_gain(channel, register)
+        finally:
+            if not sync and rate_hz is not None:
+                await self.set_rate(rate_hz)
+            await self.start(sync=sync)
+
     def _check_channel(self, channel: int) -> None:
         if isinstance(channel, bool) or not isinstance(channel, numbers.Integral) or not 0 <= channel < CHANNELS:
             raise InvalidArgument(f"{self.name}: gauge channel must be an integer 0..{CHANNELS - 1}, got {channel!r}")

@@ -58,11 +58,6 @@ class CommandChannel:
     def close(self) -> None:
         self._unsubscribe()
 
-    @property
-    def busy(self) -> bool:
-        """A command is in flight (sent, its response or timeout not yet in)."""
-        return self._lock.locked()
-
     async def request(self, command: int, argument: int = 0, value: int = 0) -> int:
         """Send a command, wait for its echo, return the u32 value; raise unless result OK."""
         name = command_name(command)

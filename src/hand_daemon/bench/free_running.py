@@ -35,7 +35,6 @@ from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
 from hand_daemon.experiments.grasp_under_slip import CloseOnObject, SlipGraspController, servo_for
 from hand_daemon.experiments.runner import REFERENCE_RIG, rig_bus_budget
-from handbus.bus.config import free_udp_port
 
 GRAVITY = 9.81
 #: Where the reference gripper's fingers touch its object, motor rad from open (the object's
@@ -72,7 +71,6 @@ async def _while_looping(loop: ControlLoop, work) -> None:
     finally:
         if not task.done():
             task.cancel()
-
 
 
 @contextlib.contextmanager

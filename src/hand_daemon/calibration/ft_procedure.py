@@ -142,12 +142,7 @@ class LocalBoard:
         return await collect(self._board, n, discard=discard)
 
     async def write_gains(self, registers: tuple[int, ...]) -> None:
-        board = self._board
-        sync = self._rig.lock_step and self._node.sync
-        await board.stop()                     # the board takes gains only while stopped
-        for channel, register in enumerate(registers):
-            await board.write_gain(channel, int(register))
-        await board.start(sync=sync)
+        await self._board.write_gains(registers, sync=self._rig.lock_step and self._node.sync)
 
     async def tare(self, n: int, *, progress: bool = True) -> np.ndarray:
         return await self._board.tare(n, progress=progress)

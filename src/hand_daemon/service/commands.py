@@ -25,9 +25,9 @@ import json
 import logging
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from typing import TYPE_CHECKING
 
 from controllers.runtime.errors import ControlLoopError
 from devices.cia402.ball_screw_table import BallScrewTable
@@ -411,14 +411,7 @@ class CommandHandlers:
         node = self.d.rig.spec.node(drv.name)
         sync = self.d.rig.lock_step and node.sync
         previous = list(drv.gain_registers)
-        await drv.stop()
-        try:
-            for channel, register in enumerate(p["registers"]):
-                await drv.write_gain(channel, int(register))
-        finally:                               # whatever happened, the stream runs again
-            if not sync:
-                await drv.set_rate(node.rate_hz)
-            await drv.start(sync=sync)
+        await drv.write_gains([int(r) for r in p["registers"]], sync=sync, rate_hz=None if sync else node.rate_hz)
         return {"device": drv.name, "gain_registers": list(drv.gain_registers), "previous": previous}
 
     async def cmd_ft_calibration(self, p: dict) -> dict:

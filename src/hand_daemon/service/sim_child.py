@@ -23,6 +23,7 @@ import signal
 import sys
 import tempfile
 from pathlib import Path
+
 from handbus.bus.config import free_udp_port
 
 log = logging.getLogger(__name__)
@@ -39,7 +40,6 @@ SIM_WATCHDOG_MS = 2000
 def relaxed_timers(spec):
     """``spec`` with heartbeat timeouts and drive watchdogs of at least the SIM_ values."""
     return spec.with_comm_timeouts(heartbeat_timeout_s=SIM_HEARTBEAT_TIMEOUT_S, watchdog_ms=SIM_WATCHDOG_MS)
-
 
 
 def _die_with_parent() -> None:   # runs in the child between fork and exec

@@ -52,7 +52,8 @@ def run(args) -> int:
 
 
 def _loop(args) -> int:
-    from hand_daemon.bench.free_running import REFERENCE_RIG, free_udp_port, hand_sim_process, run_free_running_grasp
+    from handbus.bus.config import free_udp_port
+    from hand_daemon.bench.free_running import REFERENCE_RIG, hand_sim_process, run_free_running_grasp
 
     if not args.rates or any(not (1.0 <= r <= 5000.0) for r in args.rates):
         raise BadInput(f"--rates: each rate must be 1..5000 Hz, got {args.rates}")
