@@ -73,12 +73,9 @@ class DaemonSimLoads:
     async def remove(self) -> None:
         await self._daemon.request("sim_load", {"device": self._name, "wrench": None}, timeout_s=20.0)
 
-    async def aclose(self) -> None:
-        """Take the load off (the emulator keeps a load until told otherwise)."""
-        await self.remove()
-
     def close(self) -> None:
-        pass
+        """Nothing to release here: the caller takes the load off with ``await remove()``
+        (the emulator keeps a load until told otherwise), which needs the event loop."""
 
 
 class PromptedLoads:
