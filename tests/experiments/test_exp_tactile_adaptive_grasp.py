@@ -65,6 +65,8 @@ def test_listed_with_the_papers_defaults():
     ({"cylinder_friction": "0"}, "must be > 0"),
     ({"cube": "0.5"}, "cube must be 0 or 1"),
     ({"cop_average_frames": "2.5"}, "whole number of images"),
+    ({"slip_average_frames": "0.5"}, "slip_average_frames"),
+    ({"slip_average_frames": "3.5"}, "whole number of images"),
     ({"steady_from": "3"}, "steady_from 3 s must lie between"),
     ({"duration": "5"}, "raise --param duration"),
     ({"added_mass": "0.5", "cylinder_friction": "0.4"}, "not below the thumb's 4 N"),

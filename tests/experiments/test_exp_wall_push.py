@@ -169,3 +169,51 @@ def test_the_start_posture_is_regular_and_the_gains_are_stable_at_the_bus_rate()
 def test_bad_input_is_refused_before_anything_moves(given, word):
     with pytest.raises(ValueError, match=word):
         wp.EXPERIMENT.resolve(given)
+
+
+# -- the gear friction's presliding (--param presliding_mrad), no bus -----------------------
+def test_presliding_mrad_picks_the_hands_gear_friction():
+    assert wp.world_options(PAPER) == {}                      # 0: MuJoCo's Coulomb frictionloss, as before
+    options = wp.world_options(wp.EXPERIMENT.resolve({"presliding_mrad": "2", "presliding_damping_ratio": "0.5"}))
+    assert options == {"gear_friction": "presliding", "presliding_rad": pytest.approx(2e-3),
+                       "presliding_damping_ratio": 0.5}
+    hand = HandWorld.packaged(physics_dt=0.001, **options)
+    assert hand.gear_friction.presliding_rad == pytest.approx(2e-3)
+    assert np.all(hand.model.dof_frictionloss[hand.gear_friction.dofs] == 0.0)
+    assert wp.world_options(wp.EXPERIMENT.resolve({"dome_pads": "1"})) == {"pad_face": "dome"}
+
+
+@pytest.mark.parametrize("given, word", [
+    ({"presliding_mrad": "-1"}, "presliding_mrad: must be >= 0"),
+    ({"presliding_mrad": "nan"}, "presliding_mrad: must be finite"),
+    ({"presliding_mrad": "0.02"}, "too small for physics_dt 0.001 s"),     # the explicit update's bound
+    ({"presliding_mrad": "1", "presliding_damping_ratio": "-0.1"}, "presliding_damping_ratio: must be >= 0"),
+    ({"dome_pads": "2"}, "dome_pads: must be <= 1"),
+])
+def test_bad_gear_friction_params_are_refused_before_anything_moves(given, word):
+    with pytest.raises(ValueError, match=word):
+        wp.EXPERIMENT.resolve(given)
+
+
+def test_the_ringing_after_the_step_is_measured_from_the_rise_on():
+    trace = wp.Trace("synthetic")
+    t = np.arange(6.0, 10.0, 0.009)
+    after = np.clip(t - wp.STEP_AT_S, 0.0, None)
+    # a step that rises in 20 ms, then rings +-0.2 N at 20 Hz, decaying over 50 ms
+    ring = 0.2 * np.sin(2 * np.pi * 20 * after) * np.exp(-after / 0.05)
+    force = np.where(t <= wp.STEP_AT_S, 0.5, 1.5 - np.exp(-after / 0.02) + ring)
+    trace.t, trace.force = t.tolist(), force.tolist()
+    trace.force_true = np.where((t > 8.0) & (t < 8.03), 0.0, force).tolist()     # the pad left the wall once
+    r = wp.step_ringing(trace, wp.STEP_AT_S, 0.5, 1.5)
+    # the rise itself (below 90 % of the step) is not ringing: the spread starts at the first
+    # tick at 1.4 N or more and runs to 0.3 s after the step
+    window = (t > wp.STEP_AT_S) & (t <= wp.STEP_AT_S + wp.STEP_FIT_S + 1e-9)
+    first = np.flatnonzero(window & (force >= 1.4))[0]
+    spread = force[first:np.flatnonzero(window)[-1] + 1]
+    assert r["min_after_rise_N"] == pytest.approx(spread.min()) and r["max_after_rise_N"] == pytest.approx(spread.max())
+    assert 1.4 <= r["min_after_rise_N"] < 1.5 < r["max_after_rise_N"] < 1.6
+    assert r["rms_about_command_N"] < 0.03                    # decayed by 0.1 s
+    assert r["settled_peak_to_peak_N"] < 1e-3
+    assert r["contact_lost_ticks"] == 3                       # the ticks at 8.007, 8.016, 8.025 s
+    trace.force_true = trace.force
+    assert wp.contact_lost_ticks(trace) == 0

@@ -102,6 +102,40 @@ def test_object_choices_cylinder_cube_and_added_mass():
         World.reference(object_shape="cube")                                      # not a reference-rig option
 
 
+def _arm_run(samples_every: float, velocity: float, duration: float, *, resample: bool = True):
+    """Arm speeds (m/s, one per physics substep) while a host gives ramp samples every period."""
+    w = HandWorld.packaged(physics_dt=0.001)
+    speeds, t = [], 0.0
+    while t < duration - 1e-12:
+        if resample or t == 0.0:
+            w.set_arm_target(velocity * t, velocity, 0.0)
+        for _ in range(round(samples_every / 0.001)):
+            w.step()
+            speeds.append(w.arm_velocity())
+        t += samples_every
+    return w, np.array(speeds)
+
+
+def test_the_arm_interpolates_between_the_hosts_samples():
+    # A host giving one sample of an 8 mm/s ramp every 9 ms (the tactile lift's loop) must
+    # move the hand smoothly: the set-point runs on between samples. Held as a staircase,
+    # the 1e6 N/m servo jerked the hand every period and the pads slipped to mu N and back.
+    w, speeds = _arm_run(0.009, 0.008, 0.4)
+    steady = speeds[100:]                                     # after the start-up transient
+    assert np.max(np.abs(steady - 0.008)) < 0.1 * 0.008
+    assert w.arm_position() == pytest.approx(0.008 * w.time, abs=3e-5)
+
+
+def test_the_arm_holds_when_the_samples_stop_and_forgets_its_plan_on_reset():
+    from firmware_sim.world.hand_world import ARM_PLAN_HORIZON_S
+    w, _ = _arm_run(0.009, 0.01, 0.3, resample=False)        # one sample, then nothing
+    assert w.arm_position() == pytest.approx(0.01 * ARM_PLAN_HORIZON_S, abs=2e-5)
+    assert abs(w.arm_velocity()) < 1e-4
+    w.reset()
+    w.advance(0.1)
+    assert w.arm_position() == pytest.approx(0.0, abs=1e-5)
+
+
 def test_the_arm_lifts_the_hand_and_missing_reference_parts_say_so(hand):
     w = HandWorld.packaged(physics_dt=0.001)
     w.set_arm_target(0.02)

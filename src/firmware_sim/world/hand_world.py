@@ -22,7 +22,11 @@ the ``world_options`` of the experiment runner's ``open_rig``):
   pad layer's pressure under the object, see :meth:`HandWorld.tactile_pressure`) or ``"dome"`` (a 20 mm
   sphere with its apex at the face centre: one contact point in the pad's interior, and the
   tactile image is the layer's patch around it, shifted by the layer's shear; see
-  :meth:`HandWorld.tactile_pressure`).
+  :meth:`HandWorld.tactile_pressure`);
+- ``gear_friction``: ``"coulomb"`` (default: the model's frictionloss on the finger joints,
+  MuJoCo's Coulomb friction) or ``"presliding"`` (the same Coulomb level as a LuGre bristle
+  with presliding, ``gear_friction.py``: frictionloss zeroed, the model a pre-step hook), with
+  ``presliding_rad`` (theta_p at the joint, default 1 mrad) and ``presliding_damping_ratio``.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ import numpy as np
 from handbus.errors import ConfigError
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY
 
+from . import gear_friction
 from .tactile_projection import pressure_from_contacts, pressure_from_dome
 from .world import _OBJ, World
 
@@ -62,6 +67,10 @@ DOME_RADIUS_M = 0.02
 LAYER_SHEAR_TO_NORMAL_STIFFNESS = 0.1
 #: A pad whose friction is at this share of mu N is sliding (the bristle model clips at 1).
 SLIDING_LOAD = 0.999
+#: How long the arm's trajectory interpolator carries a set-point on without a new sample
+#: (s): several 9 ms control periods, short enough that a host that stopped leaves the arm
+#: where it was going (set_arm_target).
+ARM_PLAN_HORIZON_S = 0.05
 #: Thickness of a flat pad's elastic layer over the taxels (m): the friction on its face
 #: tips the taxels' pressure by thickness x tangential / normal force. Assumed: the 4 mm of
 #: fingertip between the pad face and the F/T origin (pad and carrier, Fig. 8b's
@@ -73,6 +82,9 @@ PAD_LAYER_THICKNESS_M = 0.004
 PAD_RAY_START_M = 0.005
 #: Edge of the slippery cube (m) unless object_size says otherwise.
 DEFAULT_CUBE_EDGE_M = 0.04
+
+#: The finger joints with a geared motor (and its gear friction), FINGERS x FINGER_JOINTS.
+_GEARED_JOINTS = tuple(f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS)
 
 _REQUIRED = {
     "joint": ("arm_z", "object") + tuple(f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS + ("tip",)),
@@ -161,6 +173,19 @@ class HandWorld(World):
         return key
 
     # ------------------------------------------------------------------ construction
+    def __init__(self, model: mujoco.MjModel, **kw) -> None:
+        super().__init__(model, **kw)
+        # world option gear_friction="presliding": the model carries its settings (SPEC_NUMERIC)
+        self._gear_friction = gear_friction.PreslidingGearFriction.from_model(model, _GEARED_JOINTS,
+                                                                              where=str(self._path))
+        if self._gear_friction is not None:
+            self._gear_friction.install(self)
+
+    @property
+    def gear_friction(self) -> "gear_friction.PreslidingGearFriction | None":
+        """The presliding gear friction of the finger joints (None: MuJoCo's frictionloss)."""
+        return self._gear_friction
+
     @classmethod
     def packaged(cls, **kw) -> "HandWorld":
         """The packaged model (``firmware_sim/models/three_finger_hand.xml``)."""
@@ -174,9 +199,13 @@ class HandWorld(World):
         shape = options.pop("object_shape", "cylinder")
         added = options.pop("added_mass", 0.0)
         pad_face = options.pop("pad_face", "flat")
+        presliding = gear_friction.parse_options(options, where)
         if options:
             raise ConfigError(f"{where}: unknown world option(s) {', '.join(sorted(options))} "
-                              f"(the three-finger hand takes object_shape, added_mass, pad_face)")
+                              f"(the three-finger hand takes object_shape, added_mass, pad_face, gear_friction, "
+                              f"presliding_rad, presliding_damping_ratio)")
+        if presliding is not None:
+            gear_friction.configure_spec(spec, _GEARED_JOINTS, presliding, where)
         if pad_face not in PAD_FACES:
             raise ConfigError(f"{where}: pad_face must be one of {', '.join(PAD_FACES)}, got {pad_face!r}")
         if pad_face == "dome":
@@ -306,6 +335,8 @@ class HandWorld(World):
                 j = self._joint[f"{f}_tip"]
                 d.qpos[m.jnt_qposadr[j]] = 0.0
                 d.qvel[m.jnt_dofadr[j]] = 0.0
+            if self._gear_friction is not None:
+                self._gear_friction.reset()              # the gears' bristles relax with the teleport
             self._teleported()
 
     # ------------------------------------------------------------------ the tactile pads
@@ -449,7 +480,12 @@ class HandWorld(World):
             if int(m.geom_type[g]) == mujoco.mjtGeom.mjGEOM_SPHERE:
                 tip = self._joint[f"{f}_tip"]
                 self._pads[f].dome = (float(m.geom_size[g, 0]), float(m.jnt_stiffness[tip]))
-        super().reset()
+        with self._lock:
+            super().reset()
+            self.__dict__.pop("_arm_plan", None)        # the arm holds its reset set-point (0)
+            friction = self.__dict__.get("_gear_friction")      # None while World.__init__ resets
+            if friction is not None:
+                friction.reset()
 
     def mark_slip_reference(self) -> None:
         super().mark_slip_reference()
@@ -459,16 +495,44 @@ class HandWorld(World):
     def set_arm_target(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
         """Set-point of the manipulator's vertical slide (m, m/s, m/s^2; up positive, 0 =
         home): kp 1e6 N/m, kv 2000 N s/m, acceleration feed-forward times the arm's subtree
-        mass (the hand included), the arm's own weight compensated."""
+        mass (the hand included), the arm's own weight compensated.
+
+        The manipulator has its own trajectory interpolator: from this call on, the set-point
+        moves on with ``velocity`` and ``acceleration`` every physics substep (for at most
+        ``ARM_PLAN_HORIZON_S``, then it holds where it got to), so a host that gives one
+        sample per control period drives a smooth motion. Why: the stiff servo turned a 9 ms
+        staircase of positions into a jerk of the hand every period (about 70 m/s^2 at the
+        tactile lift's 8 mm/s), and the pads' friction slipped to mu N and back within each
+        period; the tactile images, taken at 38.8 Hz, sampled that cycle at drifting phases
+        and read millimetres of centre-of-pressure motion while the object was held."""
         p, v, a = float(position), float(velocity), float(acceleration)
         if not (math.isfinite(p) and math.isfinite(v) and math.isfinite(a)):
             raise ValueError(f"arm target must be finite, got {(position, velocity, acceleration)!r}")
         with self._lock:
-            c = self._arm_ctrl
-            self._ctrl[c] = p
-            self._ctrl[c + 1] = v
-            self._ctrl[c + 2] = a * float(self._body_subtreemass[self._arm_body])
-            self._fresh = False
+            self._arm_plan = (p, v, a, self.time)
+            if not self.__dict__.get("_arm_interpolating"):
+                self.add_pre_step(HandWorld._interpolate_arm)
+                self._arm_interpolating = True
+            self._set_arm_ctrl(p, v, a)
+
+    def _set_arm_ctrl(self, p: float, v: float, a: float) -> None:
+        c = self._arm_ctrl
+        self._ctrl[c] = p
+        self._ctrl[c + 1] = v
+        self._ctrl[c + 2] = a * float(self._body_subtreemass[self._arm_body])
+        self._fresh = False
+
+    def _interpolate_arm(self, dt: float) -> None:
+        """Pre-step hook: the set-point of the last :meth:`set_arm_target` moved on to now."""
+        plan = self.__dict__.get("_arm_plan")
+        if plan is None:
+            return
+        p, v, a, since = plan
+        tau = min(self.time - since, ARM_PLAN_HORIZON_S)
+        if self.time - since > ARM_PLAN_HORIZON_S:        # no new sample: hold, do not run away
+            self._set_arm_ctrl(p + v * tau + 0.5 * a * tau * tau, 0.0, 0.0)
+        else:
+            self._set_arm_ctrl(p + v * tau + 0.5 * a * tau * tau, v + a * tau, a)
 
     def arm_position(self) -> float:
         with self._lock:

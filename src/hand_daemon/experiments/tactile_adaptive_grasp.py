@@ -50,6 +50,8 @@ PARAMS = (
           exclusive_minimum=0.0, maximum=THUMB_MAX_FORCE_N),
     Param("cop_average_frames", 3.0, "images", "length of the COP moving average before eq. 13 (the paper "
           "names the filter, not its length)", minimum=1.0, maximum=32.0),
+    Param("slip_average_frames", 8.0, "images", "length of the moving average of e_S that eq. 20 compares "
+          "with h_p (the paper names the average, not its length)", minimum=1.0, maximum=32.0),
     Param("cube", 1.0, "", "1: also run the slippery cube with both controllers (Fig. 15), 0: skip it",
           minimum=0.0, maximum=1.0),
     Param("cop_unit", 3.0, "mm", "length unit of the centre of pressure in eq. 13 and Table II's thresholds: "
@@ -81,9 +83,9 @@ def added_masses(params: dict) -> tuple[float, ...]:
 
 def validate(params: dict) -> None:
     """Refuse parameter sets that cannot show what the experiment checks, naming what to change."""
-    if params["cop_average_frames"] != int(params["cop_average_frames"]):
-        raise ValueError(f"{NAME}: --param cop_average_frames must be a whole number of images, "
-                         f"got {params['cop_average_frames']:g}")
+    for frames in ("cop_average_frames", "slip_average_frames"):
+        if params[frames] != int(params[frames]):
+            raise ValueError(f"{NAME}: --param {frames} must be a whole number of images, got {params[frames]:g}")
     if params["dome_pads"] not in (0.0, 1.0):
         raise ValueError(f"{NAME}: --param dome_pads must be 0 or 1, got {params['dome_pads']:g}")
     if params["cube"] not in (0.0, 1.0):

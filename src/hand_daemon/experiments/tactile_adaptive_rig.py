@@ -140,6 +140,7 @@ async def lift(ctx: ExperimentContext, params: dict, *, rig_path, object_kind: s
         trace.shares = tuple(w.share for w in wirings)
         extractors = [SlipExtractor(TAXEL_ROW_COL, TAXEL_XY, (9, 10),
                                     cop_average_frames=int(params["cop_average_frames"]),
+                                    slip_average_frames=int(params["slip_average_frames"]),
                                     length_unit=1e-3 * params["cop_unit"]) for _ in wirings]
         grasp = TactileGraspForce(law, extractors, initial_force=initial_force, slip_axis=SLIP_AXIS)
         controller = HandGraspController(wirings, grasp, k_pp=K_PP, k_vp=K_VP)

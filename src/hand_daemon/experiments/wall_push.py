@@ -27,6 +27,11 @@ the fingertip's mass along the wall normal, the 2000 N/m fingertip layer). The f
 slower than the paper's 30 ms, and not because of the period: the finger's sampled loop without
 gear friction (finger_step_model) steps in 28 ms at 9 ms as at 0.25 ms; the Table I gear
 friction on joints that must turn through the soft layer stalls it (TIME_CONSTANT_BAND).
+
+``--param presliding_mrad`` > 0 runs the hand with the gear friction's presliding (world option
+gear_friction="presliding", firmware_sim.world.gear_friction: the same 0.08 N m Coulomb level
+reached over a presliding displacement theta_p at the joint) instead of MuJoCo's Coulomb
+frictionloss (0, the default); docs/rig_model.md, "What sets the force step", has the runs.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from hand_daemon.experiments.base import (Check, Experiment, ExperimentContext, 
                                           Param)
 from hand_daemon.experiments.force_step import opened_rig
 from hand_daemon.experiments.runner import rig_bus_budget
+from firmware_sim.world.gear_friction import DEFAULT_DAMPING_RATIO
 
 NAME = "wall-push"
 #: The three-finger rig file of the repository.
@@ -115,6 +121,10 @@ DOB_DISCRETISATION = "integral"
 PAPER_TIME_CONSTANT_S = 0.030
 TIME_CONSTANT_BAND = (2.0 / 3.0, 5.0 / 3.0)
 MODEL_TIME_CONSTANT_BAND = (0.7, 1.3)
+#: Ringing after the step: the force's spread from where it first reaches RISE_SHARE of the step
+#: to STEP_FIT_S after it, and its RMS about the command over RINGING_WINDOW_S after the step.
+RISE_SHARE = 0.9
+RINGING_WINDOW_S = (0.1, 0.3)
 
 
 # -- the finger, from the emulator's model (the rig's data sheet) ---------------------------
@@ -610,10 +620,47 @@ def finger_step_model(setup: FingerSetup, gains: Gains, period_s: float, *, q=ST
     return FingerStepModel(fit_step(trace, STEP_AT_S, 0.0, 1.0), radius, period_s, times, trace.array("force"))
 
 
+def step_ringing(trace: Trace, at: float, before: float, after: float) -> dict:
+    """How much the force rings after the step (N): its least and largest value from the first
+    tick at RISE_SHARE of the step to STEP_FIT_S after it, the RMS about ``after`` over
+    RINGING_WINDOW_S, and the peak-to-peak of the settled force (1 s after the step to END_S,
+    the stick-slip ripple)."""
+    t, f = trace.array("t"), trace.array("force")
+    after_step = (t > at + 1e-9) & (t <= at + STEP_FIT_S + 1e-9)
+    risen = np.flatnonzero(after_step & (f >= before + RISE_SHARE * (after - before)))
+    spread = f[risen[0]:np.flatnonzero(after_step)[-1] + 1] if risen.size else np.array([math.nan])
+    late = f[_window(trace, at + RINGING_WINDOW_S[0], at + RINGING_WINDOW_S[1])]
+    settled = f[_window(trace, at + 1.0, END_S)]
+    return {"min_after_rise_N": float(np.min(spread)), "max_after_rise_N": float(np.max(spread)),
+            "rms_about_command_N": float(np.sqrt(np.mean((late - after) ** 2))),
+            "rms_window_s": list(RINGING_WINDOW_S),
+            "settled_peak_to_peak_N": float(np.ptp(settled)),
+            "contact_lost_ticks": contact_lost_ticks(trace)}
+
+
+def contact_lost_ticks(trace: Trace) -> int:
+    """Ticks from 0.2 s after the first contact to the end at which the world's pad-wall force
+    is below CONTACT_FORCE_N: the pad bouncing off the wall (it is pressed throughout)."""
+    t, truth = trace.array("t"), trace.array("force_true")
+    contact = first_contact(trace)
+    if not math.isfinite(contact):
+        return 0
+    return int(np.count_nonzero((t >= contact + 0.2) & (truth < CONTACT_FORCE_N)))
+
+
 def max_tick_change(trace: Trace, name: str, at: float) -> float:
     sel = _window(trace, at - SWITCH_WINDOW_S, at + SWITCH_WINDOW_S)
     values = trace.array(name)[sel]
     return float(np.max(np.abs(np.diff(values)))) if values.size > 1 else math.nan
+
+
+def _friction_note(params: dict) -> str:
+    """Why the measured step is slower than the frictionless loop, for the check's criterion."""
+    if params.get("presliding_mrad", 0.0) > 0.0:
+        return (f"the 0.08 N m gear friction with {params['presliding_mrad']:g} mrad presliding still loads the joints "
+                f"that turn 0.5 mm per N on the soft layer")
+    return ("the 0.08 N m gear friction stalls the rise once (the joints must turn 0.5 mm per N on the soft layer; "
+            "same at 1 ms)")
 
 
 def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gains, params: dict,
@@ -660,8 +707,7 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
               f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms; the finger's loop "
               f"without gear friction {1e3 * model.fit.time_constant_s:.1f} ms at {1e3 * period_s:g} ms "
               f"({1e3 * model_paper_rate.fit.time_constant_s:.1f} ms at the paper's {1e3 * PAPER_PERIOD_S:g} ms)",
-              f"measured {1e3 * lo:.0f}-{1e3 * hi:.0f} ms: the 0.08 N m gear friction stalls the rise once (the "
-              f"joints must turn 0.5 mm per N on the soft layer; same at 1 ms); loop model "
+              f"measured {1e3 * lo:.0f}-{1e3 * hi:.0f} ms: {_friction_note(params)}; loop model "
               f"{1e3 * model_lo:.0f}-{1e3 * model_hi:.0f} ms (30 ms +-30 %)"),
         Check("mode switches at the paper's times (t = 2 and 6 s)",
               len(switch_times) == 2 and all(abs(a - b) <= period_s for a, b in zip(switch_times,
@@ -690,7 +736,8 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
                            "paper_period_time_constant_s": model_paper_rate.fit.time_constant_s,
                            "paper_period_t63_s": model_paper_rate.fit.t63_s},
                        "rigid_contact_formula_s": (1 + gains.k_pf * PAPER_K_PF_UNIT)
-                                                  / (gains.k_pf * PAPER_K_PF_UNIT * gains.g_dis)},
+                                                  / (gains.k_pf * PAPER_K_PF_UNIT * gains.g_dis),
+                       "ringing": step_ringing(proposed, STEP_AT_S, f_max, f_step)},
         "switches": [{"t_s": t, "to": m} for t, m in proposed.switches],
         "switch_jumps": jumps,
         "max_tangential_error_m": float(np.max(proposed.array("tangential_error")[_window(proposed, 0.0, END_S)])),
@@ -790,9 +837,10 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     if model is not None:
         ax.plot(1e3 * model.times_s, params["f_max"] + size * model.response, color="gray", lw=1.0, ls="-.",
                 label=f"finger loop model, no gear friction: tau = {1e3 * model.fit.time_constant_s:.1f} ms")
-    ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
-                "the observer integrates through it", xy=(120, 1.27), xytext=(150, 0.35), fontsize=8,
-                arrowprops=dict(arrowstyle="->", lw=0.8))
+    if not params.get("presliding_mrad"):      # the Coulomb friction's stall (docs/rig_model.md)
+        ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
+                    "the observer integrates through it", xy=(120, 1.27), xytext=(150, 0.35), fontsize=8,
+                    arrowprops=dict(arrowstyle="->", lw=0.8))
     ax.set_xlim(-50, 300)
     ax.set_xlabel("time after the step at t = 7.6 s [ms]")
     ax.set_ylabel("fingertip force x [N]")
@@ -821,8 +869,32 @@ def _period(params: dict) -> float:
     return params["period_ms"] * 1e-3
 
 
+def world_options(params: dict) -> dict:
+    """The hand's world options from the params: presliding_mrad 0 keeps the model's Coulomb
+    frictionloss, > 0 the presliding model with that theta_p; dome_pads 1 the domed pad face
+    (one contact point: a flat pad touches the wall at its edges and rocks between them)."""
+    options = {"pad_face": "dome"} if params.get("dome_pads", 0.0) else {}
+    theta_mrad = params.get("presliding_mrad", 0.0)
+    if theta_mrad:
+        options.update(gear_friction="presliding", presliding_rad=theta_mrad * 1e-3,
+                       presliding_damping_ratio=params.get("presliding_damping_ratio", DEFAULT_DAMPING_RATIO))
+    return options
+
+
+def gear_friction_metrics(world, params: dict) -> dict:
+    """Which gear friction the run had (the hand's finger joints)."""
+    model = getattr(world, "gear_friction", None)
+    if model is None:
+        return {"model": "coulomb (MuJoCo frictionloss)", "presliding_mrad": params.get("presliding_mrad", 0.0)}
+    return {"model": "presliding (LuGre bristle, no Stribeck)", "presliding_mrad": 1e3 * model.presliding_rad,
+            "damping_ratio": model.damping_ratio, "coulomb_N_m": sorted(set(model.coulomb.tolist())),
+            "stiffness_N_m_per_rad": dict(zip(model.joints, model.stiffness.tolist())),
+            "bristle_damping_N_m_s_per_rad": dict(zip(model.joints, model.damping.tolist()))}
+
+
 def validate(params: dict[str, float]) -> None:
     """Before anything moves: the forces in order, the period on the bus, the gains stable."""
+    from handbus.errors import ConfigError
     from handbus.rig_file import load_rig
     from firmware_sim.world import HandWorld
 
@@ -843,6 +915,12 @@ def validate(params: dict[str, float]) -> None:
         raise ValueError(f"--param period_ms {params['period_ms']:g} is not a whole number of the "
                          f"{spec.sim.physics_dt * 1e3:g} ms physics steps")
     setup = FingerSetup.of(HandWorld.packaged())
+    if params.get("presliding_mrad", 0.0) > 0.0:
+        try:            # the presliding model refuses a theta_p its explicit update cannot take
+            HandWorld.packaged(physics_dt=spec.sim.physics_dt, **world_options(params))
+        except ConfigError as exc:
+            raise ValueError(f"--param presliding_mrad {params['presliding_mrad']:g}, presliding_damping_ratio "
+                             f"{params['presliding_damping_ratio']:g}: {exc}") from None
     try:
         check_loop(setup, Gains.of(params), period)
     except ValueError as exc:
@@ -860,9 +938,10 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
     for i, comparison in enumerate((False, True)):
         label = "position control (comparison)" if comparison else "proposed modes"
         ctx.progress(f"{label}: bringing the rig up", i / 2)
-        async with opened_rig(ctx, rig_path=RIG_PATH, period_s=period) as opened:
+        async with opened_rig(ctx, rig_path=RIG_PATH, period_s=period, world_options=world_options(params)) as opened:
             rig, world = opened.rig, opened.world
             setup = FingerSetup.of(world)
+            friction = gear_friction_metrics(world, params)
             await _prepare(rig, setup, DriveMode.CYCLIC_SYNC_TORQUE)
             traces.append(await run_trial(rig, world, setup, gains, params, comparison=comparison,
                                           progress=lambda f, i=i, label=label: ctx.progress(label, (i + f) / 2)))
@@ -878,6 +957,7 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
                            f"{budget['paper_0.25ms_bit_rate_needed'] / 1e6:.1f} Mbit/s",
                            "<= 90 % of the bit rate (BusBudget); 0.25 ms refused"))
     metrics["bus_budget"] = budget
+    metrics["gear_friction"] = friction
     metrics["measured_bus_bits_per_period"] = proposed.bits_per_period
     fit = metrics["force_step"]
     imp = metrics["impact_peak_N"]
@@ -894,6 +974,9 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
         f"{1e3 * fit['finger_model_no_gear_friction']['time_constant_s']:.1f} ms",
         f"fingertip mass   {metrics['fingertip_mass_along_normal_kg'][0]:.2f}-"
         f"{metrics['fingertip_mass_along_normal_kg'][1]:.2f} kg along the pad normal",
+        "gear friction    0.08 N m, " + ("Coulomb (MuJoCo frictionloss)" if "damping_ratio" not in friction else
+                                          f"presliding {friction['presliding_mrad']:g} mrad, "
+                                          f"zeta {friction['damping_ratio']:g}"),
     ])
     finger_model = finger_step_model(setup, gains, period)
     figure = plot(proposed, comparison, fit, dict(params, summary=summary, finger_model=finger_model), period,
@@ -937,6 +1020,14 @@ EXPERIMENT = Experiment(
               exclusive_minimum=0.0, maximum=40.0),
         Param("period_ms", 9.0, "ms", "control period = SYNC period (the rig's bus allows >= 8.83 ms)",
               minimum=0.25, maximum=20.0),
+        Param("presliding_mrad", 0.0, "mrad", "gear friction's presliding displacement at the joint: 0 = MuJoCo's "
+              "Coulomb frictionloss (Table I's 0.08 N m), > 0 = the presliding (LuGre) model with that theta_p",
+              minimum=0.0, maximum=20.0),
+        Param("presliding_damping_ratio", DEFAULT_DAMPING_RATIO, "", "bristle damping of the presliding model "
+              "(damping ratio against the joint's armature; with presliding_mrad > 0 only)", minimum=0.0,
+              maximum=2.0),
+        Param("dome_pads", 0.0, "", "1 = domed pad faces (world option pad_face='dome'), 0 = the flat pads",
+              minimum=0.0, maximum=1.0),
     ),
     run=run,
     validate=validate,
