@@ -216,10 +216,8 @@ class Rig:
         for node in self.spec.nodes:
             drv = self.drivers[node.name]
             try:
-                if isinstance(drv, (ServoAmp, BallScrewTable, FtBoard)):
-                    await drv.configure()
-                elif isinstance(drv, TactileArray):
-                    await drv.read_serial()
+                if isinstance(drv, (ServoAmp, BallScrewTable, FtBoard, TactileArray)):
+                    await drv.configure()  # a tactile array: serial and its pressure LSB (READ_SCALE)
             except HandbusError as exc:
                 raise RigError(f"bringing up {_describe(node)}: {exc}") from exc
         self.nmt.start(0)

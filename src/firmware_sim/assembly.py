@@ -18,6 +18,7 @@ import can
 from handbus.bus import BusConfig, open_bus
 from handbus.errors import ConfigError
 from handbus.protocol import od_index as odi
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from handbus.ft_calibration import find_calibration, load_calibration
 from handbus.rig_file import NodeSpec, RigSpec
 from firmware_sim.cia402.ball_screw_table import BallScrewTableFirmware
@@ -41,7 +42,7 @@ _SIM_KEYS = {
     "servo_amp": {"joint", "torque_constant", "reduction"},
     "ball_screw_table": {"joint"},
     "ft_board": {"site", "noise_counts"},
-    "tactile_array": {"pad", "noise_pa"},
+    "tactile_array": {"pad", "noise_pa", "pressure_lsb_pa"},
 }
 
 
@@ -107,8 +108,13 @@ def build_node(node: NodeSpec, spec: RigSpec, world: World, index: int):
                                noise_counts=float(sim.get("noise_counts", 0.3)), seed=seed,
                                rate_hz=node.rate_hz, heartbeat_ms=node.heartbeat_ms)
     if node.kind == "tactile_array":
-        return TactileArrayFirmware(node.name, node.node_id, node.serial or 0, WorldPressure(world, sim.get("pad", node.name)),
-                                    noise_pa=float(sim.get("noise_pa", 0.0)), seed=seed, heartbeat_ms=node.heartbeat_ms)
+        try:  # the firmware checks the LSB fits READ_SCALE; the rig file is what to fix
+            return TactileArrayFirmware(node.name, node.node_id, node.serial or 0, WorldPressure(world, sim.get("pad", node.name)),
+                                        noise_pa=float(sim.get("noise_pa", 0.0)),
+                                        pressure_lsb_pa=sim.get("pressure_lsb_pa", PRESSURE_LSB_PA),
+                                        seed=seed, heartbeat_ms=node.heartbeat_ms)
+        except ValueError as exc:
+            raise ConfigError(f"{spec.source}: node '{node.name}' [sim]: {exc}") from None
     raise ConfigError(f"{spec.source}: node '{node.name}': no emulator for kind '{node.kind}'")  # pragma: no cover
 
 

@@ -1,19 +1,22 @@
 """Emulated 86-taxel tactile array: one pressure image every 1/38.8 s of simulated time.
 
-Each image is quantised to pressure codes (``PRESSURE_LSB_PA`` per LSB, rounded, clipped to
-0..255) and sent as 15 segments sharing one wrapping image counter (docs/protocol.md
-"Tactile array"). The scan grid is ``k / 38.8`` s on the simulated-time axis, computed from
+Each image is quantised to pressure codes (``pressure_lsb_pa`` per LSB, default
+``PRESSURE_LSB_PA``; rounded, clipped to 0..255) and sent as 15 segments sharing one
+wrapping image counter (docs/protocol.md "Tactile array"). The scan grid is ``k / 38.8`` s on the simulated-time axis, computed from
 the integer k, so it never drifts. ``on_sim_step`` drives it in both clocks: in lock-step
 the runner calls it for every physics substep as well.
 
 Commands share the F/T board's frame layout; the array knows START_STREAM (argument 0
-only: it has no SYNC mode), STOP_STREAM, READ_SERIAL and READ_STATUS. Fault hooks:
-``stick``, ``dead_taxels``, ``stuck_taxels``, ``clear_faults``; they model hardware and survive a reset.
+only: it has no SYNC mode), STOP_STREAM, READ_SERIAL, READ_STATUS and READ_SCALE (its
+LSB in whole Pa: a real sensor's range is built into it, so the host asks rather than
+trusting a config file). Fault hooks: ``stick``, ``dead_taxels``, ``stuck_taxels``,
+``clear_faults``; they model hardware and survive a reset.
 """
 
 from __future__ import annotations
 
 import logging
+import numbers
 from typing import Iterable
 
 import numpy as np
@@ -30,6 +33,20 @@ log = logging.getLogger(__name__)
 
 CODE_MAX = 255
 STATUS_STREAMING = 0x01
+#: READ_SCALE's value is a u16 of whole Pa.
+LSB_MAX_PA = 0xFFFF
+
+
+def _whole_pa(name: str, pressure_lsb_pa) -> int:
+    """``pressure_lsb_pa`` as the integer READ_SCALE can carry, or a ValueError saying why not."""
+    is_number = isinstance(pressure_lsb_pa, numbers.Real) and not isinstance(pressure_lsb_pa, bool)
+    lsb = float(pressure_lsb_pa) if is_number else float("nan")
+    if not (lsb.is_integer() and 1 <= lsb <= LSB_MAX_PA):
+        raise ValueError(f"tactile array {name!r}: pressure_lsb_pa must be a whole number of Pa in "
+                         f"1..{LSB_MAX_PA} (READ_SCALE answers it as a u16), got {pressure_lsb_pa!r}")
+    return int(lsb)
+
+
 class TactileArrayFirmware(CommandNode):
     """Tactile array. The runner passes its serial and the pad's pressure source."""
 
@@ -44,6 +61,7 @@ class TactileArrayFirmware(CommandNode):
         source: PressureSource,
         *,
         noise_pa: float = 0.0,
+        pressure_lsb_pa: float = PRESSURE_LSB_PA,
         seed: int | None = None,
         heartbeat_ms: int = 100,
     ):
@@ -53,6 +71,7 @@ class TactileArrayFirmware(CommandNode):
             raise ValueError(f"tactile array {name!r}: noise_pa must be >= 0, got {noise_pa}")
         self.source = source
         self.noise_pa = float(noise_pa)
+        self.pressure_lsb_pa = _whole_pa(name, pressure_lsb_pa)
         self.rng = np.random.default_rng(seed)
         self.images_sent = 0
         self._segment_id = cob_id(Function.TACTILE_SEGMENT, node_id)
@@ -91,7 +110,7 @@ class TactileArrayFirmware(CommandNode):
         pressure = np.asarray(pressure_pa, dtype=float)
         if self.noise_pa:
             pressure = pressure + self.noise_pa * self.rng.standard_normal(TAXEL_COUNT)
-        codes = np.clip(np.rint(pressure / PRESSURE_LSB_PA), 0, CODE_MAX).astype(np.uint8)
+        codes = np.clip(np.rint(pressure / self.pressure_lsb_pa), 0, CODE_MAX).astype(np.uint8)
         codes[self._dead] = 0
         for taxel, code in self._stuck_codes.items():
             codes[taxel] = code
@@ -122,6 +141,8 @@ class TactileArrayFirmware(CommandNode):
             return FtResult.OK, self.serial
         if command == FtCommand.READ_STATUS:
             return FtResult.OK, self.status_word
+        if command == FtCommand.READ_SCALE:
+            return FtResult.OK, self.pressure_lsb_pa
         return FtResult.UNKNOWN_COMMAND, 0
 
     # -- fault injection ----------------------------------------------------------------

@@ -37,7 +37,9 @@ def test_tactile_capture_answers_86_means_to_the_command_line_tools(broker, daem
     result = reply["result"]
     assert result["device"] == "tactile_left" and result["images"] == 5
     assert len(result["mean"]) == TAXELS and len(result["std"]) == TAXELS
-    # Raw pressure of the unloaded emulated pad: codes 0..255 at 500 Pa, a healthy array.
+    # Raw pressure of the unloaded emulated pad: codes 0..255 at 500 Pa (the reference rig's
+    # arrays, asked with READ_SCALE at bring-up), a healthy array.
+    assert result["pressure_lsb_pa"] == 500.0
     assert all(0.0 <= v <= 255 * 500.0 for v in result["mean"])
     assert all(v >= 0.0 for v in result["std"])
     assert result["saturated"] == []

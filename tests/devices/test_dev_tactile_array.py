@@ -1,7 +1,8 @@
 """TactileArray against a scripted peer array on a python-can virtual bus (docs/protocol.md).
 
-The peer answers START/STOP/READ_SERIAL/READ_STATUS per the protocol and sends the image
-segments the tests build with handbus.protocol.tactile; the host side is the real FramePump.
+The peer answers START/STOP/READ_SERIAL/READ_STATUS/READ_SCALE per the protocol (or, as
+older firmware, READ_SCALE with UNKNOWN_COMMAND) and sends the image segments the tests build
+with handbus.protocol.tactile; the host side is the real FramePump.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 import pytest
 
-from devices.tactile import CommandRejected, CommandTimeout, StreamError, TactileArray
+from devices.tactile import CommandRejected, CommandTimeout, StreamError, TactileArray, TactileError
 from devices.interfaces import PressureImage, TactileSensor
 from handbus.bus import FramePump
 from handbus.protocol.cob_id import Function, cob_id
@@ -40,6 +41,7 @@ class PeerArray:
         self.streaming = False
         self.silent = False
         self.forced_result: int | None = None  # answer the next command with this result
+        self.scale: int | None = 500           # READ_SCALE's answer (Pa); None: older firmware
         self.commands: list = []
         self.counter = 0
         self._command_id = cob_id(Function.TACTILE_COMMAND, node_id)
@@ -68,6 +70,11 @@ class PeerArray:
             value = self.serial
         elif cmd == FtCommand.READ_STATUS:
             value = int(self.streaming)
+        elif cmd == FtCommand.READ_SCALE:
+            if self.scale is None:
+                result = FtResult.UNKNOWN_COMMAND
+            else:
+                value = self.scale
         if self.forced_result is not None:
             result, value, self.forced_result = self.forced_result, 0, None
         self.send_raw(self._response_id, encode_response(cmd, result, arg, value))
@@ -284,3 +291,80 @@ async def test_malformed_segments_are_counted_and_do_not_stop_the_pump(streaming
     assert array.counters.torn_images == 0
     assert array.latest.counter == 42 and array.latest.pressure[5] == 9 * PRESSURE_LSB_PA
     assert streaming.pump.counters.callback_errors == 0
+
+
+# -- the array's own pressure LSB (READ_SCALE) ------------------------------------------------
+async def test_configure_reads_the_serial_and_the_lsb_and_images_convert_with_it(rig):
+    array, peer = rig.array, rig.peer
+    peer.scale = 125
+    assert array.pressure_lsb_pa == PRESSURE_LSB_PA           # not asked yet: the default
+    await array.configure()
+    assert [(c.command, c.argument) for c in peer.commands] == [(0x06, 0), (0x08, 0)]
+    assert array.serial == 77001 and array.pressure_lsb_pa == 125.0
+    assert array.pressure_range_pa == 255 * 125.0             # 31.9 kPa
+    received = []
+    array.add_listener(received.append)
+    await array.start()
+    k = taxel_at(4, 4)
+    peer.send_image(single_taxel(k, 200))
+    await until(lambda: len(received) == 1)
+    image = received[0]
+    assert image.pressure[k] == 200 * 125.0 and image.pressure.sum() == 200 * 125.0
+    assert image.total_force == pytest.approx(200 * 125.0 * PITCH * PITCH, rel=1e-12)   # 0.225 N, not 0.9 N
+    assert image.centre_of_pressure == pytest.approx(((4 - 4.5) * PITCH, 0.0), abs=1e-12)
+
+
+async def test_baseline_is_in_pa_of_the_arrays_lsb(rig):
+    array, peer = rig.array, rig.peer
+    peer.scale = 250
+    await array.configure()
+    await array.start()
+    rest = np.full(TAXEL_COUNT, 4, dtype=np.uint8)
+
+    async def stream():
+        while True:
+            peer.send_image(bytes(rest))
+            await asyncio.sleep(0.003)
+
+    task = asyncio.create_task(stream())
+    try:
+        baseline = await array.capture_baseline(n=3, progress=False)
+    finally:
+        task.cancel()
+    np.testing.assert_array_equal(baseline, np.full(TAXEL_COUNT, 4 * 250.0))
+    loaded = rest.copy()
+    loaded[7] = 24
+    n = array.counters.images
+    peer.send_image(bytes(loaded))
+    await until(lambda: array.counters.images > n and array.latest.pressure[7] > 0)
+    assert array.latest.pressure[7] == 20 * 250.0 and array.latest.pressure.sum() == 20 * 250.0
+
+
+async def test_an_array_without_read_scale_is_a_half_kpa_array(rig):
+    array, peer = rig.array, rig.peer
+    peer.scale = None                                         # older firmware: UNKNOWN_COMMAND
+    await array.configure()
+    assert array.serial == 77001 and array.pressure_lsb_pa == PRESSURE_LSB_PA == 500.0
+    received = []
+    array.add_listener(received.append)
+    await array.start()
+    peer.send_image(single_taxel(3, 10))
+    await until(lambda: len(received) == 1)
+    assert received[0].pressure[3] == 10 * 500.0
+
+
+async def test_read_scale_failures_other_than_unknown_command_raise_and_keep_the_lsb(rig):
+    array, peer = rig.array, rig.peer
+    peer.scale = 125
+    assert await array.read_pressure_lsb() == 125.0
+    peer.forced_result = FtResult.VALUE_OUT_OF_RANGE
+    with pytest.raises(CommandRejected, match="READ_SCALE failed: value out of range"):
+        await array.read_pressure_lsb()
+    peer.silent = True
+    with pytest.raises(CommandTimeout, match="no response to READ_SCALE"):
+        await array.read_pressure_lsb()
+    peer.silent = False
+    peer.scale = 0                                            # a misconfigured array: refused
+    with pytest.raises(TactileError, match=r"READ_SCALE answered 0 Pa per code, outside 1\.\.65535"):
+        await array.read_pressure_lsb()
+    assert array.pressure_lsb_pa == 125.0                     # none of these changed the scale

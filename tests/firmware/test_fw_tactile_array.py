@@ -21,11 +21,11 @@ RAMP_PA = np.arange(TAXEL_COUNT) * PRESSURE_LSB_PA  # taxel i reads code i
 class Array:
     """A booted array with its transmitted frames captured; NMT-operational and streaming by default."""
 
-    def __init__(self, source=None, *, noise_pa=0.0, seed=5, serial=77, operational=True, stream=True):
+    def __init__(self, source=None, *, noise_pa=0.0, seed=5, serial=77, operational=True, stream=True, **options):
         self.frames: list[tuple[int, bytes, float]] = []
         self.sim_time = 0.0
         self.node = TactileArrayFirmware("tactile_left", NODE, serial, ConstantPressure(RAMP_PA) if source is None else source,
-                                         noise_pa=noise_pa, seed=seed)
+                                         noise_pa=noise_pa, seed=seed, **options)
         self.node.attach(lambda arbitration_id, data: self.frames.append((arbitration_id, bytes(data), self.sim_time)))
         self.node.on_wall_tick(0.0)
         if operational:
@@ -202,6 +202,48 @@ def test_read_serial_and_status():
     assert array.ask(FtCommand.START_STREAM) == (FtResult.OK, 1)
     assert array.ask(FtCommand.READ_STATUS) == (FtResult.OK, 1)
     assert array.ask(FtCommand.STOP_STREAM) == (FtResult.OK, 0)
+
+
+def test_read_scale_answers_the_default_lsb_in_whole_pa():
+    assert Array(stream=False).ask(FtCommand.READ_SCALE) == (FtResult.OK, 500)
+    assert PRESSURE_LSB_PA == 500
+
+
+@pytest.mark.parametrize("lsb", [1, 125, 65535, 125.0])
+def test_read_scale_answers_the_configured_lsb(lsb):
+    array = Array(stream=False, pressure_lsb_pa=lsb)
+    assert array.ask(FtCommand.READ_SCALE) == (FtResult.OK, int(lsb))
+    array.ask(FtCommand.START_STREAM)
+    assert array.ask(FtCommand.READ_SCALE) == (FtResult.OK, int(lsb))   # also while streaming
+
+
+def test_a_finer_lsb_quantises_finer_and_saturates_sooner():
+    lsb = 125
+    pressure = np.zeros(TAXEL_COUNT)
+    # 0.49 / 0.51 LSB round to 0 / 1; 10 kPa is 80 codes at 125 Pa (20 at 500 Pa);
+    # 31.875 kPa is the top code 255; 40 kPa (inside the 500 Pa range) saturates.
+    pressure[:6] = [0.49 * lsb, 0.51 * lsb, 10_000.0, 254.4 * lsb, 31_875.0, 40_000.0]
+    fine = Array(ConstantPressure(pressure), pressure_lsb_pa=lsb)
+    coarse = Array(ConstantPressure(pressure))
+    fine.run(0.03)
+    coarse.run(0.03)
+    (_, fine_codes, _), = fine.images()
+    (_, coarse_codes, _), = coarse.images()
+    np.testing.assert_array_equal(fine_codes[:6], [0, 1, 80, 254, 255, 255])
+    np.testing.assert_array_equal(coarse_codes[:6], [0, 0, 20, 64, 64, 80])
+
+
+def test_quantise_uses_the_lsb_with_noise_and_faults():
+    array = Array(pressure_lsb_pa=250, noise_pa=0.0)
+    array.node.dead_taxels([1])
+    codes = np.frombuffer(array.node.quantise(np.full(TAXEL_COUNT, 5_000.0)), np.uint8)
+    assert codes[0] == 20 and codes[1] == 0
+
+
+@pytest.mark.parametrize("bad", [0, -125, 65536, 125.5, float("nan"), float("inf"), "125", None, True])
+def test_an_lsb_that_read_scale_cannot_carry_is_refused(bad):
+    with pytest.raises(ValueError, match=r"pressure_lsb_pa must be a whole number of Pa in 1\.\.65535"):
+        TactileArrayFirmware("tactile_left", NODE, 1, ConstantPressure(0.0), pressure_lsb_pa=bad)
 
 
 def test_start_stream_in_sync_mode_is_out_of_range():

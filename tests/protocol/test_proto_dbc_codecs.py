@@ -158,7 +158,17 @@ def test_every_result_has_a_text():
 
 def test_tactile_commands_are_the_documented_subset():
     c = ft_board.FtCommand
-    assert tactile.TACTILE_COMMANDS == {c.START_STREAM, c.STOP_STREAM, c.READ_SERIAL, c.READ_STATUS}
+    assert tactile.TACTILE_COMMANDS == {c.START_STREAM, c.STOP_STREAM, c.READ_SERIAL, c.READ_STATUS, c.READ_SCALE}
+    assert c.READ_SCALE == 0x08  # docs/protocol.md: the array's pressure LSB in whole Pa
+
+
+def test_dbc_says_the_taxel_scale_is_only_the_default():
+    # The 500 Pa scale cantools applies is right only for arrays that do not say otherwise.
+    message = DBC.get_message_by_name("TACTILE_SEGMENT")
+    assert "READ_SCALE" in message.comment
+    for slot in range(TAXELS_PER_SEGMENT):
+        comment = message.get_signal_by_name(f"Taxel{slot}").comment
+        assert "READ_SCALE" in comment and "default" in comment
 
 
 # ---- tactile segments ---------------------------------------------------------------------

@@ -4,6 +4,11 @@ Segments arrive from the frame pump's callback and are reassembled into whole im
 (``assembly``); each whole image is converted to pressure in Pa (baseline subtracted),
 total normal force and centre of pressure, and handed to listeners. Torn images are never
 passed on.
+
+Bring-up: ``await array.configure()`` reads the serial and the array's pressure LSB
+(READ_SCALE): the sensor's range is built into it, so the host asks instead of trusting a
+config file. Until then, and for older firmware that answers READ_SCALE with
+UNKNOWN_COMMAND, codes are taken at the default 0.5 kPa (``PRESSURE_LSB_PA``).
 """
 
 from __future__ import annotations
@@ -17,15 +22,20 @@ import numpy as np
 from devices.ft_board.command_channel import CommandChannel
 from devices.ft_board.listeners import Collector, ListenerSet, iterate, progress_bar
 from devices.tactile.assembly import ImageAssembler, TactileCounters
-from devices.tactile.errors import StreamError
+from devices.tactile.errors import CommandRejected, StreamError, TactileError
 from devices.tactile.image import DEFAULT_COP_MIN_FORCE_N, TactileImage, make_image, raw_pressure
 from handbus.errors import ProtocolError
 from handbus.protocol.cob_id import Function, cob_id
-from handbus.protocol.ft_board import FtCommand
+from handbus.protocol.ft_board import FtCommand, FtResult
 from handbus.protocol.tactile import decode_segment
-from handbus.protocol.tactile_layout import TAXEL_COUNT
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA, TAXEL_COUNT
 
 log = logging.getLogger(__name__)
+
+#: The top pressure code of a taxel byte.
+CODE_MAX = 255
+#: READ_SCALE carries the LSB as a u16 of whole Pa; 0 would make every code zero pressure.
+LSB_RANGE_PA = (1, 0xFFFF)
 
 
 class TactileStatus(NamedTuple):
@@ -51,6 +61,9 @@ class TactileArray:
         self._baseline: np.ndarray | None = None
         self._streaming = False
         self.latest: TactileImage | None = None
+        #: Pa per pressure code: the default until read_pressure_lsb() (configure) asks the array.
+        self.pressure_lsb_pa = PRESSURE_LSB_PA
+        self.serial: int | None = None
         self._segment_id = cob_id(Function.TACTILE_SEGMENT, node_id)
         self._unsubscribers: list[Callable[[], None]] = []
         try:  # one owner per id on the pump: undo our subscriptions if one is taken
@@ -91,8 +104,42 @@ class TactileArray:
         return self._commands.stray_responses
 
     # -- commands -------------------------------------------------------------------------
+    async def configure(self) -> None:
+        """Bring-up: the serial, then the pressure LSB every code is converted with."""
+        await self.read_serial()
+        await self.read_pressure_lsb()
+
     async def read_serial(self) -> int:
-        return await self._commands.request(FtCommand.READ_SERIAL)
+        self.serial = await self._commands.request(FtCommand.READ_SERIAL)
+        return self.serial
+
+    async def read_pressure_lsb(self) -> float:
+        """Ask the array its Pa per code (READ_SCALE) and convert with it from now on.
+
+        Firmware older than READ_SCALE answers UNKNOWN_COMMAND: it is a 0.5 kPa array, the
+        default stays. Any other failure (timeout, other rejection) raises, as read_serial does.
+        """
+        try:
+            value = await self._commands.request(FtCommand.READ_SCALE)
+        except CommandRejected as exc:
+            if exc.result != FtResult.UNKNOWN_COMMAND:
+                raise
+            log.info("%s: no READ_SCALE (older firmware): taking the default %g Pa per code",
+                     self.name, PRESSURE_LSB_PA)
+            self.pressure_lsb_pa = PRESSURE_LSB_PA
+            return self.pressure_lsb_pa
+        low, high = LSB_RANGE_PA
+        if not low <= value <= high:
+            raise TactileError(f"{self.name}: READ_SCALE answered {value} Pa per code, outside "
+                               f"{low}..{high}: the array's firmware is misconfigured (its LSB must be "
+                               "a whole number of Pa it can send as a u16); images not converted with it")
+        self.pressure_lsb_pa = float(value)
+        return self.pressure_lsb_pa
+
+    @property
+    def pressure_range_pa(self) -> float:
+        """The top code's pressure (Pa): 255 x the LSB."""
+        return CODE_MAX * self.pressure_lsb_pa
 
     async def read_status(self) -> TactileStatus:
         status = TactileStatus.from_value(await self._commands.request(FtCommand.READ_STATUS))
@@ -120,7 +167,7 @@ class TactileArray:
         whole = self._assembler.on_segment(segment, msg.timestamp)
         if whole is None:
             return
-        image = make_image(*whole, self._baseline, self.cop_min_force_n)
+        image = make_image(*whole, self._baseline, self.cop_min_force_n, self.pressure_lsb_pa)
         self.latest = image
         self._listeners.dispatch(image)
 
@@ -181,6 +228,6 @@ class TactileArray:
                                f"{timeout_s:g} s; {why}")
 
         images = await collector.run(stalled)
-        baseline = np.mean([raw_pressure(image.codes) for image in images], axis=0)
+        baseline = np.mean([raw_pressure(image.codes, self.pressure_lsb_pa) for image in images], axis=0)
         self._baseline = baseline
         return baseline.copy()

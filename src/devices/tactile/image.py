@@ -1,4 +1,8 @@
-"""What the tactile driver hands out: one whole image converted to pressure, force and CoP."""
+"""What the tactile driver hands out: one whole image converted to pressure, force and CoP.
+
+Codes are converted with the array's own LSB (READ_SCALE, docs/protocol.md), which the
+driver passes in; ``PRESSURE_LSB_PA`` is only the default of arrays that do not say.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +22,8 @@ class TactileImage:
 
     ``total_force``: N, the sum of pressure x taxel area. ``centre_of_pressure``: (x, y) in
     metres in the pad frame (handbus.protocol.tactile_layout), None when the total force is
-    below the driver's threshold. ``codes``: the 86 raw wire bytes (0.5 kPa per LSB).
+    below the driver's threshold. ``codes``: the 86 raw wire bytes (the array's LSB per
+    code, 0.5 kPa unless it says otherwise).
     """
 
     pressure: np.ndarray
@@ -33,14 +38,14 @@ class TactileImage:
         return to_grid(self.pressure)
 
 
-def raw_pressure(codes: bytes) -> np.ndarray:
-    """Pressure in Pa of 86 wire codes, before baseline subtraction."""
-    return np.frombuffer(codes, dtype=np.uint8) * PRESSURE_LSB_PA
+def raw_pressure(codes: bytes, pressure_lsb_pa: float = PRESSURE_LSB_PA) -> np.ndarray:
+    """Pressure in Pa of 86 wire codes at ``pressure_lsb_pa`` per code, before baseline subtraction."""
+    return np.frombuffer(codes, dtype=np.uint8) * float(pressure_lsb_pa)
 
 
 def make_image(codes: bytes, counter: int, timestamp: float, baseline: np.ndarray | None,
-               cop_min_force_n: float) -> TactileImage:
-    pressure = raw_pressure(codes)
+               cop_min_force_n: float, pressure_lsb_pa: float = PRESSURE_LSB_PA) -> TactileImage:
+    pressure = raw_pressure(codes, pressure_lsb_pa)
     if baseline is not None:
         pressure -= baseline
         np.maximum(pressure, 0.0, out=pressure)

@@ -11,7 +11,8 @@ off for good.
 - ``PromptedLoads``: prints what to hang ("hang 5.099 kg pulling along +Fz"), waits for
   Enter; the event loop (and so the rig's SYNC) keeps running while it waits.
 - ``EmulatedPadPressure`` / ``PromptedPadPressure``: the same for a tactile pad's even
-  test pressure.
+  test pressure (``await press(pressure_pa, pressure_lsb_pa=...)``: the array's Pa per code,
+  so the prompt can say how many codes the person should see).
 """
 
 from __future__ import annotations
@@ -112,8 +113,8 @@ class EmulatedPadPressure:
         self._firmware.source = self._pressure
         self.description = f"emulated even pressure on pad '{node.sim.get('pad', node.name)}'"
 
-    async def press(self, pressure_pa: float) -> None:
-        self._pressure.pressure_pa = float(pressure_pa)
+    async def press(self, pressure_pa: float, *, pressure_lsb_pa: float = PRESSURE_LSB_PA) -> None:
+        self._pressure.pressure_pa = float(pressure_pa)  # the emulator applies Pa: its scale is its own
 
     async def release(self) -> None:
         self._pressure.pressure_pa = 0.0
@@ -128,10 +129,10 @@ class PromptedPadPressure:
     def __init__(self, stream=None):
         self._stream = stream or sys.stderr
 
-    async def press(self, pressure_pa: float) -> None:
-        await _ask(f"\npress the whole pad evenly with about {pressure_pa / 1000:.0f} kPa "
-                   f"({pressure_pa / PRESSURE_LSB_PA:.0f} codes; a flat block and a weight), keep it there "
-                   f"and press Enter ", self._stream)
+    async def press(self, pressure_pa: float, *, pressure_lsb_pa: float = PRESSURE_LSB_PA) -> None:
+        await _ask(f"\npress the whole pad evenly with about {pressure_pa / 1000:.3g} kPa "
+                   f"({pressure_pa / pressure_lsb_pa:.0f} codes at {pressure_lsb_pa:g} Pa per code; a flat block "
+                   f"and a weight), keep it there and press Enter ", self._stream)
 
     async def release(self) -> None:
         await _ask("\ntake everything off the pad, then press Enter ", self._stream)

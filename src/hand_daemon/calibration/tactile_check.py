@@ -1,7 +1,9 @@
 """Baseline and dead/stuck taxel detection of a tactile array.
 
-Input: the raw pressure codes (0..255, 0.5 kPa per LSB) of images taken unloaded (the
-baseline) and under two or more different even loads on the pad. Each taxel is then
+Input: the raw pressure codes (0..255, the array's LSB per code: READ_SCALE, 0.5 kPa unless
+the array says otherwise) of images taken unloaded (the baseline) and under two or more
+different even loads on the pad. The classification works on codes; the LSB only converts
+what is reported to Pa. Each taxel is then
 
 - **dead** when it reads (about) zero whatever the load: it does not respond (a broken trace
   or sensing element);
@@ -42,6 +44,7 @@ class TaxelReport:
     dead: list[int] = field(default_factory=list)
     stuck: list[tuple[int, int]] = field(default_factory=list)       # (taxel, code it sits at)
     saturated: list[int] = field(default_factory=list)
+    pressure_lsb_pa: float = PRESSURE_LSB_PA  # Pa per code of the array the codes came from
 
     @property
     def healthy(self) -> bool:
@@ -52,9 +55,10 @@ class TaxelReport:
         return sorted(set(self.dead) | {t for t, _ in self.stuck} | set(self.saturated))
 
 
-def classify(baseline_codes: np.ndarray, loaded_codes: list[np.ndarray]) -> TaxelReport:
+def classify(baseline_codes: np.ndarray, loaded_codes: list[np.ndarray], *,
+             pressure_lsb_pa: float = PRESSURE_LSB_PA) -> TaxelReport:
     """``baseline_codes``: (n, 86) unloaded images; ``loaded_codes``: one (m, 86) per load level,
-    lightest first."""
+    lightest first; ``pressure_lsb_pa``: the array's Pa per code, for the report's pressures."""
     base = np.asarray(baseline_codes, dtype=float).reshape(-1, TAXEL_COUNT)
     levels = [np.asarray(c, dtype=float).reshape(-1, TAXEL_COUNT) for c in loaded_codes]
     if len(levels) < 2 or any(len(level) == 0 for level in levels) or len(base) == 0:
@@ -77,11 +81,19 @@ def classify(baseline_codes: np.ndarray, loaded_codes: list[np.ndarray]) -> Taxe
             dead.append(t)
         else:
             stuck.append((t, int(round(means[-1][t]))))
-    return TaxelReport(base_mean * PRESSURE_LSB_PA, rise * PRESSURE_LSB_PA, dead, stuck, saturated)
+    lsb = float(pressure_lsb_pa)
+    return TaxelReport(base_mean * lsb, rise * lsb, dead, stuck, saturated, pressure_lsb_pa=lsb)
+
+
+def describe_scale(report: TaxelReport) -> str:
+    """The array's scale the report's pressures were converted with."""
+    lsb = report.pressure_lsb_pa
+    return f"scale: {lsb:g} Pa per code (0..{CODE_MAX * lsb / 1000:.1f} kPa)"
 
 
 def describe(report: TaxelReport) -> str:
-    lines = [f"baseline: mean {report.baseline_pa.mean():.0f} Pa, largest {report.baseline_pa.max():.0f} Pa "
+    lines = [describe_scale(report),
+             f"baseline: mean {report.baseline_pa.mean():.0f} Pa, largest {report.baseline_pa.max():.0f} Pa "
              f"(taxel {int(np.argmax(report.baseline_pa))})",
              f"response to the load: median {np.median(report.response_pa):.0f} Pa"]
     if report.healthy:
@@ -91,7 +103,7 @@ def describe(report: TaxelReport) -> str:
         lines.append(f"dead (no response to a load, read 0): taxel(s) {', '.join(map(str, report.dead))}")
     if report.stuck:
         lines.append("stuck (constant regardless of the load): " + ", ".join(
-            f"taxel {t} at code {c} ({c * PRESSURE_LSB_PA:.0f} Pa)" for t, c in report.stuck))
+            f"taxel {t} at code {c} ({c * report.pressure_lsb_pa:.0f} Pa)" for t, c in report.stuck))
     if report.saturated:
         lines.append(f"saturated (at code {CODE_MAX} even unloaded): taxel(s) {', '.join(map(str, report.saturated))}")
     return "\n".join(lines)

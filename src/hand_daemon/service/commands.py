@@ -36,7 +36,6 @@ from devices.ft_board import FtBoard
 from devices.tactile import TactileArray
 from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.cia402 import Mode, PowerState
-from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from hand_daemon.api import schema
 from hand_daemon.api.topics import COMMANDS, LONG_COMMANDS
 from hand_daemon.calibration.calibration_text import calibration_from_toml, calibration_to_toml
@@ -361,8 +360,9 @@ class CommandHandlers:
             codes = await collect_codes(drv, n, discard=1, timeout_s=self.d.sensor_idle_timeout_s)
         except TactileCheckFailed as exc:
             raise CommandError("device_fault", f"tactile_capture: {exc}") from None
-        pressure = codes * PRESSURE_LSB_PA
-        return {"device": drv.name, "images": n,
+        lsb = drv.pressure_lsb_pa  # the array's own (READ_SCALE at bring-up), not a constant
+        pressure = codes * lsb
+        return {"device": drv.name, "images": n, "pressure_lsb_pa": lsb,
                 "mean": [round(float(v), 1) for v in pressure.mean(axis=0)],
                 "std": [round(float(v), 1) for v in pressure.std(axis=0)],
                 "saturated": [int(t) for t in np.flatnonzero((codes >= CODE_MAX).any(axis=0))],

@@ -9,7 +9,17 @@ know a drive's SDO-configured scale factors or an F/T board's tare.
 - CiA 402 drive: one row per SYNC cycle, on TPDO2 after TPDO1: ``statusword``, ``mode``,
   ``velocity_inc_s``, ``position_inc``, ``current_permille``, ``torque_permille``.
 - tactile array: one row per whole image (15 segments of one counter): ``total_force`` (N,
-  sum of pressure x taxel area), ``cop_x``/``cop_y`` (m, pad frame), ``peak_pa``, ``image``.
+  sum of pressure x taxel area), ``cop_x``/``cop_y`` (m, pad frame), ``peak_pa``, ``image``,
+  and the scale they were computed with: ``pressure_lsb_pa`` (Pa per code) and ``lsb_source``.
+
+An array's pressure LSB is its own (READ_SCALE, docs/protocol.md), and a listener does not
+ask: it must not talk on the bus it records (its commands would be in the recording, and an
+array outside pre-operational/operational would not answer anyway), and the rig file's
+[sim] tables describe the emulator, not the hardware. So the decoder learns the LSB from
+READ_SCALE answers it hears (a host bringing the rig up while it records: ``lsb_source``
+"read_scale"), and until then takes the default 0.5 kPa (``lsb_source`` "default": the
+pressure columns of such rows are right only for a 0.5 kPa array; raw.blf keeps the codes
+to convert again).
 
 ``t`` is rig time where the rig has one on the wire (lock-step rig file and SYNCs seen: SYNCs
 so far x the period), else the frame's receive time since the first frame. Each device's
@@ -23,7 +33,8 @@ from typing import Callable
 import numpy as np
 
 from handbus.protocol.cob_id import FUNCTION_OF, Function
-from handbus.protocol.ft_board import SATURATION_MASK, STATUS_FAULT, decode_sample_half
+from handbus.protocol.ft_board import (SATURATION_MASK, STATUS_FAULT, FtCommand, FtResult, decode_response,
+                                       decode_sample_half)
 from handbus.protocol.pdo import decode_tpdo1, decode_tpdo2
 from handbus.protocol.tactile import decode_segment
 from handbus.protocol.tactile_layout import (PRESSURE_LSB_PA, SEGMENTS_PER_IMAGE, TAXEL_AREA_M2,
@@ -45,6 +56,7 @@ class PassiveTelemetry:
         self._ft_a: dict[int, tuple] = {}
         self._tpdo1: dict[int, tuple] = {}
         self._images: dict[int, tuple[int, bytearray, set]] = {}
+        self._lsb_heard: dict[int, float] = {}  # node -> Pa per code from a READ_SCALE answer
         self.malformed = 0
 
     def _device(self, node: int) -> str:
@@ -83,6 +95,8 @@ class PassiveTelemetry:
                 self._drive_cycle(node, decode_tpdo2(bytes(msg.data)), msg)
             elif fn is Function.TACTILE_SEGMENT:
                 self._segment(node, decode_segment(bytes(msg.data)), msg)
+            elif fn is Function.TACTILE_RESPONSE:
+                self._tactile_response(node, decode_response(bytes(msg.data)))
         except Exception:  # noqa: BLE001 - a malformed frame makes no row; it is in the raw log
             self.malformed += 1
 
@@ -106,6 +120,16 @@ class PassiveTelemetry:
             "position_inc": tpdo2.position_actual, "current_permille": tpdo2.current_actual,
             "torque_permille": tpdo2.torque_actual})
 
+    def pressure_lsb_pa(self, node: int) -> tuple[float, str]:
+        """(Pa per code, where it came from: "read_scale" or "default") for the array ``node``."""
+        if node in self._lsb_heard:
+            return self._lsb_heard[node], "read_scale"
+        return PRESSURE_LSB_PA, "default"
+
+    def _tactile_response(self, node: int, reply) -> None:
+        if reply.command == FtCommand.READ_SCALE and reply.result == FtResult.OK and 0 < reply.value <= 0xFFFF:
+            self._lsb_heard[node] = float(reply.value)
+
     def _segment(self, node: int, seg, msg) -> None:
         image = self._images.get(node)
         if image is None or image[0] != seg.image_counter:
@@ -116,11 +140,13 @@ class PassiveTelemetry:
         seen.add(seg.index)
         if len(seen) == SEGMENTS_PER_IMAGE:
             del self._images[node]
-            pressure = np.frombuffer(bytes(codes[:TAXEL_COUNT]), dtype=np.uint8) * PRESSURE_LSB_PA
+            lsb, lsb_source = self.pressure_lsb_pa(node)
+            pressure = np.frombuffer(bytes(codes[:TAXEL_COUNT]), dtype=np.uint8) * lsb
             total = float(pressure.sum())
             if total > 0:
                 cop_x, cop_y = (float(v) for v in (pressure @ TAXEL_XY) / total)
             else:
                 cop_x = cop_y = 0.0
             self._emit(node, self._time(msg), {"total_force": total * TAXEL_AREA_M2, "cop_x": cop_x,
-                                               "cop_y": cop_y, "peak_pa": float(pressure.max()), "image": counter})
+                                               "cop_y": cop_y, "peak_pa": float(pressure.max()), "image": counter,
+                                               "pressure_lsb_pa": lsb, "lsb_source": lsb_source})

@@ -34,6 +34,10 @@ class FtCommand(IntEnum):
     WRITE_GAIN = 0x05
     READ_SERIAL = 0x06
     READ_STATUS = 0x07
+    #: Tactile arrays only: the pressure LSB in whole Pa (u16 value, 1..65535). F/T boards
+    #: answer it UNKNOWN_COMMAND, and so does older array firmware (then the host assumes
+    #: tactile_layout.PRESSURE_LSB_PA).
+    READ_SCALE = 0x08
 
 
 class FtResult(IntEnum):

@@ -1,7 +1,8 @@
 """Frames of the tactile array: image segments and the command/response pair (hand.dbc).
 
 The command and response frames share the F/T board's layout (docs/protocol.md), so their
-codecs are those of ``ft_board``; the array understands START/STOP/READ_SERIAL/READ_STATUS.
+codecs are those of ``ft_board``; the array understands START/STOP/READ_SERIAL/READ_STATUS
+and READ_SCALE (its pressure LSB in Pa: the codes' unit is the array's, not a constant).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from handbus.protocol.tactile_layout import SEGMENTS_PER_IMAGE, TAXEL_COUNT, TAX
 
 _SEGMENT = struct.Struct("<BB6s")
 
-TACTILE_COMMANDS = frozenset({0x01, 0x02, 0x06, 0x07})
+TACTILE_COMMANDS = frozenset({0x01, 0x02, 0x06, 0x07, 0x08})
 
 
 class Segment(NamedTuple):

@@ -15,7 +15,9 @@ COLUMNS = 10
 ROWS = 9
 TAXEL_COUNT = 86
 TAXEL_AREA_M2 = PITCH_M * PITCH_M
-#: Pressure code resolution on the wire: one LSB of a taxel byte.
+#: Default pressure code resolution on the wire: one LSB of a taxel byte. An array reports
+#: its own LSB (READ_SCALE, docs/protocol.md); this is the reference rig's and the value
+#: assumed for firmware that does not know READ_SCALE.
 #: 0.5 kPa: a 4 N grasp spread over the whole pad is ~5 kPa, so a coarser step (2 kPa was
 #: tried) biased the total force by 16 %; 8 bits then span 0..127.5 kPa (20 N on 2 cm^2).
 PRESSURE_LSB_PA = 500.0
