@@ -31,7 +31,7 @@ def test_dead_and_saturated_taxels_are_named(tmp_path, capsys):
     assert "saturated (at code 255 even unloaded): taxel(s) 40" in stdout
     report = json.loads(out.read_text())
     assert report["dead"] == [3, 17] and report["saturated"] == [40] and report["stuck"] == []
-    assert len(report["baseline_pa"]) == 86
+    assert len(report["baseline_pa"]) == 86 and report["pressure_lsb_pa"] == 500.0
 
 
 def test_a_taxel_stuck_at_a_mid_code_is_found_through_the_library():

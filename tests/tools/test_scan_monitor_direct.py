@@ -44,6 +44,8 @@ def test_scan_finds_the_six_nodes_with_identity_and_names_the_missing_one(hand_s
     assert nodes["gripper"]["kind"] == "servo_amp" and nodes["table"]["kind"] == "ball_screw_table"
     assert (nodes["ft_left"]["identity"]["serial"], nodes["ft_right"]["identity"]["serial"]) == (10001, 10002)
     assert nodes["tactile_left"]["identity"]["serial"] == 20001
+    assert nodes["tactile_left"]["identity"]["pressure_lsb_pa"] == 500      # READ_SCALE: the reference rig's arrays
+    assert "pressure_lsb_pa" not in nodes["ft_left"]["identity"]
     assert nodes["ft_left"]["identity"]["streaming"] is False
     assert all(not n["notes"] for n in nodes.values()), [n["notes"] for n in nodes.values()]
 

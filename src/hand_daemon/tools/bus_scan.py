@@ -7,7 +7,8 @@ rig file expects even if silent (its heartbeat may be off), for its identity:
 - CiA 402 drives: SDO reads of the identity object 0x1018 (vendor, product, revision,
   serial) and of the device name 0x1008 where the node has it (expedited SDO carries 4
   bytes, so a longer name is not read; an abort means the node has no such object);
-- F/T boards and tactile arrays: READ_SERIAL and READ_STATUS on their command channel.
+- F/T boards and tactile arrays: READ_SERIAL and READ_STATUS on their command channel; a
+  tactile array also READ_SCALE (its pressure LSB in Pa).
 
 A node not in the rig file is probed as a drive first, then as an F/T board, then as a
 tactile array, and gets the kind that answered. A rig-file node that neither sent a
@@ -22,11 +23,13 @@ import contextlib
 from dataclasses import asdict, dataclass, field
 
 from devices.ft_board.command_channel import CommandChannel
+from devices.ft_board.errors import CommandRejected
 from devices.network.sdo_client import SdoClient
 from handbus.errors import HandbusError
 from handbus.protocol.cob_id import FUNCTION_OF, Function, MAX_CUSTOM_NODE_ID, cob_id
 from handbus.protocol.eds import packaged_eds
 from handbus.protocol.ft_board import FtCommand
+from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from handbus.protocol.od_index import IDENTITY
 from hand_daemon.tools.bus_dictionary import nmt_state_name
 
@@ -89,6 +92,12 @@ async def _command_identity(pump, node_id: int, kind: str, timeout_s: float, lab
         status = await channel.request(FtCommand.READ_STATUS)
         identity["status"] = status
         identity["streaming"] = bool(status & 1)
+        if kind == "tactile_array":
+            try:
+                identity["pressure_lsb_pa"] = await channel.request(FtCommand.READ_SCALE)
+            except CommandRejected:
+                # firmware without READ_SCALE: a 0.5 kPa array (docs/protocol.md "Tactile array")
+                identity["pressure_lsb_pa"] = int(PRESSURE_LSB_PA)
         return identity
     finally:
         channel.close()

@@ -377,7 +377,8 @@ def _tactile_report(args, report) -> int:
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({
-            "array": args.name, "baseline_pa": [round(float(v), 1) for v in report.baseline_pa],
+            "array": args.name, "pressure_lsb_pa": report.pressure_lsb_pa,
+            "baseline_pa": [round(float(v), 1) for v in report.baseline_pa],
             "checked": "baseline" if args.baseline_only else "baseline and load response",
             "dead": report.dead, "stuck": [{"taxel": t, "code": c} for t, c in report.stuck],
             "saturated": report.saturated}, indent=1) + "\n")
