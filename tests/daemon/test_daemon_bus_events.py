@@ -371,11 +371,14 @@ async def test_a_short_daemon_stall_does_not_trip_the_drive_watchdog_a_long_one_
         # The daemon, frozen meanwhile, may have lost that EMCY (its socket buffer overflows
         # within a fraction of a second of such a stall) and may or may not time out the
         # heartbeats (frames buffered from the stall's start can refresh them on waking).
-        # Either way it must not take the gripper for enabled: a fault that needs reset, or a
-        # jog refused because the drive is not enabled.
+        # Either way it must not take the gripper for enabled: a fault that needs reset (lost
+        # heartbeats, the EMCY, or the drive seen leaving OPERATION_ENABLED on its own when the
+        # EMCY was lost), or a jog refused because the drive is not enabled.
         await asyncio.sleep(2.0)
         if rig.log.states().count(("armed", "fault")) > armed_to_fault:
-            assert any("heartbeat lost" in f["reason"] or "0x8250" in f["reason"] for f in rig.log.events("fault"))
+            reasons = [f["reason"] for f in rig.log.events("fault")]
+            assert any("heartbeat lost" in r or "0x8250" in r or "left OPERATION_ENABLED on its own" in r
+                       for r in reasons), reasons
             await assert_reset_and_usable(api, rig, heartbeats_returning=True)
         else:
             reply = await api.request("jog", {"axis": "gripper", "velocity": 20.0})
