@@ -2,9 +2,9 @@
 
 Each image is quantised to pressure codes (``pressure_lsb_pa`` per LSB, default
 ``PRESSURE_LSB_PA``; rounded, clipped to 0..255) and sent as 15 segments sharing one
-wrapping image counter (docs/protocol.md "Tactile array"). The scan grid is ``k / 38.8`` s on the simulated-time axis, computed from
-the integer k, so it never drifts. ``on_sim_step`` drives it in both clocks: in lock-step
-the runner calls it for every physics substep as well.
+wrapping image counter (docs/protocol.md "Tactile array"). The scan grid is ``k / 38.8`` s
+on the simulated-time axis, computed from the integer k, so it never drifts. ``on_sim_step``
+drives it in both clocks: in lock-step the runner calls it for every physics substep as well.
 
 Commands share the F/T board's frame layout; the array knows START_STREAM (argument 0
 only: it has no SYNC mode), STOP_STREAM, READ_SERIAL, READ_STATUS and READ_SCALE (its
@@ -24,26 +24,24 @@ import numpy as np
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult
 from handbus.protocol.tactile import split_image
-from handbus.protocol.tactile_layout import FRAME_RATE_HZ, PRESSURE_LSB_PA, TAXEL_COUNT
+from handbus.protocol.tactile_layout import CODE_MAX, FRAME_RATE_HZ, PRESSURE_LSB_PA, PRESSURE_LSB_RANGE_PA, TAXEL_COUNT
 
 from firmware_sim.command_node import CommandNode
 from firmware_sim.sensor_sources import PressureSource, SampleClock
 
 log = logging.getLogger(__name__)
 
-CODE_MAX = 255
 STATUS_STREAMING = 0x01
-#: READ_SCALE's value is a u16 of whole Pa.
-LSB_MAX_PA = 0xFFFF
 
 
 def _whole_pa(name: str, pressure_lsb_pa) -> int:
     """``pressure_lsb_pa`` as the integer READ_SCALE can carry, or a ValueError saying why not."""
     is_number = isinstance(pressure_lsb_pa, numbers.Real) and not isinstance(pressure_lsb_pa, bool)
     lsb = float(pressure_lsb_pa) if is_number else float("nan")
-    if not (lsb.is_integer() and 1 <= lsb <= LSB_MAX_PA):
+    low, high = PRESSURE_LSB_RANGE_PA
+    if not (lsb.is_integer() and low <= lsb <= high):
         raise ValueError(f"tactile array {name!r}: pressure_lsb_pa must be a whole number of Pa in "
-                         f"1..{LSB_MAX_PA} (READ_SCALE answers it as a u16), got {pressure_lsb_pa!r}")
+                         f"{low}..{high} (READ_SCALE answers it as a u16), got {pressure_lsb_pa!r}")
     return int(lsb)
 
 

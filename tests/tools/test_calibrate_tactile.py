@@ -4,14 +4,11 @@ healthy array passes."""
 
 from __future__ import annotations
 
-import asyncio
 import json
 from pathlib import Path
 
-from hand_daemon.calibration.load_appliers import EmulatedPadPressure
-from hand_daemon.calibration.tactile_procedure import check_tactile
 from hand_daemon.cli.handctl import main
-from hand_daemon.experiments.runner import open_rig
+from tools_fixtures import tactile_check_with_a_stuck_taxel
 
 RIG = Path(__file__).resolve().parents[2] / "rigs" / "reference.toml"
 
@@ -35,21 +32,7 @@ def test_dead_and_saturated_taxels_are_named(tmp_path, capsys):
 
 
 def test_a_taxel_stuck_at_a_mid_code_is_found_through_the_library():
-    async def run():
-        emu = await open_rig()
-        try:
-            node = emu.spec.node("tactile_left")
-            emu.host.node("tactile_left").stuck_taxels([50], 40)
-            presser = EmulatedPadPressure(emu, node)
-            try:
-                async with emu.rig.ticking():
-                    return await check_tactile(emu.rig, "tactile_left", presser, images=3, progress=False)
-            finally:
-                presser.close()
-        finally:
-            await emu.close()
-
-    report = asyncio.run(run())
+    report = tactile_check_with_a_stuck_taxel("tactile_left")
     assert report.stuck == [(50, 40)] and report.dead == [] and report.saturated == []
 
 

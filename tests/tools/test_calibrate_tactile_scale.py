@@ -15,11 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hand_daemon.calibration.load_appliers import EmulatedPadPressure, PromptedPadPressure
+from hand_daemon.calibration.load_appliers import PromptedPadPressure
 from hand_daemon.calibration.tactile_check import classify, describe
-from hand_daemon.calibration.tactile_procedure import (LEVELS_PA, baseline_report, check_tactile, describe_baseline,
-                                                      level_pressures_pa)
-from hand_daemon.experiments.runner import open_rig
+from hand_daemon.calibration.tactile_procedure import LEVELS_PA, baseline_report, describe_baseline, level_pressures_pa
+from tools_fixtures import tactile_check_with_a_stuck_taxel
 
 THREE_FINGER = Path(__file__).resolve().parents[2] / "rigs" / "three_finger.toml"
 
@@ -51,20 +50,7 @@ def test_the_report_converts_codes_with_the_arrays_lsb():
 
 @pytest.mark.timeout(240)
 def test_the_check_on_a_125_pa_fingertip_array_presses_inside_its_range():
-    async def run():
-        emu = await open_rig(rig_path=THREE_FINGER, period_s=None)
-        try:
-            emu.host.node("tactile_index").stuck_taxels([50], 40)
-            presser = EmulatedPadPressure(emu, emu.spec.node("tactile_index"))
-            try:
-                async with emu.rig.ticking():
-                    return await check_tactile(emu.rig, "tactile_index", presser, images=3, progress=False)
-            finally:
-                presser.close()
-        finally:
-            await emu.close()
-
-    report = asyncio.run(run())
+    report = tactile_check_with_a_stuck_taxel("tactile_index", rig_path=THREE_FINGER)
     assert report.pressure_lsb_pa == 125.0
     assert report.stuck == [(50, 40)] and report.dead == [] and report.saturated == []
     # 7.5 and 15 kPa: 60 and 120 codes, so the median taxel rose by 60 codes = 7.5 kPa

@@ -110,3 +110,26 @@ def rated_load_utilisation(registers, true_calibration: Path):
     swing = loaded - zero
     return np.where(swing >= 0, swing / (ADC_MAX - zero), -swing / zero).max(axis=0)
 
+
+
+def tactile_check_with_a_stuck_taxel(array: str, *, rig_path: Path | None = None, taxel: int = 50, code: int = 40):
+    """The library's tactile check (check_tactile) on an emulated rig in this process, with
+    ``taxel`` of ``array`` stuck at ``code``; returns its TaxelReport."""
+    from hand_daemon.calibration.load_appliers import EmulatedPadPressure
+    from hand_daemon.calibration.tactile_procedure import check_tactile
+    from hand_daemon.experiments.runner import open_rig
+
+    async def run():
+        emu = await (open_rig() if rig_path is None else open_rig(rig_path=rig_path, period_s=None))
+        try:
+            emu.host.node(array).stuck_taxels([taxel], code)
+            presser = EmulatedPadPressure(emu, emu.spec.node(array))
+            try:
+                async with emu.rig.ticking():
+                    return await check_tactile(emu.rig, array, presser, images=3, progress=False)
+            finally:
+                presser.close()
+        finally:
+            await emu.close()
+
+    return asyncio.run(run())

@@ -28,14 +28,31 @@ from handbus.errors import ProtocolError
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult
 from handbus.protocol.tactile import decode_segment
-from handbus.protocol.tactile_layout import PRESSURE_LSB_PA, TAXEL_COUNT
+from handbus.protocol.tactile_layout import CODE_MAX, PRESSURE_LSB_PA, PRESSURE_LSB_RANGE_PA, TAXEL_COUNT
 
 log = logging.getLogger(__name__)
 
-#: The top pressure code of a taxel byte.
-CODE_MAX = 255
-#: READ_SCALE carries the LSB as a u16 of whole Pa; 0 would make every code zero pressure.
-LSB_RANGE_PA = (1, 0xFFFF)
+
+async def request_pressure_lsb(channel: CommandChannel, name: str) -> float:
+    """An array's Pa per code (READ_SCALE) on its command ``channel``.
+
+    Firmware older than READ_SCALE answers UNKNOWN_COMMAND: it is a 0.5 kPa array, the
+    default. Any other failure (timeout, other rejection) raises, as READ_SERIAL's does; so
+    does a value READ_SCALE cannot mean (outside PRESSURE_LSB_RANGE_PA)."""
+    try:
+        value = await channel.request(FtCommand.READ_SCALE)
+    except CommandRejected as exc:
+        if exc.result != FtResult.UNKNOWN_COMMAND:
+            raise
+        log.info("%s: no READ_SCALE (older firmware): taking the default %g Pa per code", name, PRESSURE_LSB_PA)
+        return PRESSURE_LSB_PA
+    low, high = PRESSURE_LSB_RANGE_PA
+    if not low <= value <= high:
+        raise TactileError(f"{name}: READ_SCALE answered {value} Pa per code, outside "
+                           f"{low}..{high}: the array's firmware is misconfigured (its LSB must be "
+                           "a whole number of Pa it can send as a u16); images not converted with it")
+    return float(value)
+
 
 
 class TactileStatus(NamedTuple):
@@ -114,26 +131,9 @@ class TactileArray:
         return self.serial
 
     async def read_pressure_lsb(self) -> float:
-        """Ask the array its Pa per code (READ_SCALE) and convert with it from now on.
-
-        Firmware older than READ_SCALE answers UNKNOWN_COMMAND: it is a 0.5 kPa array, the
-        default stays. Any other failure (timeout, other rejection) raises, as read_serial does.
-        """
-        try:
-            value = await self._commands.request(FtCommand.READ_SCALE)
-        except CommandRejected as exc:
-            if exc.result != FtResult.UNKNOWN_COMMAND:
-                raise
-            log.info("%s: no READ_SCALE (older firmware): taking the default %g Pa per code",
-                     self.name, PRESSURE_LSB_PA)
-            self.pressure_lsb_pa = PRESSURE_LSB_PA
-            return self.pressure_lsb_pa
-        low, high = LSB_RANGE_PA
-        if not low <= value <= high:
-            raise TactileError(f"{self.name}: READ_SCALE answered {value} Pa per code, outside "
-                               f"{low}..{high}: the array's firmware is misconfigured (its LSB must be "
-                               "a whole number of Pa it can send as a u16); images not converted with it")
-        self.pressure_lsb_pa = float(value)
+        """Ask the array its Pa per code (:func:`request_pressure_lsb`) and convert with it
+        from now on; on an error the LSB held so far stays."""
+        self.pressure_lsb_pa = await request_pressure_lsb(self._commands, self.name)
         return self.pressure_lsb_pa
 
     @property

@@ -180,6 +180,7 @@ class HandWorld(World):
                                                                               where=str(self._path))
         if self._gear_friction is not None:
             self._gear_friction.install(self)
+        self.add_pre_step(HandWorld._interpolate_arm)      # the arm's trajectory interpolator
 
     @property
     def gear_friction(self) -> "gear_friction.PreslidingGearFriction | None":
@@ -482,7 +483,7 @@ class HandWorld(World):
                 self._pads[f].dome = (float(m.geom_size[g, 0]), float(m.jnt_stiffness[tip]))
         with self._lock:
             super().reset()
-            self.__dict__.pop("_arm_plan", None)        # the arm holds its reset set-point (0)
+            self._arm_plan = None                      # the arm holds its reset set-point (0)
             friction = self.__dict__.get("_gear_friction")      # None while World.__init__ resets
             if friction is not None:
                 friction.reset()
@@ -510,9 +511,6 @@ class HandWorld(World):
             raise ValueError(f"arm target must be finite, got {(position, velocity, acceleration)!r}")
         with self._lock:
             self._arm_plan = (p, v, a, self.time)
-            if not self.__dict__.get("_arm_interpolating"):
-                self.add_pre_step(HandWorld._interpolate_arm)
-                self._arm_interpolating = True
             self._set_arm_ctrl(p, v, a)
 
     def _set_arm_ctrl(self, p: float, v: float, a: float) -> None:
@@ -524,15 +522,16 @@ class HandWorld(World):
 
     def _interpolate_arm(self, dt: float) -> None:
         """Pre-step hook: the set-point of the last :meth:`set_arm_target` moved on to now."""
-        plan = self.__dict__.get("_arm_plan")
-        if plan is None:
+        if self._arm_plan is None:
             return
-        p, v, a, since = plan
-        tau = min(self.time - since, ARM_PLAN_HORIZON_S)
-        if self.time - since > ARM_PLAN_HORIZON_S:        # no new sample: hold, do not run away
-            self._set_arm_ctrl(p + v * tau + 0.5 * a * tau * tau, 0.0, 0.0)
+        p, v, a, since = self._arm_plan
+        elapsed = self.time - since
+        tau = min(elapsed, ARM_PLAN_HORIZON_S)
+        position = p + v * tau + 0.5 * a * tau * tau
+        if elapsed > ARM_PLAN_HORIZON_S:               # no new sample: hold, do not run away
+            self._set_arm_ctrl(position, 0.0, 0.0)
         else:
-            self._set_arm_ctrl(p + v * tau + 0.5 * a * tau * tau, v + a * tau, a)
+            self._set_arm_ctrl(position, v + a * tau, a)
 
     def arm_position(self) -> float:
         with self._lock:

@@ -24,9 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from handbus.protocol.tactile_layout import PRESSURE_LSB_PA, TAXEL_COUNT
+from handbus.protocol.tactile_layout import CODE_MAX, PRESSURE_LSB_PA, TAXEL_COUNT
 
-CODE_MAX = 255
 #: A healthy taxel's rise is at least this fraction of the median taxel's.
 MIN_RESPONSE = 0.25
 #: Mean code at or below this counts as "reads zero".

@@ -23,13 +23,12 @@ import contextlib
 from dataclasses import asdict, dataclass, field
 
 from devices.ft_board.command_channel import CommandChannel
-from devices.ft_board.errors import CommandRejected
 from devices.network.sdo_client import SdoClient
+from devices.tactile import request_pressure_lsb
 from handbus.errors import HandbusError
 from handbus.protocol.cob_id import FUNCTION_OF, Function, MAX_CUSTOM_NODE_ID, cob_id
 from handbus.protocol.eds import packaged_eds
 from handbus.protocol.ft_board import FtCommand
-from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from handbus.protocol.od_index import IDENTITY
 from hand_daemon.tools.bus_dictionary import nmt_state_name
 
@@ -93,11 +92,7 @@ async def _command_identity(pump, node_id: int, kind: str, timeout_s: float, lab
         identity["status"] = status
         identity["streaming"] = bool(status & 1)
         if kind == "tactile_array":
-            try:
-                identity["pressure_lsb_pa"] = await channel.request(FtCommand.READ_SCALE)
-            except CommandRejected:
-                # firmware without READ_SCALE: a 0.5 kPa array (docs/protocol.md "Tactile array")
-                identity["pressure_lsb_pa"] = int(PRESSURE_LSB_PA)
+            identity["pressure_lsb_pa"] = await request_pressure_lsb(channel, label)
         return identity
     finally:
         channel.close()

@@ -37,7 +37,7 @@ from handbus.protocol.ft_board import (SATURATION_MASK, STATUS_FAULT, FtCommand,
                                        decode_sample_half)
 from handbus.protocol.pdo import decode_tpdo1, decode_tpdo2
 from handbus.protocol.tactile import decode_segment
-from handbus.protocol.tactile_layout import (PRESSURE_LSB_PA, SEGMENTS_PER_IMAGE, TAXEL_AREA_M2,
+from handbus.protocol.tactile_layout import (PRESSURE_LSB_PA, PRESSURE_LSB_RANGE_PA, SEGMENTS_PER_IMAGE, TAXEL_AREA_M2,
                                              TAXEL_COUNT, TAXEL_XY)
 
 Sink = Callable[[str, int, float, dict], None]
@@ -127,7 +127,8 @@ class PassiveTelemetry:
         return PRESSURE_LSB_PA, "default"
 
     def _tactile_response(self, node: int, reply) -> None:
-        if reply.command == FtCommand.READ_SCALE and reply.result == FtResult.OK and 0 < reply.value <= 0xFFFF:
+        if reply.command == FtCommand.READ_SCALE and reply.result == FtResult.OK \
+                and PRESSURE_LSB_RANGE_PA[0] <= reply.value <= PRESSURE_LSB_RANGE_PA[1]:
             self._lsb_heard[node] = float(reply.value)
 
     def _segment(self, node: int, seg, msg) -> None:

@@ -21,6 +21,10 @@ TAXEL_AREA_M2 = PITCH_M * PITCH_M
 #: 0.5 kPa: a 4 N grasp spread over the whole pad is ~5 kPa, so a coarser step (2 kPa was
 #: tried) biased the total force by 16 %; 8 bits then span 0..127.5 kPa (20 N on 2 cm^2).
 PRESSURE_LSB_PA = 500.0
+#: The top pressure code of a taxel byte.
+CODE_MAX = 255
+#: What READ_SCALE can carry: the LSB in whole Pa as a u16 (0 would make every code 0 Pa).
+PRESSURE_LSB_RANGE_PA = (1, 0xFFFF)
 FRAME_RATE_HZ = 38.8
 TAXELS_PER_SEGMENT = 6
 SEGMENTS_PER_IMAGE = -(-TAXEL_COUNT // TAXELS_PER_SEGMENT)  # 15
