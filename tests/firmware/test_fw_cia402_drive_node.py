@@ -189,7 +189,7 @@ def test_watchdog_trips_after_the_timeout_without_rpdo_and_sync(rpdo, sync):
     assert 0.050 <= tripped_at[0] - last <= 0.052
     assert h.node.psm.state == PowerState.QUICK_STOP_ACTIVE
     assert h.read_value(0x603F) == 0x8250 and h.read_value(0x1001) == 0x11
-    h.step(1e-4, 100)
+    h.step(1e-4, 600)                                           # at rest: the 50 ms standstill
     assert h.node.psm.state == PowerState.SWITCH_ON_DISABLED   # option 2: ramp, then disabled
     (reset,) = emcys(h.sync())                                  # communication is back
     assert reset.code == 0
@@ -241,6 +241,23 @@ def test_leaving_operational_while_enabled_quick_stops(command):
     # Stopped to the standstill window, then power off: zero current, the motor is free.
     assert abs(h.plant.omega) <= VELOCITY_WINDOW_RPM * 2 * math.pi / 60
     assert h.node.current == 0.0                 # (stopped: no SDO to read 0x6078)
+
+
+def test_a_quick_stop_leaves_a_free_motor_at_rest_not_coasting_at_the_window_speed():
+    # The frictionless plant keeps whatever speed the power stage leaves it with: a stop
+    # declared on the first sample inside the 10 rpm window left it turning at ~1 rad/s.
+    h = operational_enabled()
+    h.rpdo1(0x0F, 9, 16000)                      # 1 rev/s
+    h.step(1e-4, 2000)
+    assert h.plant.omega > 5.0
+    h.controlword(0x02)                          # quick stop (option 2: ramp, then disabled)
+    h.step(1e-4, 5000)
+    assert h.node.psm.state == PowerState.SWITCH_ON_DISABLED
+    window = VELOCITY_WINDOW_RPM * 2 * math.pi / 60
+    assert abs(h.plant.omega) < 0.05 * window
+    start = h.plant.theta
+    h.step(1e-4, 10000)                          # 1 s free
+    assert abs(h.plant.theta - start) < 0.05
 
 
 @pytest.mark.parametrize("command", [NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION])

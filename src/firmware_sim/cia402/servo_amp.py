@@ -44,8 +44,13 @@ from handbus.protocol.cia402 import ControlBit, Mode, PowerState
 
 #: |velocity| below this is "standing still" / "target reached" (pv window), rpm.
 VELOCITY_WINDOW_RPM = 10.0
-#: A quick stop completes at the latest this long after its ramp ended (a load may hold the
-#: motor off zero speed), s.
+#: A quick stop completes once the speed has stayed inside the window this long with the
+#: loop still holding zero (the speed threshold time of CiA 402's 0x6070; a single sample
+#: inside the window left a frictionless motor coasting at up to 10 rpm once the power
+#: stage went off), s ...
+STANDSTILL_DWELL_S = 0.05
+#: ... and at the latest this long after its ramp ended (a load may hold the motor off zero
+#: speed), s.
 STANDSTILL_TIMEOUT_S = 0.2
 
 
@@ -189,6 +194,7 @@ class ServoAmpFirmware(Cia402Node):
         self._velocity_clamped = False
         self._stopped = False
         self._ramp_end_time = None
+        self._standstill_since = None
         self._time = 0.0
         self._set_torque(0.0, False)
 
@@ -281,7 +287,12 @@ class ServoAmpFirmware(Cia402Node):
         if self.reference == 0.0 and not self._stopped:
             if self._ramp_end_time is None:
                 self._ramp_end_time = self._time
-            if abs(omega) <= self._velocity_window() or self._time - self._ramp_end_time >= STANDSTILL_TIMEOUT_S:
+            if abs(omega) > self._velocity_window():
+                self._standstill_since = None
+            elif self._standstill_since is None:
+                self._standstill_since = self._time
+            still = self._standstill_since is not None and self._time - self._standstill_since >= STANDSTILL_DWELL_S
+            if still or self._time - self._ramp_end_time >= STANDSTILL_TIMEOUT_S:
                 self._stopped = True
                 self.psm.quick_stop_complete()
                 if self.psm.state != PowerState.QUICK_STOP_ACTIVE:
@@ -291,6 +302,7 @@ class ServoAmpFirmware(Cia402Node):
         if new == PowerState.QUICK_STOP_ACTIVE:
             self._stopped = False
             self._ramp_end_time = None
+            self._standstill_since = None
             self.reference = self.motor.velocity()  # the stop ramp starts from the present speed
         if new == PowerState.OPERATION_ENABLED and old != PowerState.QUICK_STOP_ACTIVE:
             self._bumpless_loop(self.motor.velocity())  # the motor may still be coasting
