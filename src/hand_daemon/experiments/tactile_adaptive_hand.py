@@ -32,8 +32,14 @@ from hand_daemon.experiments.tactile_adaptive_control import FingerWiring
 FINGERS = ("thumb", "index", "middle")
 JOINTS = ("abd", "flex1", "flex2", "flex3")
 #: Share of flexion 1's angle that flexion 2 takes in the pre-grasp synergy (flexion 3 takes
-#: the rest back so the pad stays vertical): a gently bent finger.
-FLEX2_SHARE = -0.2
+#: the rest back so the pad stays vertical). Flexion 2 must stay clear of 0: there the
+#: proximal and middle phalanges are aligned and eqs. 5-7 lose the fingertip's motion along
+#: them (0.19 grasp axis, 0.98 vertical). The force loop's F_ref then settles in that
+#: near-null space: with -0.2 (flexion 2 at -0.04 rad, weakest lever 1.0 mm) the thumb
+#: delivered 80 % of F_CNTy^cmd and its tilt loop hunted at ~1 Hz. At 2.0, flexion 2 sits at
+#: 0.2 rad, the weakest lever is 4.9 mm, and the force follows its command. Wall-push starts
+#: at 0.5 rad for the same reason.
+FLEX2_SHARE = 2.0
 
 
 @dataclass(frozen=True)
