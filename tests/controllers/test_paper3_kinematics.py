@@ -72,6 +72,15 @@ def test_eq5_is_defined_at_the_straight_singular_posture():
     assert np.all(np.isfinite(acc)) and acc == pytest.approx(np.zeros(4))
 
 
+def test_weakest_lever_vanishes_at_the_straight_finger_and_grows_as_it_bends():
+    space = ContactSpace(FINGER, nominal_inertia=1e-3)
+    assert space.weakest_lever(np.zeros(4)) == pytest.approx(0.0, abs=1e-12)     # x is lost
+    bent = [space.weakest_lever(np.array([0.0, 0.3, q2, -0.3 - q2])) for q2 in (0.0, 0.1, 0.3, 0.6)]
+    assert bent[0] < 1e-6 and bent[1] > 1e-3 and bent == sorted(bent)
+    with pytest.raises(ValueError, match="moment_arm"):
+        space.weakest_lever(POSTURES[0], moment_arm=0.0)
+
+
 def test_eq5_power_balance_joint_torque_matches_contact_work():
     # tau . q_dot = W . twist for any posture: the transpose is the dual of the Jacobian.
     base_R_cnt = rot_y(0.3) @ rot_z(0.7)

@@ -272,20 +272,17 @@ def test_layout_matches_the_model_and_balances_the_three_forces():
 def test_the_grasp_posture_keeps_the_finger_away_from_the_aligned_phalanges_singularity(monkeypatch):
     # With flexion 2 near 0 the contact map J^T (eq. 5) nearly loses a direction (the fingertip
     # along the aligned proximal and middle phalanges), F_ref settles in it and the grasp
-    # force falls short of its command: every finger's weakest lever must stay >= 4 mm.
+    # force falls short of its command: the planner keeps every finger's weakest lever >= 4 mm
+    # and refuses the old, nearly straight finger.
     from firmware_sim.world import HandWorld
     from hand_daemon.experiments import tactile_adaptive_hand as hand
 
     geometry = HandWorld.packaged().hand_geometry()
     layout = hand.hand_layout(geometry, np.asarray(geometry.wrist_position, dtype=float))
-
-    def weakest_lever(finger: str) -> float:
-        q = hand.pregrasp_posture(layout[finger], 0.027)        # the 50 mm cylinder, 2 mm out
-        space = hand.contact_space(layout[finger], [1.0] * 4)
-        torques = np.column_stack([space.joint_torque(q, e) for e in np.eye(4)])
-        torques[:, 3] *= 0.05                                     # the tilt as 1 N at 50 mm
-        return float(np.linalg.svd(torques, compute_uv=False)[-1])   # N m per N
-
-    assert min(weakest_lever(f) for f in hand.FINGERS) >= 0.004
-    monkeypatch.setattr(hand, "FLEX2_SHARE", -0.2)               # the old, nearly straight finger
-    assert weakest_lever("thumb") < 0.0015
+    for f in hand.FINGERS:
+        for radius in (0.027, 0.022, 0.022 / math.cos(math.radians(35))):   # cylinder, cube faces
+            q = hand.pregrasp_posture(layout[f], radius)
+            assert hand.contact_space(layout[f], np.ones(4)).weakest_lever(q) >= hand.MIN_LEVER_M
+    monkeypatch.setattr(hand, "FLEX2_SHARE", -0.2)
+    with pytest.raises(ValueError, match=r"near-singular \(weakest lever 1\.0 mm < 4 mm\)"):
+        hand.pregrasp_posture(layout["thumb"], 0.027)

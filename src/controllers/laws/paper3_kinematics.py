@@ -220,6 +220,17 @@ class ContactSpace:
         base_wrench = wrench_rotation(self.base_R_cnt) @ self._expand(force_cnt, "force_cnt")
         return self.kinematics.jacobian(q).T @ base_wrench
 
+    def weakest_lever(self, q, moment_arm: float = 0.05) -> float:
+        """The least joint torque per newton (m) that any unit combination of the controlled
+        components asks of the joints at ``q``, a moment counted as a force at
+        ``moment_arm`` (m): the smallest singular value of eq. 5's map. Near 0 the posture is
+        near-singular: an F_ref in the lost direction moves no joint, so the force and
+        position loops settle with errors there."""
+        checks.positive("moment_arm", moment_arm, "m")
+        scale = np.where(self.components >= 3, moment_arm, 1.0)
+        torques = np.column_stack([self.joint_torque(q, e * s) for e, s in zip(np.eye(len(scale)), scale)])
+        return float(np.linalg.svd(torques, compute_uv=False)[-1])
+
     def acceleration_reference(self, q, force_ref_cnt) -> np.ndarray:
         """Eq. 5: q''_ref = J_n^-1 Jaco^T BASE_T_CNT F_ref_CNT (rad/s^2). No Jacobian
         inverse, so it stays defined at singular postures (the paper's point)."""

@@ -40,6 +40,9 @@ JOINTS = ("abd", "flex1", "flex2", "flex3")
 #: 0.2 rad, the weakest lever is 4.9 mm, and the force follows its command. Wall-push starts
 #: at 0.5 rad for the same reason.
 FLEX2_SHARE = 2.0
+#: `pregrasp_posture` refuses a posture whose weakest lever (ContactSpace.weakest_lever) is
+#: below this (m).
+MIN_LEVER_M = 0.004
 
 
 @dataclass(frozen=True)
@@ -106,7 +109,14 @@ def pregrasp_posture(layout: FingerLayout, radius: float) -> np.ndarray:
             lo = mid
         else:
             hi = mid
-    return synergy(0.5 * (lo + hi))
+    q = synergy(0.5 * (lo + hi))
+    lever = contact_space(layout, np.ones(len(q))).weakest_lever(q)     # J_n does not enter it
+    if lever < MIN_LEVER_M:
+        raise ValueError(f"{layout.finger}: the pre-grasp posture for a pad {1e3 * radius:.1f} mm from the palm "
+                         f"axis, flexion 2 at {q[2]:.3f} rad, is near-singular (weakest lever "
+                         f"{1e3 * lever:.1f} mm < {1e3 * MIN_LEVER_M:g} mm): bend flexion 2 further "
+                         f"(FLEX2_SHARE {FLEX2_SHARE:g})")
+    return q
 
 
 def contact_space(layout: FingerLayout, nominal_inertia) -> ContactSpace:
