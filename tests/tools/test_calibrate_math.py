@@ -16,6 +16,7 @@ from hand_daemon.calibration.ft_matrix_fit import DegenerateLoads, check_load_se
 from hand_daemon.calibration.ft_verify import verify
 from hand_daemon.calibration.load_plans import RATED, fit_plan, gain_plan, parse_load, wrench_matrix
 from hand_daemon.calibration.tactile_check import TactileCheckError, classify
+from tools_fixtures import synthetic_taxel_codes
 
 
 # -- gains --------------------------------------------------------------------------------------
@@ -108,12 +109,9 @@ def test_verify_percent_of_rated_per_axis():
 
 # -- taxels ---------------------------------------------------------------------------------------
 def test_classify_dead_stuck_saturated():
-    rng = np.random.default_rng(1)
-    base = rng.integers(0, 2, (5, 86)).astype(float)
-    light, heavy = base + 60, base + 120
+    base, light, heavy = synthetic_taxel_codes(1)     # taxel 20 stuck at code 33
     for arr in (base, light, heavy):
         arr[:, 7] = 0                     # dead
-        arr[:, 20] = 33                   # stuck
         arr[:, 30] = 255                  # saturated
     report = classify(base, [light, heavy])
     assert report.dead == [7] and report.stuck == [(20, 33)] and report.saturated == [30]

@@ -18,7 +18,7 @@ import pytest
 from hand_daemon.calibration.load_appliers import PromptedPadPressure
 from hand_daemon.calibration.tactile_check import classify, describe
 from hand_daemon.calibration.tactile_procedure import LEVELS_PA, baseline_report, describe_baseline, level_pressures_pa
-from tools_fixtures import tactile_check_with_a_stuck_taxel
+from tools_fixtures import synthetic_taxel_codes, tactile_check_with_a_stuck_taxel
 
 THREE_FINGER = Path(__file__).resolve().parents[2] / "rigs" / "three_finger.toml"
 
@@ -32,11 +32,7 @@ def test_levels_are_the_same_shares_of_every_arrays_span():
 
 
 def test_the_report_converts_codes_with_the_arrays_lsb():
-    rng = np.random.default_rng(4)
-    base = rng.integers(0, 2, (5, 86)).astype(float)
-    light, heavy = base + 60, base + 120
-    for codes in (base, light, heavy):
-        codes[:, 20] = 33                 # stuck
+    base, light, heavy = synthetic_taxel_codes(4)     # taxel 20 stuck at code 33
     report = classify(base, [light, heavy], pressure_lsb_pa=125)
     assert report.stuck == [(20, 33)] and report.pressure_lsb_pa == 125
     np.testing.assert_allclose(report.baseline_pa, base.mean(axis=0) * 125)

@@ -133,3 +133,15 @@ def tactile_check_with_a_stuck_taxel(array: str, *, rig_path: Path | None = None
             await emu.close()
 
     return asyncio.run(run())
+
+
+def synthetic_taxel_codes(seed: int, *, stuck_taxel: int = 20, stuck_code: int = 33):
+    """Five frames of 86 taxel codes at rest (0-1) and under a light and a heavy load (+60,
+    +120), with one taxel stuck at ``stuck_code`` in all three: (base, light, heavy)."""
+    import numpy as np
+
+    base = np.random.default_rng(seed).integers(0, 2, (5, 86)).astype(float)
+    light, heavy = base + 60, base + 120
+    for codes in (base, light, heavy):
+        codes[:, stuck_taxel] = stuck_code
+    return base, light, heavy
