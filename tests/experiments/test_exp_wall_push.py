@@ -30,14 +30,16 @@ def test_every_check_passes_and_the_figure_is_written(run):
     status, out, metrics = run
     failed = [c for c in metrics["checks"] if not c["passed"]]
     assert status == 0, f"failed checks: {failed}"
-    assert len(metrics["checks"]) == 8
-    tau_check = next(c for c in metrics["checks"] if c["name"].startswith("force step time constant"))
+    assert len(metrics["checks"]) == 9
+    tau_check = next(c for c in metrics["checks"] if c["name"].startswith("force step time constant on the 1 Mbit/s"))
     assert "without gear friction" in tau_check["measured"] and "21-39 ms" in tau_check["expected"]
+    reference_check = next(c for c in metrics["checks"] if "direct bus" in c["name"])
+    assert "30 ms +-30 %" in reference_check["expected"] and "10000 N/m fingertip" in reference_check["measured"]
     png = out / "wall-push.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 60_000
     assert metrics["figure"] == "wall-push.png"
-    # the proposed run is the paper's 10 s, the comparison to past its 5.5 s switch
-    assert metrics["simulated_s"] > wp.END_S + wp.COMPARISON_END_S
+    # the proposed run and the reference are the paper's 10 s, the comparison to past its 5.5 s switch
+    assert metrics["simulated_s"] > 2 * wp.END_S + wp.COMPARISON_END_S
 
 
 @pytest.mark.timeout(600)
@@ -80,6 +82,37 @@ def test_force_tracking_and_the_step_time_constant(run):
     assert observer["stuck_joint_ramp_rate_per_s"] == pytest.approx(PAPER["g_dis"])
     assert observer["stuck_joint_ramp_rate_lowpass_per_s"] == pytest.approx(79.6, abs=0.1)
     assert step["rigid_contact_formula_s"] == pytest.approx(0.030, rel=1e-6)   # paper3_modes' calibration
+
+
+@pytest.mark.timeout(600)
+def test_on_the_papers_direct_bus_with_a_stiffer_fingertip_the_step_is_the_papers_30_ms(run):
+    m = run[2]["metrics"]
+    ref, can = m["reference_direct_bus"], m["force_step"]
+    assert ref["period_s"] == pytest.approx(1e-3) and ref["pad_stiffness_N_per_m"] == pytest.approx(1e4)
+    # the layer keeps the model's damping ratio, and its spring is resolved as on the CAN rig
+    assert ref["pad_damping_N_s_per_m"] == pytest.approx(5.0 * math.sqrt(5.0))
+    assert ref["physics_dt_s"] == pytest.approx(1e-3 / 3)
+    # the paper's figure, within 30 %, on the fitted tau and on the time to 63 %
+    assert 0.021 <= ref["time_constant_s"] <= 0.039 and 0.021 <= ref["t63_s"] <= 0.039
+    # faster than the CAN rig's step, with the same controller, gains and gear friction
+    assert ref["t63_s"] < can["t63_s"] - 0.01 and ref["time_constant_s"] < can["time_constant_s"] - 0.005
+    assert ref["force_mode_mean_N"] == pytest.approx(PAPER["f_step"], rel=0.05)
+    assert ref["force_constrained_mean_N"] == pytest.approx(PAPER["f_max"], rel=0.05)
+    # the joints no longer stick and slip: no stick-slip ripple in the settled force
+    assert ref["ringing"]["settled_peak_to_peak_N"] < 0.5 * can["ringing"]["settled_peak_to_peak_N"]
+    # the same frames every 1 ms would need more than 5 times what CAN carries
+    assert ref["bit_rate_needed"] > 5e6 and ref["can_utilisation"] > 5.0
+    assert 0.5 * ref["bits_per_period"] < ref["measured_bus_bits_per_period"] < ref["bits_per_period"]
+
+
+def test_the_reference_runs_physics_step_resolves_the_stiffer_layer():
+    finger = HandWorld.packaged(physics_dt=0.001, pad_stiffness=1e4).grasp_geometry().fingers["thumb"]
+    assert wp.reference_physics_dt(1e-3, finger) == pytest.approx(1e-3 / 3)
+    assert finger.layer_step_phase(1e-3 / 3) <= wp.MAX_LAYER_STEP_PHASE < finger.layer_step_phase(0.5e-3)
+    soft = HandWorld.packaged(physics_dt=0.001).grasp_geometry().fingers["thumb"]
+    assert wp.reference_physics_dt(1e-3, soft) == pytest.approx(1e-3)      # the CAN rig's own step
+    options = wp.reference_world_options(PAPER)
+    assert options["pad_stiffness"] == 1e4 and options["physics_dt"] == pytest.approx(1e-3 / 3)
 
 
 @pytest.mark.timeout(600)
@@ -165,6 +198,10 @@ def test_the_start_posture_is_regular_and_the_gains_are_stable_at_the_bus_rate()
     ({"g_dis": "-1"}, "g_dis"),
     ({"g_dis": "300"}, "g_dis \\* dt < 2"),                  # the integral observer at 9 ms: 2.7
     ({"k_pf": "20000"}, "unstable"),
+    ({"reference_period_ms": "0.1"}, "reference_period_ms: must be >= 0.25"),
+    ({"reference_pad_stiffness": "0"}, "reference_pad_stiffness: must be > 0"),
+    # the stiffer fingertip at the CAN rig's 9 ms: why the CAN hand's is soft
+    ({"reference_period_ms": "9"}, "at 9 ms \\(reference run, 10000 N/m fingertip\\).*unstable"),
 ])
 def test_bad_input_is_refused_before_anything_moves(given, word):
     with pytest.raises(ValueError, match=word):

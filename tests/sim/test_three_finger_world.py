@@ -3,6 +3,8 @@ sensors, the object choices, the wall, the arm, and the kinematics the controlle
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -199,3 +201,29 @@ def test_partial_slip_factor_grows_from_one_to_one_and_a_half_toward_gross_slip(
 def test_pad_face_option_is_checked():
     with pytest.raises(ConfigError, match="pad_face must be one of flat, dome"):
         HandWorld.packaged(physics_dt=0.001, pad_face="round")
+
+
+@pytest.mark.parametrize("stiffness", [None, 1e4])
+def test_pad_stiffness_option_sets_every_fingertip_layer_at_the_same_damping_ratio(stiffness):
+    options = {} if stiffness is None else {"pad_stiffness": stiffness}
+    world = HandWorld.packaged(physics_dt=0.0005, **options)
+    k = 2000.0 if stiffness is None else stiffness
+    for f in ("thumb", "index", "middle"):
+        finger = world.grasp_geometry().fingers[f]
+        assert finger.pad_stiffness == pytest.approx(k)
+        assert finger.pad_damping == pytest.approx(5.0 * math.sqrt(k / 2000.0))
+    # pressed against the wall, the layer gives force / k
+    world.place_object((0.12, 0.12, 0.05))
+    origin, axes = world.pad_frame("thumb")
+    world.place_wall(origin + (0.001 + world.wall_half_thickness()) * axes[:, 2], normal=-axes[:, 2])
+    world.set_joint_torque("thumb_flex2", 0.1)
+    world.advance(0.6)
+    force = world.contact_normal_force("thumb")
+    assert 0.3 < force < 5.0
+    assert abs(world.joint_position("thumb_tip")) == pytest.approx(force / k, rel=0.05)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), True, "stiff"])
+def test_pad_stiffness_option_is_checked(bad):
+    with pytest.raises(ConfigError, match="pad_stiffness must be a finite number of N/m > 0"):
+        HandWorld.packaged(physics_dt=0.001, pad_stiffness=bad)

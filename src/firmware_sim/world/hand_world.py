@@ -26,7 +26,12 @@ the ``world_options`` of the experiment runner's ``open_rig``):
 - ``gear_friction``: ``"coulomb"`` (default: the model's frictionloss on the finger joints,
   MuJoCo's Coulomb friction) or ``"presliding"`` (the same Coulomb level as a LuGre bristle
   with presliding, ``gear_friction.py``: frictionloss zeroed, the model a pre-step hook), with
-  ``presliding_rad`` (theta_p at the joint, default 1 mrad) and ``presliding_damping_ratio``.
+  ``presliding_rad`` (theta_p at the joint, default 1 mrad) and ``presliding_damping_ratio``;
+- ``pad_stiffness``: N/m of every fingertip's viscoelastic layer along the pad normal (the
+  ``<finger>_tip`` slides; default the model's 2000 N/m, what the 9 ms loop of the 1 Mbit/s bus
+  is stable on), its damping scaled to keep the model's damping ratio. A stiffer fingertip
+  needs a faster loop and a finer ``physics_dt`` (the layer on the 5 g tip: keep
+  ``physics_dt * sqrt(k / 0.005 kg)`` near the model's 0.63).
 """
 
 from __future__ import annotations
@@ -133,6 +138,12 @@ class FingerGeometry:
     tip_p_sensor: np.ndarray         # (3,) m: F/T origin in the fingertip frame
     pad_stiffness: float             # N/m, the viscoelastic layer along the pad normal
     pad_damping: float               # N s/m
+    pad_mass: float                  # kg on the layer (the pad carrier: the layer's spring-mass)
+
+    def layer_step_phase(self, physics_dt: float) -> float:
+        """omega h of the layer's spring-mass at ``physics_dt``: the model's 2000 N/m on 5 g
+        at 1 ms is 0.63; the explicit spring is well resolved below about that."""
+        return physics_dt * math.sqrt(self.pad_stiffness / self.pad_mass)
 
 
 @dataclass(frozen=True)
@@ -200,11 +211,14 @@ class HandWorld(World):
         shape = options.pop("object_shape", "cylinder")
         added = options.pop("added_mass", 0.0)
         pad_face = options.pop("pad_face", "flat")
+        pad_stiffness = options.pop("pad_stiffness", None)
         presliding = gear_friction.parse_options(options, where)
         if options:
             raise ConfigError(f"{where}: unknown world option(s) {', '.join(sorted(options))} "
-                              f"(the three-finger hand takes object_shape, added_mass, pad_face, gear_friction, "
-                              f"presliding_rad, presliding_damping_ratio)")
+                              f"(the three-finger hand takes object_shape, added_mass, pad_face, pad_stiffness, "
+                              f"gear_friction, presliding_rad, presliding_damping_ratio)")
+        if pad_stiffness is not None:
+            _set_pad_stiffness(spec, pad_stiffness, where)
         if presliding is not None:
             gear_friction.configure_spec(spec, _GEARED_JOINTS, presliding, where)
         if pad_face not in PAD_FACES:
@@ -298,7 +312,8 @@ class HandWorld(World):
                 link_lengths=(lengths[0], lengths[1], float(pad_face[0])),
                 tip_p_sensor=sensor - pad_face,
                 pad_stiffness=float(m.jnt_stiffness[tip_joint]),
-                pad_damping=float(m.dof_damping[int(m.jnt_dofadr[tip_joint])]))
+                pad_damping=float(m.dof_damping[int(m.jnt_dofadr[tip_joint])]),
+                pad_mass=float(m.body_subtreemass[tip_body]))
         palm = self._id("body", "palm")
         return HandGeometry(joints, fingers, d.site_xpos[self._ft_site["wrist"]].copy(),
                             float(m.body_subtreemass[palm]))
@@ -645,3 +660,17 @@ def world_class_for(path: str | Path) -> type[World]:
     except Exception:
         return World          # World.from_file reports the broken file
     return HandWorld if name == MODEL_NAME else World
+
+
+def _set_pad_stiffness(spec, stiffness, where: str) -> None:
+    """Every fingertip layer (the ``<finger>_tip`` slide) at ``stiffness`` N/m, its damping
+    scaled by sqrt(k / k_model): the same tip mass, so the same damping ratio."""
+    if isinstance(stiffness, bool) or not isinstance(stiffness, (int, float)) or not math.isfinite(stiffness) \
+            or stiffness <= 0:
+        raise ConfigError(f"{where}: pad_stiffness must be a finite number of N/m > 0, got {stiffness!r}")
+    for f in FINGERS:
+        joint = spec.joint(f"{f}_tip")
+        k, c = joint.stiffness.copy(), joint.damping.copy()
+        c[0] *= math.sqrt(float(stiffness) / float(k[0]))
+        k[0] = float(stiffness)
+        joint.stiffness, joint.damping = k, c

@@ -28,6 +28,13 @@ slower than the paper's 30 ms, and not because of the period: the finger's sampl
 gear friction (finger_step_model) steps in 28 ms at 9 ms as at 0.25 ms; the Table I gear
 friction on joints that must turn through the soft layer stalls it (TIME_CONSTANT_BAND).
 
+A third run, the reference, is the paper's own setting: the proposed modes on the same thumb,
+controller and gear friction with the amps commanded every 1 ms (``reference_period_ms``; the
+paper wrote its amps' current references directly, with no shared bus, so no bus budget applies)
+and the stiffer fingertip that loop can hold (``reference_pad_stiffness``, 10 kN/m against the
+CAN hand's 2000). Its step is the paper's 30 ms (REFERENCE_PERIOD_MS): what the 1 Mbit/s bus
+costs is the soft fingertip its 9 ms loop needs, not the controller.
+
 ``--param presliding_mrad`` > 0 runs the hand with the gear friction's presliding (world option
 gear_friction="presliding", firmware_sim.world.gear_friction: the same 0.08 N m Coulomb level
 reached over a presliding displacement theta_p at the joint) instead of MuJoCo's Coulomb
@@ -125,6 +132,23 @@ MODEL_TIME_CONSTANT_BAND = (0.7, 1.3)
 #: to STEP_FIT_S after it, and its RMS about the command over RINGING_WINDOW_S after the step.
 RISE_SHARE = 0.9
 RINGING_WINDOW_S = (0.1, 0.3)
+#: The reference run (the paper's direct bus, docs/rig_model.md "The force step on the paper's
+#: direct bus"): the proposed modes once more on the same thumb, controller, gains, gear friction
+#: and emulated firmware, with the servo amps commanded at a period CAN cannot carry for this
+#: hand (the paper wrote its amps' current references directly, every 0.25 ms) and the stiffer
+#: fingertip layer that period allows. At 9 ms the finger's loop is unstable on a layer above
+#: about 4000 N/m, so the CAN hand has 2000 N/m, and there every newton of the step needs the
+#: joints to turn 0.5 mm through Table I's 0.08 N m gear friction: the 45 ms of the CAN run. The
+#: paper does not give its fingertip's stiffness; measured at 1 ms (Coulomb gear friction, tau /
+#: t63): 2000 N/m 44.9 / 56.6 ms, 5000 N/m 37.0 / 43.8 ms, 10 000 N/m 31.5 / 34.7 ms. So the
+#: paper's 30 ms needs a fingertip of about 10 kN/m (0.1 mm per N, still a soft gel), which only
+#: a loop faster than CAN allows can hold. The check asks tau and t63 for 30 ms +-30 %.
+REFERENCE_PERIOD_MS = 1.0
+REFERENCE_PAD_STIFFNESS = 1e4
+REFERENCE_BAND = (0.7, 1.3)
+#: The layer's explicit spring on the pad carrier at the CAN rig's physics step (2000 N/m on 5 g
+#: at 1 ms: omega h = 0.63): the reference run's physics step keeps it at or below this.
+MAX_LAYER_STEP_PHASE = 0.65
 
 
 # -- the finger, from the emulator's model (the rig's data sheet) ---------------------------
@@ -395,8 +419,10 @@ def _mode_at(plan: list[tuple[float, Mode]], t: float) -> Mode:
 
 
 async def run_trial(rig, world, setup: FingerSetup, gains: Gains, params: dict, *, comparison: bool,
-                    progress=lambda fraction: None) -> Trace:
-    """Posture, then the timeline (the proposed modes, or position only for the comparison)."""
+                    progress=lambda fraction: None, bus_budget: bool = True) -> Trace:
+    """Posture, then the timeline (the proposed modes, or position only for the comparison).
+    ``bus_budget`` False: the loop does not check the rig's [bus] bit rate (the reference run
+    on the paper's direct bus, which the virtual bus carries at any rate)."""
     period = rig.period_s
     travel, gap = params["travel_mm"] * 1e-3, params["wall_gap_mm"] * 1e-3
     world.place_object((0.12, 0.12, 0.05))        # the grasp object out of the way
@@ -404,7 +430,7 @@ async def run_trial(rig, world, setup: FingerSetup, gains: Gains, params: dict, 
     devices = {j: rig.servo(j) for j in setup.joints}
     devices[f"ft_{FINGER}"] = rig.ft(f"ft_{FINGER}")
     loop = ControlLoop(devices, StepTicker(rig.step, period), period,
-                       bus_budget=rig_bus_budget(rig.spec, torque_commands=True))
+                       bus_budget=rig_bus_budget(rig.spec, torque_commands=True) if bus_budget else None)
     posture = JointPosture(setup, START_POSTURE, g_dis=gains.g_dis)
     trace = Trace("position control (comparison)" if comparison else "proposed")
     try:
@@ -702,7 +728,7 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
         Check("force mode follows the commanded step",
               abs(float(np.mean(settled)) - f_step) <= 0.05 * f_step,
               f"{float(np.mean(settled)):.4f} N (mean {STEP_AT_S + 1:g}-{END_S:g} s)", f"{f_step:g} N within 5 %"),
-        Check("force step time constant near the paper's 30 ms",
+        Check("force step time constant on the 1 Mbit/s CAN rig (9 ms loop, soft fingertip)",
               lo <= fit.time_constant_s <= hi and model_lo <= model.fit.time_constant_s <= model_hi,
               f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms; the finger's loop "
               f"without gear friction {1e3 * model.fit.time_constant_s:.1f} ms at {1e3 * period_s:g} ms "
@@ -753,6 +779,61 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
         "wall_gap_m": proposed.wall_x, "travel_m": params["travel_mm"] * 1e-3,
     }
     return checks, metrics
+
+
+# -- the reference run on the paper's direct bus ---------------------------------------------
+
+def reference_world_options(params: dict) -> dict:
+    """The hand's world for the reference run: the CAN run's options (gear friction, pads),
+    the fingertip layer at ``reference_pad_stiffness`` and the physics step the stiffer layer
+    needs at the reference period (reference_physics_dt)."""
+    from firmware_sim.world import HandWorld
+
+    stiffness = params["reference_pad_stiffness"]
+    finger = HandWorld.packaged(pad_stiffness=stiffness).grasp_geometry().fingers[FINGER]
+    return dict(world_options(params), pad_stiffness=stiffness,
+                physics_dt=reference_physics_dt(params["reference_period_ms"] * 1e-3, finger))
+
+
+def reference_physics_dt(period_s: float, finger) -> float:
+    """The largest whole fraction of ``period_s`` at which ``finger``'s layer spring-mass steps
+    at most MAX_LAYER_STEP_PHASE (omega h) per physics step, as the CAN rig's does."""
+    return period_s / max(1, math.ceil(finger.layer_step_phase(period_s) / MAX_LAYER_STEP_PHASE - 1e-9))
+
+
+def evaluate_reference(trace: Trace, can_step: dict, setup: FingerSetup, gains: Gains, params: dict,
+                       spec, physics_dt: float) -> tuple[Check, dict]:
+    """The reference run's force step against the paper's 30 ms (REFERENCE_BAND on the fitted
+    tau and on the time to 63 %), with what the same frames would need of a bus."""
+    period = params["reference_period_ms"] * 1e-3
+    f_max, f_step = params["f_max"], params["f_step"]
+    fit = fit_step(trace, STEP_AT_S, f_max, f_step)
+    settled = float(np.mean(trace.array("force")[_window(trace, STEP_AT_S + 1.0, END_S)]))
+    lo, hi = (b * PAPER_TIME_CONSTANT_S for b in REFERENCE_BAND)
+    report = rig_bus_budget(spec, torque_commands=True).report(period)
+    model = finger_step_model(setup, gains, period)
+    check = Check(
+        "force step time constant near the paper's 30 ms, on its direct bus (reference run)",
+        lo <= fit.time_constant_s <= hi and lo <= fit.t63_s <= hi and abs(settled - f_step) <= 0.05 * f_step,
+        f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms, settles at "
+        f"{settled:.3f} N; {1e3 * period:g} ms loop, {setup.pad_stiffness:g} N/m fingertip (the CAN rig: "
+        f"{1e3 * can_step['time_constant_s']:.1f} ms, 63 % after {1e3 * can_step['t63_s']:.1f} ms)",
+        f"tau and t63 {1e3 * lo:.0f}-{1e3 * hi:.0f} ms (30 ms +-30 %), {f_step:g} N within 5 %")
+    metrics = {
+        "period_s": period, "pad_stiffness_N_per_m": setup.pad_stiffness, "pad_damping_N_s_per_m": setup.pad_damping,
+        "physics_dt_s": physics_dt,
+        "time_constant_s": fit.time_constant_s, "t63_s": fit.t63_s, "first_tick_jump_share": fit.jump,
+        "overshoot_share": fit.overshoot, "fit_rms_residual_N": fit.rms_residual_n,
+        "force_mode_mean_N": settled,
+        "force_constrained_mean_N": float(np.mean(trace.array("force")[_window(trace, 4.5, FORCE_FROM_S)])),
+        "impact_peak_N": float(np.max(trace.array("force")[_window(trace, FCP_FROM_S, FORCE_FROM_S)])),
+        "finger_model_no_gear_friction_time_constant_s": model.fit.time_constant_s,
+        "finger_model_no_gear_friction_t63_s": model.fit.t63_s,
+        "bits_per_period": report.total_bits, "bit_rate_needed": report.total_bits / period,
+        "can_utilisation": report.utilisation, "measured_bus_bits_per_period": trace.bits_per_period,
+        "ringing": step_ringing(trace, STEP_AT_S, f_max, f_step),
+    }
+    return check, metrics
 
 
 def bus_budget_metrics(spec, period_s: float) -> dict:
@@ -837,15 +918,24 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     if model is not None:
         ax.plot(1e3 * model.times_s, params["f_max"] + size * model.response, color="gray", lw=1.0, ls="-.",
                 label=f"finger loop model, no gear friction: tau = {1e3 * model.fit.time_constant_s:.1f} ms")
+    reference, reference_fit = params.get("reference"), params.get("reference_fit")
+    if reference is not None:
+        rt, rf = reference.array("t"), reference.array("force")
+        rsel = (rt >= STEP_AT_S - 0.05) & (rt <= STEP_AT_S + 0.3)
+        ax.plot(1e3 * (rt[rsel] - STEP_AT_S), rf[rsel], color="purple", lw=1.3,
+                label=f"paper's direct bus (reference: {1e3 * reference_fit['period_s']:g} ms, "
+                      f"{reference_fit['pad_stiffness_N_per_m'] / 1e3:g} kN/m fingertip): "
+                      f"tau = {1e3 * reference_fit['time_constant_s']:.1f} ms")
     if not params.get("presliding_mrad"):      # the Coulomb friction's stall (docs/rig_model.md)
         ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
-                    "the observer integrates through it", xy=(120, 1.27), xytext=(150, 0.35), fontsize=8,
+                    "the observer integrates through it", xy=(120, 1.27), xytext=(20, 0.62), fontsize=7.5,
                     arrowprops=dict(arrowstyle="->", lw=0.8))
     ax.set_xlim(-50, 300)
     ax.set_xlabel("time after the step at t = 7.6 s [ms]")
     ax.set_ylabel("fingertip force x [N]")
     ax.set_title("Fig. 9 (c) force step response (paper: tau about 30 ms)")
-    ax.legend(loc="upper left", fontsize=7.5)
+    ax.set_ylim(params["f_max"] - 0.75 * size, params["f_step"] + 0.5 * size)
+    ax.legend(loc="lower right", fontsize=7)
     ax.grid(True, alpha=0.3)
 
     ax = axes[2, 1]
@@ -921,11 +1011,15 @@ def validate(params: dict[str, float]) -> None:
         except ConfigError as exc:
             raise ValueError(f"--param presliding_mrad {params['presliding_mrad']:g}, presliding_damping_ratio "
                              f"{params['presliding_damping_ratio']:g}: {exc}") from None
-    try:
-        check_loop(setup, Gains.of(params), period)
-    except ValueError as exc:
-        raise ValueError(f"gains g_dis {params['g_dis']:g}, k_pp {params['k_pp']:g}, k_vp {params['k_vp']:g}, "
-                         f"k_pf {params['k_pf']:g} at {params['period_ms']:g} ms: {exc}") from None
+    reference = FingerSetup.of(HandWorld.packaged(pad_stiffness=params["reference_pad_stiffness"]))
+    for where, finger, ms in (("", setup, params["period_ms"]),
+                              (f" (reference run, {params['reference_pad_stiffness']:g} N/m fingertip)", reference,
+                               params["reference_period_ms"])):
+        try:
+            check_loop(finger, Gains.of(params), ms * 1e-3)
+        except ValueError as exc:
+            raise ValueError(f"gains g_dis {params['g_dis']:g}, k_pp {params['k_pp']:g}, k_vp {params['k_vp']:g}, "
+                             f"k_pf {params['k_pf']:g} at {ms:g} ms{where}: {exc}") from None
 
 
 async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentResult:
@@ -935,21 +1029,32 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
     gains = Gains.of(params)
     traces: list[Trace] = []
     simulated = 0.0
-    for i, comparison in enumerate((False, True)):
-        label = "position control (comparison)" if comparison else "proposed modes"
-        ctx.progress(f"{label}: bringing the rig up", i / 2)
-        async with opened_rig(ctx, rig_path=RIG_PATH, period_s=period, world_options=world_options(params)) as opened:
+    reference_options = reference_world_options(params)
+    # (label, comparison, on the CAN rig, period, world options, share of the wall time at the
+    # start and end: the reference run's short ticks take most of it)
+    trials = (("proposed modes", False, True, period, world_options(params), 0.0, 0.15),
+              ("position control (comparison)", True, True, period, world_options(params), 0.15, 0.25),
+              ("paper's direct bus (reference)", False, False, params["reference_period_ms"] * 1e-3,
+               reference_options, 0.25, 1.0))
+    for label, comparison, on_can, trial_period, options, start, end in trials:
+        ctx.progress(f"{label}: bringing the rig up", start)
+        async with opened_rig(ctx, rig_path=RIG_PATH, period_s=trial_period, world_options=options) as opened:
             rig, world = opened.rig, opened.world
-            setup = FingerSetup.of(world)
-            friction = gear_friction_metrics(world, params)
-            await _prepare(rig, setup, DriveMode.CYCLIC_SYNC_TORQUE)
-            traces.append(await run_trial(rig, world, setup, gains, params, comparison=comparison,
-                                          progress=lambda f, i=i, label=label: ctx.progress(label, (i + f) / 2)))
+            trial_setup = FingerSetup.of(world)
+            if on_can:
+                setup, friction, can_spec = trial_setup, gear_friction_metrics(world, params), rig.spec
+            await _prepare(rig, trial_setup, DriveMode.CYCLIC_SYNC_TORQUE)
+            traces.append(await run_trial(
+                rig, world, trial_setup, gains, params, comparison=comparison, bus_budget=on_can,
+                progress=lambda f, label=label, a=start, b=end: ctx.progress(label, a + (b - a) * f)))
             simulated += world.time
     ctx.progress("evaluating", 0.99)
-    proposed, comparison = traces
+    proposed, comparison, reference = traces
     checks, metrics = evaluate(proposed, comparison, setup, gains, params, period)
-    budget = bus_budget_metrics(rig.spec, period)
+    reference_check, metrics["reference_direct_bus"] = evaluate_reference(
+        reference, metrics["force_step"], trial_setup, gains, params, can_spec, reference_options["physics_dt"])
+    checks.insert(next(i for i, c in enumerate(checks) if c.name.startswith("force step")) + 1, reference_check)
+    budget = bus_budget_metrics(can_spec, period)
     checks.insert(0, Check("bus budget: the rig's period fits 1 Mbit/s, the paper's 0.25 ms does not",
                            budget["utilisation"] <= 0.9 and budget["paper_0.25ms_refused"] is not None,
                            f"{budget['bits_per_period']:.0f} of {budget['capacity_bits']:.0f} bits per "
@@ -959,7 +1064,7 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
     metrics["bus_budget"] = budget
     metrics["gear_friction"] = friction
     metrics["measured_bus_bits_per_period"] = proposed.bits_per_period
-    fit = metrics["force_step"]
+    fit, ref = metrics["force_step"], metrics["reference_direct_bus"]
     imp = metrics["impact_peak_N"]
     summary = "\n".join([
         f"loop period      {1e3 * period:g} ms ({1 / period:.0f} Hz); bus {100 * budget['utilisation']:.1f} %",
@@ -972,6 +1077,9 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
         f"(fit)",
         f"                 63 % at {1e3 * fit['t63_s']:.1f} ms; no gear friction (model) "
         f"{1e3 * fit['finger_model_no_gear_friction']['time_constant_s']:.1f} ms",
+        f"direct bus       {1e3 * ref['period_s']:g} ms loop, {ref['pad_stiffness_N_per_m']:g} N/m fingertip: "
+        f"tau {1e3 * ref['time_constant_s']:.1f} ms,",
+        f"  (reference)    63 % at {1e3 * ref['t63_s']:.1f} ms; CAN would need {ref['bit_rate_needed'] / 1e6:.1f} Mbit/s",
         f"fingertip mass   {metrics['fingertip_mass_along_normal_kg'][0]:.2f}-"
         f"{metrics['fingertip_mass_along_normal_kg'][1]:.2f} kg along the pad normal",
         "gear friction    0.08 N m, " + ("Coulomb (MuJoCo frictionloss)" if "damping_ratio" not in friction else
@@ -979,8 +1087,9 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
                                           f"zeta {friction['damping_ratio']:g}"),
     ])
     finger_model = finger_step_model(setup, gains, period)
-    figure = plot(proposed, comparison, fit, dict(params, summary=summary, finger_model=finger_model), period,
-                  Path(ctx.out_dir) / f"{NAME}.png")
+    figure = plot(proposed, comparison, fit, dict(params, summary=summary, finger_model=finger_model,
+                                                  reference=reference, reference_fit=metrics["reference_direct_bus"]),
+                  period, Path(ctx.out_dir) / f"{NAME}.png")
     ctx.progress("done", 1.0)
     return ExperimentResult(metrics=metrics, checks=checks, figure=figure, simulated_s=float(simulated))
 
@@ -1020,6 +1129,11 @@ EXPERIMENT = Experiment(
               exclusive_minimum=0.0, maximum=40.0),
         Param("period_ms", 9.0, "ms", "control period = SYNC period (the rig's bus allows >= 8.83 ms)",
               minimum=0.25, maximum=20.0),
+        Param("reference_period_ms", REFERENCE_PERIOD_MS, "ms", "control period of the reference run on the "
+              "paper's direct bus (no bus budget: the paper's 0.25 ms takes about 4 times the wall time of 1 ms)",
+              minimum=0.25, maximum=9.0),
+        Param("reference_pad_stiffness", REFERENCE_PAD_STIFFNESS, "N/m", "fingertip layer of the reference run "
+              "(the CAN rig's is 2000 N/m, what its 9 ms loop is stable on)", exclusive_minimum=0.0, maximum=1e6),
         Param("presliding_mrad", 0.0, "mrad", "gear friction's presliding displacement at the joint: 0 = MuJoCo's "
               "Coulomb frictionloss (Table I's 0.08 N m), > 0 = the presliding (LuGre) model with that theta_p",
               minimum=0.0, maximum=20.0),
