@@ -139,10 +139,16 @@ RINGING_WINDOW_S = (0.1, 0.3)
 #: fingertip layer that period allows. At 9 ms the finger's loop is unstable on a layer above
 #: about 4000 N/m, so the CAN hand has 2000 N/m, and there every newton of the step needs the
 #: joints to turn 0.5 mm through Table I's 0.08 N m gear friction: the 45 ms of the CAN run. The
-#: paper does not give its fingertip's stiffness; measured at 1 ms (Coulomb gear friction, tau /
-#: t63): 2000 N/m 44.9 / 56.6 ms, 5000 N/m 37.0 / 43.8 ms, 10 000 N/m 31.5 / 34.7 ms. So the
-#: paper's 30 ms needs a fingertip of about 10 kN/m (0.1 mm per N, still a soft gel), which only
-#: a loop faster than CAN allows can hold. The check asks tau and t63 for 30 ms +-30 %.
+#: paper does not give its fingertip's stiffness. Measured, tau (fit) / time to 63 %:
+#: - 1 ms, g_dis 140: 2000 N/m 44.9 / 56.6 ms (the CAN rig's step: the period is not the
+#:   cause), 5000 N/m 37.0 / 43.8 ms, 10 000 N/m 31.3 / 34.9 ms, 30 000 N/m 24.0 / 41.1 ms;
+#: - 10 000 N/m at the paper's 0.25 ms: 31.8 / 35.7 ms; at 1 ms with g_dis 120 / 160:
+#:   35.3 / 44.9 ms and 28.2 / 30.9 ms.
+#: The rise still pauses: flex 3 reverses 15-25 ms into it and flex 2 comes to rest against its
+#: friction, and the force waits 15-35 ms at 1.0-1.2 N, near 63 % of the step (on the CAN rig
+#: 60 ms at 1.23 N), so the time to 63 % moves with where that pause falls; the fitted tau is
+#: the steadier figure and the one checked (30 ms +-30 %, as the CAN rig's check), with the
+#: time to 63 % required to beat the CAN rig's.
 REFERENCE_PERIOD_MS = 1.0
 REFERENCE_PAD_STIFFNESS = 1e4
 REFERENCE_BAND = (0.7, 1.3)
@@ -804,7 +810,8 @@ def reference_physics_dt(period_s: float, finger) -> float:
 def evaluate_reference(trace: Trace, can_step: dict, setup: FingerSetup, gains: Gains, params: dict,
                        spec, physics_dt: float) -> tuple[Check, dict]:
     """The reference run's force step against the paper's 30 ms (REFERENCE_BAND on the fitted
-    tau and on the time to 63 %), with what the same frames would need of a bus."""
+    tau, as the CAN rig's check; the time to 63 % is reported beside it, and must beat the CAN
+    rig's), with what the same frames would need of a bus."""
     period = params["reference_period_ms"] * 1e-3
     f_max, f_step = params["f_max"], params["f_step"]
     fit = fit_step(trace, STEP_AT_S, f_max, f_step)
@@ -814,11 +821,12 @@ def evaluate_reference(trace: Trace, can_step: dict, setup: FingerSetup, gains: 
     model = finger_step_model(setup, gains, period)
     check = Check(
         "force step time constant near the paper's 30 ms, on its direct bus (reference run)",
-        lo <= fit.time_constant_s <= hi and lo <= fit.t63_s <= hi and abs(settled - f_step) <= 0.05 * f_step,
+        lo <= fit.time_constant_s <= hi and fit.t63_s < can_step["t63_s"] and abs(settled - f_step) <= 0.05 * f_step,
         f"tau = {1e3 * fit.time_constant_s:.1f} ms (fit), 63 % after {1e3 * fit.t63_s:.1f} ms, settles at "
         f"{settled:.3f} N; {1e3 * period:g} ms loop, {setup.pad_stiffness:g} N/m fingertip (the CAN rig: "
         f"{1e3 * can_step['time_constant_s']:.1f} ms, 63 % after {1e3 * can_step['t63_s']:.1f} ms)",
-        f"tau and t63 {1e3 * lo:.0f}-{1e3 * hi:.0f} ms (30 ms +-30 %), {f_step:g} N within 5 %")
+        f"tau {1e3 * lo:.0f}-{1e3 * hi:.0f} ms (30 ms +-30 %), 63 % sooner than on the CAN rig, "
+        f"{f_step:g} N within 5 %")
     metrics = {
         "period_s": period, "pad_stiffness_N_per_m": setup.pad_stiffness, "pad_damping_N_s_per_m": setup.pad_damping,
         "physics_dt_s": physics_dt,
@@ -928,7 +936,7 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
                       f"tau = {1e3 * reference_fit['time_constant_s']:.1f} ms")
     if not params.get("presliding_mrad"):      # the Coulomb friction's stall (docs/rig_model.md)
         ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
-                    "the observer integrates through it", xy=(120, 1.27), xytext=(20, 0.62), fontsize=7.5,
+                    "the observer integrates through it", xy=(120, 1.27), xytext=(140, 0.64), fontsize=7.5,
                     arrowprops=dict(arrowstyle="->", lw=0.8))
     ax.set_xlim(-50, 300)
     ax.set_xlabel("time after the step at t = 7.6 s [ms]")
