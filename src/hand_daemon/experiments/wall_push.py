@@ -32,8 +32,8 @@ A third run, the reference, is the paper's own setting: the proposed modes on th
 controller and gear friction with the amps commanded every 1 ms (``reference_period_ms``; the
 paper wrote its amps' current references directly, with no shared bus, so no bus budget applies)
 and the stiffer fingertip that loop can hold (``reference_pad_stiffness``, 10 kN/m against the
-CAN hand's 2000). Its step is the paper's 30 ms (REFERENCE_PERIOD_MS): what the 1 Mbit/s bus
-costs is the soft fingertip its 9 ms loop needs, not the controller.
+CAN hand's 2000). Its step is the paper's 30 ms (the figures are at REFERENCE_PERIOD_MS): what
+the 1 Mbit/s bus costs is the soft fingertip its 9 ms loop needs, not the controller.
 
 ``--param presliding_mrad`` > 0 runs the hand with the gear friction's presliding (world option
 gear_friction="presliding", firmware_sim.world.gear_friction: the same 0.08 N m Coulomb level
@@ -1051,6 +1051,8 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
             trial_setup = FingerSetup.of(world)
             if on_can:
                 setup, friction, can_spec = trial_setup, gear_friction_metrics(world, params), rig.spec
+            else:
+                reference_setup = trial_setup          # the stiffer fingertip's finger
             await _prepare(rig, trial_setup, DriveMode.CYCLIC_SYNC_TORQUE)
             traces.append(await run_trial(
                 rig, world, trial_setup, gains, params, comparison=comparison, bus_budget=on_can,
@@ -1060,7 +1062,7 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
     proposed, comparison, reference = traces
     checks, metrics = evaluate(proposed, comparison, setup, gains, params, period)
     reference_check, metrics["reference_direct_bus"] = evaluate_reference(
-        reference, metrics["force_step"], trial_setup, gains, params, can_spec, reference_options["physics_dt"])
+        reference, metrics["force_step"], reference_setup, gains, params, can_spec, reference_options["physics_dt"])
     checks.insert(next(i for i, c in enumerate(checks) if c.name.startswith("force step")) + 1, reference_check)
     budget = bus_budget_metrics(can_spec, period)
     checks.insert(0, Check("bus budget: the rig's period fits 1 Mbit/s, the paper's 0.25 ms does not",
