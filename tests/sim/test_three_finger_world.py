@@ -225,5 +225,5 @@ def test_pad_stiffness_option_sets_every_fingertip_layer_at_the_same_damping_rat
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), True, "stiff"])
 def test_pad_stiffness_option_is_checked(bad):
-    with pytest.raises(ConfigError, match="pad_stiffness must be a finite number of N/m > 0"):
+    with pytest.raises(ConfigError, match="pad_stiffness must be a positive"):
         HandWorld.packaged(physics_dt=0.001, pad_stiffness=bad)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import can
+import numpy as np
 from handbus.bus.config import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -138,8 +139,6 @@ def tactile_check_with_a_stuck_taxel(array: str, *, rig_path: Path | None = None
 def synthetic_taxel_codes(seed: int, *, stuck_taxel: int = 20, stuck_code: int = 33):
     """Five frames of 86 taxel codes at rest (0-1) and under a light and a heavy load (+60,
     +120), with one taxel stuck at ``stuck_code`` in all three: (base, light, heavy)."""
-    import numpy as np
-
     base = np.random.default_rng(seed).integers(0, 2, (5, 86)).astype(float)
     light, heavy = base + 60, base + 120
     for codes in (base, light, heavy):

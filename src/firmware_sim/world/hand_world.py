@@ -50,7 +50,7 @@ from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY
 
 from . import gear_friction
 from .tactile_projection import pressure_from_contacts, pressure_from_dome
-from .world import _OBJ, World
+from .world import _OBJ, World, _positive
 
 __all__ = ["HandWorld", "HandGeometry", "JointDrive", "FingerGeometry", "FINGERS", "FINGER_JOINTS",
            "MODEL_NAME"]
@@ -665,12 +665,10 @@ def world_class_for(path: str | Path) -> type[World]:
 def _set_pad_stiffness(spec, stiffness, where: str) -> None:
     """Every fingertip layer (the ``<finger>_tip`` slide) at ``stiffness`` N/m, its damping
     scaled by sqrt(k / k_model): the same tip mass, so the same damping ratio."""
-    if isinstance(stiffness, bool) or not isinstance(stiffness, (int, float)) or not math.isfinite(stiffness) \
-            or stiffness <= 0:
-        raise ConfigError(f"{where}: pad_stiffness must be a finite number of N/m > 0, got {stiffness!r}")
+    stiffness = _positive("pad_stiffness", stiffness, where)
     for f in FINGERS:
         joint = spec.joint(f"{f}_tip")
         k, c = joint.stiffness.copy(), joint.damping.copy()
-        c[0] *= math.sqrt(float(stiffness) / float(k[0]))
-        k[0] = float(stiffness)
+        c[0] *= math.sqrt(stiffness / float(k[0]))
+        k[0] = stiffness
         joint.stiffness, joint.damping = k, c
