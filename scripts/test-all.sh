@@ -1,39 +1,102 @@
 #!/usr/bin/env bash
 # Set up a fresh machine (Python 3.11, pip, root) and run the whole test suite:
-#   1. layer contracts (import-linter), 2. host tests (virtual, udp_multicast, slcan over a pty),
-#   3. SocketCAN tests on vcan0 inside a QEMU guest (the host kernel has no CAN).
+#   0. a fresh virtual environment with the package and its test extras (pip's cache is kept),
+#      the Debian packages, then a check of every tool the stages call;
+#   1. layer contracts (import-linter), 2. host tests (virtual, udp_multicast, slcan over a pty,
+#      Mosquitto), 3. SocketCAN tests on vcan0 inside a QEMU guest (the host kernel has no CAN).
 # .ci/run calls exactly this script.
+#
+# The virtual environment is made anew on every run so that a dependency missing from
+# pyproject.toml cannot hide behind one a developer installed by hand. PYTHON=/path/to/python
+# runs in that interpreter's environment instead (quicker for a developer; not what CI does).
+# HANDBUS_TEST_VENV sets where the fresh venv goes (default: /tmp/handbus-test-venv).
+# Extra arguments go to the host pytest run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-PY=${PYTHON:-python3}
-"$PY" -m pip install -q --disable-pip-version-check -e ".[test]"
+declare -a STAGES=()
+stage_start() { STAGE_NAME=$1; STAGE_T0=$SECONDS; echo "== $1"; }
+stage_end() {
+  local dt=$((SECONDS - STAGE_T0))
+  STAGES+=("$(printf '%-34s %5d s' "$STAGE_NAME" "$dt")")
+  echo "-- $STAGE_NAME: ${dt} s"
+}
+summary() {
+  local code=$?
+  echo "== stage times"
+  for s in "${STAGES[@]}"; do echo "   $s"; done
+  echo "   total                              $(printf '%5d' "$SECONDS") s (exit $code)"
+}
+trap summary EXIT
+die() { echo "test-all: $*" >&2; exit 1; }
 
-# Debian packages: QEMU + a Debian kernel for the vcan guest, can-utils for cansend/candump,
-# Mosquitto (broker + mosquitto_pub/sub) for the hand-daemon tests (they start their own brokers).
-if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-  need=""
-  for p in qemu-system-x86 linux-image-amd64 kmod busybox-static can-utils mosquitto mosquitto-clients; do
-    dpkg -s "$p" >/dev/null 2>&1 || need="$need $p"
-  done
-  if [ -n "$need" ]; then
+# -- Debian packages: QEMU + a Debian kernel + kmod for the vcan guest, can-utils for
+# cansend/candump, Mosquitto (broker + mosquitto_pub/sub) for the daemon tests (they start their
+# own brokers), busybox for virtme-ng's guest init.
+stage_start "Debian packages"
+DEB_PACKAGES="qemu-system-x86 linux-image-amd64 kmod busybox-static can-utils mosquitto mosquitto-clients"
+need=""
+if command -v dpkg >/dev/null; then
+  for p in $DEB_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || need="$need $p"; done
+fi
+if [ -n "$need" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     echo "installing Debian packages:$need"
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $need >/dev/null
+  else
+    die "missing Debian packages:$need (run as root, or: sudo apt-get install$need)"
   fi
 fi
+stage_end
 
-echo "== layer contracts (import-linter)"
-"$PY" -c "import sys; from importlinter.cli import lint_imports_command; sys.argv = ['lint-imports']; lint_imports_command()"
+# -- Python: a fresh venv every run (pip's download/wheel cache makes it quick).
+stage_start "Python environment"
+if [ -n "${PYTHON:-}" ]; then
+  PY=$("$PYTHON" -c "import sys; print(sys.executable)")
+  echo "using $PY (PYTHON given: its environment, not a fresh one)"
+else
+  VENV=${HANDBUS_TEST_VENV:-/tmp/handbus-test-venv}
+  BASE=${HANDBUS_BASE_PYTHON:-python3}
+  command -v "$BASE" >/dev/null || die "no $BASE on PATH: install Python 3.11 or set HANDBUS_BASE_PYTHON"
+  rm -rf "$VENV"
+  "$BASE" -m venv "$VENV" || die "could not create a venv at $VENV (Debian: apt-get install python3-venv)"
+  PY=$VENV/bin/python
+  echo "fresh virtual environment: $VENV"
+fi
+"$PY" -m pip install -q --disable-pip-version-check -e ".[test]"
+stage_end
 
-echo "== host test suite"
-# The daemon tests start their own Mosquitto brokers (installed above): missing is a failure.
+# -- every tool a stage calls, checked now so a missing one fails here and says which.
+stage_start "tool check"
+BIN=$(dirname "$PY")
+missing=""
+for tool in qemu-system-x86_64 mosquitto mosquitto_pub mosquitto_sub candump cansend modprobe busybox; do
+  command -v "$tool" >/dev/null || missing="$missing $tool"
+done
+# virtme-ng comes from the test extras: it must be the venv's own, not one left on PATH.
+[ -x "$BIN/vng" ] || missing="$missing vng(virtme-ng in the test extras)"
+ls /boot/vmlinuz-* >/dev/null 2>&1 || missing="$missing /boot/vmlinuz-*(linux-image-amd64)"
+"$PY" -c "import importlinter, pytest, hypothesis, mujoco, can, aiomqtt" 2>/dev/null \
+  || missing="$missing python-test-dependencies(pip install -e .[test])"
+[ -z "$missing" ] || die "missing tools:$missing"
+echo "all tools present: qemu-system-x86_64 mosquitto mosquitto_pub mosquitto_sub candump cansend modprobe busybox vng kernel"
+stage_end
+
+stage_start "layer contracts (import-linter)"
+"$BIN/lint-imports" --config pyproject.toml
+stage_end
+
+stage_start "host test suite"
+# The daemon tests start their own Mosquitto brokers (checked above): missing is a failure.
 export HANDBUS_REQUIRE_MOSQUITTO=1
 set +e
 "$PY" -m pytest -q -m "not socketcan" -p no:cacheprovider "$@"
 host=$?
 set -e
+stage_end
 if [ "$host" -ne 0 ] && [ "$host" -ne 5 ]; then exit "$host"; fi
 
-echo "== SocketCAN stage: vcan0 inside a QEMU guest"
-bash scripts/vcan-guest.sh
+stage_start "SocketCAN stage (vcan0 in a QEMU guest)"
+PATH="$BIN:$PATH" PYTHON="$PY" bash scripts/vcan-guest.sh
+stage_end
