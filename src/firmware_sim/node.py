@@ -87,11 +87,20 @@ class EmulatedNode:
             self.transmit(self._heartbeat_id, encode_heartbeat(self.nmt_state))
 
     # -- NMT ----------------------------------------------------------------------------
-    def boot(self, wall_time: float = 0.0) -> None:
-        """Power-on / reset: boot-up heartbeat, then pre-operational (CiA 301 7.3.2)."""
+    def boot(self, wall_time: float = 0.0, *, application: bool = True) -> None:
+        """Power-on / reset: boot-up heartbeat, then pre-operational (CiA 301 7.3.2).
+
+        ``application`` False is NMT reset communication: only the communication side
+        (objects 0x1000-0x1FFF) returns to its power-on values; power-on, a reboot and NMT
+        reset node restore the application (0x2000-0x9FFF) first, then the communication."""
         self._booted = True
-        self.reset_application()
+        old = self.nmt_state
+        if application:
+            self.reset_application()
+        self.reset_communication()
         self.nmt_state = NmtState.PRE_OPERATIONAL
+        if not application and old == NmtState.OPERATIONAL:
+            self.on_nmt_state_change(old, NmtState.PRE_OPERATIONAL)  # the application lives on
         self.transmit(self._heartbeat_id, encode_heartbeat(NmtState.BOOT_UP))
         self._next_heartbeat = wall_time + self.heartbeat_ms / 1000.0
 
@@ -107,7 +116,12 @@ class EmulatedNode:
             self.nmt_state = NmtState.PRE_OPERATIONAL
 
     def reset_application(self) -> None:
-        """Return the application (object dictionary, state machines) to power-on values."""
+        """Return the application (objects 0x2000-0x9FFF, state machines) to power-on values."""
+
+    def reset_communication(self) -> None:
+        """Return the communication side (objects 0x1000-0x1FFF: heartbeat, PDO and SYNC
+        parameters, streams) to power-on values; runs after ``reset_application`` on every
+        boot, alone on NMT reset communication."""
 
     def on_nmt_state_change(self, old: NmtState, new: NmtState) -> None:
         """Subclasses react, e.g. a drive quick-stops when leaving OPERATIONAL."""
@@ -124,7 +138,8 @@ class EmulatedNode:
         if target not in (0, self.node_id):
             return
         if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
-            self.boot(self._next_heartbeat - self.heartbeat_ms / 1000.0)
+            self.boot(self._next_heartbeat - self.heartbeat_ms / 1000.0,
+                      application=command == NmtCommand.RESET_NODE)
             return
         new = {
             NmtCommand.START: NmtState.OPERATIONAL,

@@ -260,19 +260,44 @@ def test_a_quick_stop_leaves_a_free_motor_at_rest_not_coasting_at_the_window_spe
     assert abs(h.plant.theta - start) < 0.05
 
 
-@pytest.mark.parametrize("command", [NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION])
-def test_reset_restores_the_object_dictionary(command):
+def configured_then_reset(command):
+    """An enabled drive with application and communication objects changed, then ``command``."""
     h = operational_enabled()
     h.write_ok(0x2000, 0, 80)
     h.write_ok(0x605A, 0, 6)
+    h.write_ok(0x6083, 0, 123456)
+    h.write_ok(0x1017, 0, 20)
+    h.write_ok(0x1016, 1, (127 << 16) | 100)
     h.rpdo1(0x0F, 9, 3000)
     answers = h.nmt(command)
     assert answers == [(HEARTBEAT, b"\x00")]          # boot-up
     assert h.node.nmt_state == NmtState.PRE_OPERATIONAL
+    return h
+
+
+def test_reset_node_restores_the_whole_object_dictionary():
+    h = configured_then_reset(NmtCommand.RESET_NODE)
     assert h.node.psm.state == PowerState.SWITCH_ON_DISABLED
-    for index, default in ((0x2000, 0), (0x605A, 2), (0x60FF, 0), (0x6060, 0), (0x6061, 0), (0x6040, 0)):
-        assert h.read_value(index) == default
+    for index, sub, default in ((0x2000, 0, 0), (0x605A, 0, 2), (0x6083, 0, 100000), (0x60FF, 0, 0),
+                                (0x6060, 0, 0), (0x6061, 0, 0), (0x6040, 0, 0), (0x1017, 0, 100),
+                                (0x1016, 1, 0)):
+        assert h.read_value(index, sub) == default, hex(index)
     assert h.node.torque == 0.0
+    assert h.node.heartbeat_consumer.watched == {}
+
+
+def test_reset_communication_keeps_the_application_objects():
+    # CiA 301 7.3.2.1: reset communication restores 0x1000-0x1FFF only. It used to wipe
+    # 0x6060/0x6083 (and every other application object) as reset node does.
+    h = configured_then_reset(NmtCommand.RESET_COMMUNICATION)
+    for index, value in ((0x2000, 80), (0x605A, 6), (0x6083, 123456), (0x60FF, 3000), (0x6060, 9), (0x6061, 9)):
+        assert h.read_value(index) == value, hex(index)
+    for index, sub, default in ((0x1017, 0, 100), (0x1016, 1, 0)):
+        assert h.read_value(index, sub) == default, hex(index)
+    assert h.node.heartbeat_consumer.watched == {}
+    # It left NMT operational, so the axis under control was quick-stopped (0x605A = 6, kept:
+    # ramp and stay in quick stop active), not reset to power-on.
+    assert h.node.psm.state == PowerState.QUICK_STOP_ACTIVE
 
 
 def test_construction_overrides_survive_reset_and_bad_overrides_are_named():

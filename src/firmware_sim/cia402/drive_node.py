@@ -16,8 +16,14 @@ On top of EmulatedNode (NMT slave + heartbeat) it adds:
 - the firmware watchdog 0x2000 (ms, 0 = off), on wall time (``on_wall_tick``): while
   operation enabled, no RPDO and no SYNC for longer than the timeout -> quick stop and
   EMCY 0x8250 (reset, EMCY 0x0000, when RPDOs or SYNCs come back);
+- the heartbeat consumer 0x1016 (heartbeat_consumer.py): a watched producer (the host)
+  silent for its consumer time -> EMCY 0x8130 and the reaction 0x6007 (abort connection
+  option code, CiA 402: 0 none, 1 fault, 2 disable voltage, 3 quick stop); the error resets
+  (EMCY 0x0000) when the producer beats again, except a fault (1), which needs a fault reset;
 - leaving NMT operational while operation enabled -> quick stop;
-- ``reset_application`` (NMT reset node/communication, power cycle) restores the OD.
+- NMT reset node (and power-on) restores the whole OD and the application; NMT reset
+  communication restores 0x1000-0x1FFF only (``reset_communication``): modes, targets,
+  ramps and limits (0x2000-0x9FFF) keep their values, as CiA 301 7.3.2.1 says.
 
 Subclasses (the drive kinds) implement the motion: ``control(dt)`` at every physics substep,
 ``motion_status()`` (statusword bits 10-13), and optionally ``on_controlword``,
@@ -32,6 +38,7 @@ from typing import ClassVar, Mapping
 import can
 
 from firmware_sim.cia402.error_status import ErrorStatus
+from firmware_sim.cia402.heartbeat_consumer import HeartbeatConsumer, HeartbeatEvent
 from firmware_sim.cia402.object_dictionary import RuntimeObjectDictionary, SdoAbort, key_text
 from firmware_sim.cia402.pdo_map import RECEIVE, TRANSMIT, PdoChannel, PdoMap
 from firmware_sim.cia402.power_state import SUPPORTED_QUICK_STOP_OPTIONS, PowerStateMachine
@@ -40,7 +47,7 @@ from firmware_sim.node import EmulatedNode
 from handbus.errors import ProtocolError
 from handbus.protocol import od_index as odi
 from handbus.protocol.cia402 import Mode, PowerState, modes_from_mask
-from handbus.protocol.cob_id import NMT_ID, SYNC_ID, Function, cob_id
+from handbus.protocol.cob_id import BASE, NMT_ID, SYNC_ID, Function, cob_id
 from handbus.protocol.eds import packaged_eds
 from handbus.protocol.emcy import EmcyCode
 from handbus.protocol.nmt import NmtState, decode_sync
@@ -64,6 +71,12 @@ FACTORS = (
 )
 #: Power states in which the power stage drives the motor.
 POWERED_STATES = (PowerState.OPERATION_ENABLED, PowerState.QUICK_STOP_ACTIVE)
+#: 0x6007 abort connection option code -> the device command it gives (CiA 402-2 6.4.4);
+#: 0 no action, 1 fault (the fault reaction), 2 disable voltage, 3 quick stop (0x605A).
+ABORT_CONNECTION_COMMANDS = {2: "disable_voltage", 3: "quick_stop"}
+ABORT_CONNECTION_FAULT = 1
+#: Heartbeat identifiers of every possible producer (0x701..0x77F).
+HEARTBEAT_BASE = BASE[Function.HEARTBEAT]
 
 
 class Cia402Node(EmulatedNode):
@@ -83,6 +96,7 @@ class Cia402Node(EmulatedNode):
         self.errors = ErrorStatus(self._send_emcy)
         self.sdo = SdoServer(self.od)
         self.pdos = PdoMap(self.od, lambda: self.nmt_state == NmtState.OPERATIONAL)
+        self.heartbeat_consumer = HeartbeatConsumer(self.od, self._on_producer_lost, self._on_producer_back)
         self._sdo_request_id = cob_id(Function.SDO_REQUEST, node_id)
         self._sdo_response_id = cob_id(Function.SDO_RESPONSE, node_id)
         self._emcy_id = cob_id(Function.EMCY, node_id)
@@ -94,6 +108,7 @@ class Cia402Node(EmulatedNode):
         self.rpdo_length_errors = 0
         self.rejected_pdo_values = 0
         self.watchdog_trips = 0
+        self.heartbeat_losses = 0
         self.mode_display = Mode(self.od[odi.MODES_OF_OPERATION, 0])
         self._register_objects()
         self.od.check_overrides()
@@ -185,7 +200,10 @@ class Cia402Node(EmulatedNode):
 
     # -- frames ------------------------------------------------------------------------
     def rx_ids(self):
-        return (*super().rx_ids(), SYNC_ID, self._sdo_request_id, *self._rpdo_by_id)
+        # Every heartbeat id: which producers 0x1016 watches is configured at run time,
+        # while the runner's routes are fixed when the rig is built.
+        heartbeats = [HEARTBEAT_BASE + n for n in range(1, 128) if n != self.node_id]
+        return (*super().rx_ids(), SYNC_ID, self._sdo_request_id, *self._rpdo_by_id, *heartbeats)
 
     def on_frame(self, msg: can.Message, wall_time: float) -> None:
         if not self.powered or msg.is_error_frame or msg.is_extended_id:
@@ -204,6 +222,11 @@ class Cia402Node(EmulatedNode):
             self._on_sdo_request(data)
         elif arbitration_id in self._rpdo_by_id:
             self._on_rpdo(self._rpdo_by_id[arbitration_id], data, wall_time)
+        elif HEARTBEAT_BASE < arbitration_id < HEARTBEAT_BASE + 128:
+            if len(data) == 1 and self.alive:   # a heartbeat is one byte, the NMT state
+                self.heartbeat_consumer.heartbeat(arbitration_id - HEARTBEAT_BASE, wall_time)
+            else:
+                self.malformed_frames += 1
 
     def _on_sync_frame(self, data: bytes, wall_time: float) -> None:
         try:
@@ -291,6 +314,7 @@ class Cia402Node(EmulatedNode):
         super().on_wall_tick(wall_time)
         if not self.powered:
             return
+        self.heartbeat_consumer.tick(wall_time)
         if self._comm_pending:
             self._comm_pending = False
             self._last_comm = max(self._last_comm, wall_time)
@@ -304,6 +328,26 @@ class Cia402Node(EmulatedNode):
             self.psm.quick_stop()
             self.errors.raise_error(EmcyCode.RPDO_TIMEOUT, fault=False)
 
+    # -- heartbeat consumer (wall time) -------------------------------------------------
+    def _on_producer_lost(self, event: HeartbeatEvent) -> None:
+        """CiA 301 heartbeat event: EMCY 0x8130, then the reaction 0x6007 asks for."""
+        self.heartbeat_losses += 1
+        option = self.od[odi.ABORT_CONNECTION_OPTION, 0] if self.od.has_index(odi.ABORT_CONNECTION_OPTION) else 3
+        log.info("%s: no heartbeat from node %d for %.0f ms (consumer time %.0f ms): 0x6007 = %d",
+                 self.name, event.producer, event.latency_s * 1000.0, event.consumer_time_s * 1000.0, option)
+        if option == ABORT_CONNECTION_FAULT:
+            self.raise_fault(EmcyCode.HEARTBEAT_ERROR, bytes([event.producer]))
+        else:
+            self.errors.raise_error(EmcyCode.HEARTBEAT_ERROR, fault=False, manufacturer=bytes([event.producer]))
+            command = ABORT_CONNECTION_COMMANDS.get(option)
+            if command is not None:
+                self.psm.internal_command(command)
+        event.state_after = self.psm.state.name
+
+    def _on_producer_back(self, node_id: int) -> None:
+        if self.errors.active.get(EmcyCode.HEARTBEAT_ERROR) is False:  # a fault waits for fault reset
+            self.errors.clear(EmcyCode.HEARTBEAT_ERROR)
+
     # -- NMT ---------------------------------------------------------------------------
     def on_nmt_state_change(self, old: NmtState, new: NmtState) -> None:
         if old == NmtState.OPERATIONAL:
@@ -313,14 +357,25 @@ class Cia402Node(EmulatedNode):
             self._tpdo_sync_count = {ch.name: 0 for ch in TRANSMIT}
 
     def reset_application(self) -> None:
-        self.od.reset()
-        self.pdos.invalidate()
+        """Power-on / reset node: the application objects and state (reset_communication
+        follows, node.py)."""
+        self.od.reset(0x2000, 0xFFFF)
         self.errors.reset()
-        self.heartbeat_ms = self.od[odi.PRODUCER_HEARTBEAT, 0]
         self.mode_display = Mode(self.od[odi.MODES_OF_OPERATION, 0])  # the power-on mode
         self.psm.reset()
-        self._reset_communication_runtime()
         self.reset_motion()
+
+    def reset_communication(self) -> None:
+        """0x1000-0x1FFF back to power-on (heartbeats, PDO and SYNC parameters, 0x1016); the
+        errors of the communication (class 0x8xxx: PDO length, RPDO timeout, heartbeat) end
+        with it, those of the drive stay."""
+        self.od.reset(0x0000, 0x1FFF)
+        self.pdos.invalidate()
+        for code in [c for c in self.errors.active if c >> 12 == 0x8]:
+            del self.errors.active[code]
+        self.heartbeat_ms = self.od[odi.PRODUCER_HEARTBEAT, 0]
+        self.heartbeat_consumer.reset()
+        self._reset_communication_runtime()
 
     def _reset_communication_runtime(self) -> None:
         self._sync_rpdos: dict[str, list[tuple[int, int, int]]] = {}

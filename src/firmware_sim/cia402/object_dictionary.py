@@ -89,10 +89,16 @@ class RuntimeObjectDictionary:
         self.reset()
 
     # -- power-on values ---------------------------------------------------------------
-    def reset(self) -> None:
-        """Back to EDS defaults plus the construction overrides (no hooks run)."""
-        self._values = self.eds.defaults()
-        self._values.update({k: int(v) for k, v in self.overrides.items()})
+    def reset(self, first: int = 0x0000, last: int = 0xFFFF) -> None:
+        """Back to EDS defaults plus the construction overrides (no hooks run), for the
+        objects with an index in ``first..last`` (all by default): NMT reset communication
+        restores 0x1000-0x1FFF only, the application keeps its values (CiA 301 7.3.2.1)."""
+        power_on = self.eds.defaults()
+        power_on.update({k: int(v) for k, v in self.overrides.items()})
+        if first <= 0 and last >= 0xFFFF:
+            self._values = power_on
+        else:
+            self._values.update({k: v for k, v in power_on.items() if first <= k[0] <= last})
         self.generation += 1
 
     def check_overrides(self) -> None:

@@ -131,6 +131,15 @@ class PowerStateMachine:
             self._go(S.SWITCH_ON_DISABLED, 12)
         return True
 
+    def internal_command(self, command: str) -> bool:
+        """A device command the drive gives itself ("quick_stop", "disable_voltage"; the
+        reaction of 0x6007 to a heartbeat loss): the transitions the same controlword
+        command would make from the present state. False when it changes nothing."""
+        steps = self._steps(command)
+        for state, number in steps:
+            self._go(state, number)
+        return bool(steps)
+
     def quick_stop_complete(self) -> None:
         """The motion layer finished the quick-stop ramp (the axis stands still)."""
         if self.state == S.QUICK_STOP_ACTIVE and not self.stays_in_quick_stop:

@@ -34,6 +34,7 @@ class AbortCode(IntEnum):
     NO_OBJECT = 0x06020000           # object does not exist in the dictionary
     NOT_MAPPABLE = 0x06040041
     PDO_LENGTH = 0x06040042
+    PARAMETER_INCOMPATIBILITY = 0x06040043  # e.g. two consumer heartbeat entries for one node
     GENERAL_INCOMPATIBILITY = 0x06040047
     HARDWARE_ERROR = 0x06060000
     LENGTH_MISMATCH = 0x06070010     # data type does not match, length of service parameter
@@ -61,6 +62,7 @@ ABORT_TEXT: dict[int, str] = {
     AbortCode.NO_OBJECT: "object does not exist in the object dictionary",
     AbortCode.NOT_MAPPABLE: "object cannot be mapped to the PDO",
     AbortCode.PDO_LENGTH: "number and length of objects to be mapped would exceed PDO length",
+    AbortCode.PARAMETER_INCOMPATIBILITY: "general parameter incompatibility reason",
     AbortCode.GENERAL_INCOMPATIBILITY: "general internal incompatibility in the device",
     AbortCode.HARDWARE_ERROR: "access failed due to a hardware error",
     AbortCode.LENGTH_MISMATCH: "data type does not match, length of service parameter does not match",
