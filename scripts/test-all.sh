@@ -84,7 +84,7 @@ echo "all tools present: qemu-system-x86_64 mosquitto mosquitto_pub mosquitto_su
 stage_end
 
 stage_start "layer contracts (import-linter)"
-"$BIN/lint-imports" --config pyproject.toml
+"$BIN/lint-imports"
 stage_end
 
 stage_start "host test suite"
@@ -96,6 +96,36 @@ host=$?
 set -e
 stage_end
 if [ "$host" -ne 0 ] && [ "$host" -ne 5 ]; then exit "$host"; fi
+
+# -- the package as a lab installs it: wheel + sdist built without warnings, the wheel in a
+# fresh venv outside the checkout, the tools run from an empty directory.
+stage_start "wheel outside the checkout"
+PKG=$(mktemp -d /tmp/handbus-wheel.XXXXXX)
+"$PY" -m build --sdist --wheel --outdir "$PKG/dist" . > "$PKG/build.log" 2>&1 \
+  || { cat "$PKG/build.log"; die "python -m build failed"; }
+if grep -iE "warning|deprecat" "$PKG/build.log" | grep -v "^ *$" > "$PKG/warnings.txt"; then
+  cat "$PKG/warnings.txt"; die "the build printed warnings (above)"
+fi
+ls "$PKG/dist"
+"${HANDBUS_BASE_PYTHON:-python3}" -m venv "$PKG/venv"
+"$PKG/venv/bin/pip" install -q --disable-pip-version-check "$PKG"/dist/handbus-*.whl
+mkdir "$PKG/empty"
+(
+  cd "$PKG/empty"
+  # One import name: the wheel installs handbus and nothing else at the top level.
+  "$PKG/venv/bin/python" - <<'PYCHECK'
+import importlib.metadata as md
+files = md.distribution("handbus").files
+tops = sorted({f.parts[0] for f in files if not f.parts[0].endswith((".dist-info", ".data")) and f.parts[0] != ".."})
+print("top-level names installed:", tops)
+assert tops == ["handbus"], tops
+PYCHECK
+  "$PKG/venv/bin/handctl" rigs
+  "$PKG/venv/bin/handctl" run --list
+  "$PKG/venv/bin/hand-demo" --distance 0.005
+)
+rm -rf "$PKG"
+stage_end
 
 stage_start "SocketCAN stage (vcan0 in a QEMU guest)"
 PATH="$BIN:$PATH" PYTHON="$PY" bash scripts/vcan-guest.sh

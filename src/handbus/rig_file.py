@@ -1,8 +1,8 @@
 """Rig description: one TOML file says what is on the bus, read by the host, the daemon,
 the CLI tools and the emulator alike (see rigs/reference.toml for an annotated example).
 
-This module only parses and validates; building drivers (devices.rig) or emulated nodes
-(firmware_sim.runner) from it happens in the layers that own them. Every mistake gets a
+This module only parses and validates; building drivers (handbus.devices.rig) or emulated nodes
+(handbus.firmware_sim.runner) from it happens in the layers that own them. Every mistake gets a
 ConfigError naming the file, the node and the key.
 """
 
@@ -244,10 +244,13 @@ def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
     )
 
 
-def load_rig(path: str | Path) -> RigSpec:
-    path = Path(path).resolve()
+def load_rig(path: str | Path | None = None) -> RigSpec:
+    """Load a rig file, or a packaged rig by name (``"reference"``; ``None``: the default rig)."""
+    from handbus.rig_catalog import packaged_rigs, resolve_rig   # rig_catalog imports errors only
+    path = resolve_rig(path).resolve()
     if not path.is_file():
-        raise ConfigError(f"rig file not found: {path}")
+        raise ConfigError(f"rig file not found: {path} (packaged rigs by name: "
+                          f"{', '.join(packaged_rigs())}, e.g. --rig reference)")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_sim.world import World
+from handbus.firmware_sim.world import World
 from handbus.errors import ConfigError
 
-MODEL = Path(__file__).resolve().parents[2] / "src" / "firmware_sim" / "models" / "reference_rig.xml"
+MODEL = Path(__file__).resolve().parents[2] / "src" / "handbus" / "firmware_sim" / "models" / "reference_rig.xml"
 
 
 def test_reference_model_loads_with_defaults():

@@ -1,0 +1,1 @@
+"""The handctl commands, one module each (see handbus/handctl/handctl.py)."""
