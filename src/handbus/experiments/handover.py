@@ -49,11 +49,12 @@ from handbus.experiments.base import (Check, Experiment, ExperimentContext, Expe
 from handbus.experiments.grasp_under_slip import (CLOSE_TIMEOUT_S, MAX_STEADY_FORCE_N, CloseOnObject,
                                                       SlipGraspController, _ft_devices, _per_finger, servo_for)
 from handbus.experiments.runner import RIG_PERIOD_S
+from handbus.rig_catalog import packaged_rig
 
 NAME = "handover"
 GRAVITY = 9.81
-#: The hand-over rig of the repository (rigs/handover.toml next to src/).
-HANDOVER_RIG = Path(__file__).resolve().parents[3] / "rigs" / "handover.toml"
+#: The packaged hand-over rig (handbus/rigs/handover.toml).
+HANDOVER_RIG = packaged_rig("handover")
 
 # -- the pick-up (setup, first paper's controller) -----------------------------------------
 #: Contact force of eq. 12 while picking up (first paper's robot: 1.0 N) and the table's move.

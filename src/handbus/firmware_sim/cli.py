@@ -31,7 +31,7 @@ from handbus.firmware_sim.assembly import build_emulated_rig, build_world
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hand-sim", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--rig", required=True, help="rig TOML file (rigs/reference.toml)")
+    p.add_argument("--rig", default="reference", help="a packaged rig's name or a rig TOML file (default: reference)")
     bus = p.add_argument_group("bus (overrides the rig file's [bus])")
     bus.add_argument("--interface", help="python-can interface: socketcan, udp_multicast, virtual, slcan, ...")
     bus.add_argument("--channel", help="channel: vcan0, a multicast group, a serial port, ...")
