@@ -204,6 +204,20 @@ def test_reset_restores_power_on_gains_rate_and_stops_stream(calibration):
     assert board.node.rate_hz == 1000
 
 
+def test_reset_communication_ends_the_stream_and_keeps_the_gains(calibration):
+    # CiA 301 7.3.2.1: reset communication restores the communication side only; the
+    # board's stream is its communication, its gain registers are application.
+    board = Board(calibration)
+    board.ask(FtCommand.WRITE_GAIN, 2, 999)
+    board.ask(FtCommand.SET_RATE, 0, 100)
+    board.ask(FtCommand.START_STREAM, 1)
+    board.nmt(NmtCommand.RESET_COMMUNICATION)
+    assert board.node.nmt_state == NmtState.PRE_OPERATIONAL
+    assert board.ask(FtCommand.READ_GAIN, 2) == (FtResult.OK, 999)
+    assert board.ask(FtCommand.READ_STATUS) == (FtResult.OK, 0)
+    assert board.node.rate_hz == 1000
+
+
 def test_board_listens_to_nmt_sync_and_its_command_id(calibration):
     board = Board(calibration)
     assert set(board.node.rx_ids()) == {0x000, 0x080, COMMAND_ID}

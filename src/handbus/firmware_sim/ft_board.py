@@ -80,10 +80,15 @@ class FtBoardFirmware(CommandNode):
         self._board_fault = False
         self._last: tuple[list[int], int] | None = None  # last (counts, saturation bits)
         self.reset_application()
+        self.reset_communication()
 
     # -- application state --------------------------------------------------------------
     def reset_application(self) -> None:
         self.gain_registers = np.asarray(self.calibration.gain_registers, dtype=np.int64)
+
+    def reset_communication(self) -> None:
+        # The stream (rate, on/off, SYNC mode) is the board's communication: NMT reset
+        # communication ends it as reset node does; the gain registers are application.
         self.rate_hz = self.power_on_rate_hz
         self.streaming = False
         self.sync_mode = False

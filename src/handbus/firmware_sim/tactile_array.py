@@ -79,9 +79,10 @@ class TactileArrayFirmware(CommandNode):
         self._dead = np.zeros(TAXEL_COUNT, dtype=bool)
         self._stuck_codes: dict[int, int] = {}  # taxel -> the code it reads whatever the load
         self._last_codes: bytes | None = None
-        self.reset_application()
+        self.reset_communication()
 
-    def reset_application(self) -> None:
+    def reset_communication(self) -> None:
+        # All this array's state is its image stream: both NMT resets end it.
         self.streaming = False
         self.image_counter = 0
         self._clock.stop()
