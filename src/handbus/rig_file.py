@@ -26,14 +26,22 @@ NODE_KINDS = {
 }
 CLOCK_MODES = ("lock-step", "free-running")
 
-_TOP_KEYS = {"rig", "bus", "clock", "sim", "nodes"}
+_TOP_KEYS = {"rig", "bus", "clock", "sim", "master", "nodes"}
 # Keys of the tables this module reads itself ([bus] is checked by handbus.bus.config): a
 # typo there would otherwise fall back to the default without a word.
 _RIG_KEYS = {"name", "description", "calibration_dir"}
 _CLOCK_KEYS = {"mode", "period_s"}
 _SIM_KEYS = {"model", "physics_dt", "seed", "object_mass", "object_friction"}
+_MASTER_KEYS = {"node_id", "heartbeat_ms"}
 _NODE_KEYS = {"name", "kind", "node_id", "serial", "heartbeat_ms", "heartbeat_timeout_s", "watchdog_ms",
-              "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
+              "consumer_heartbeat_ms", "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
+#: A drive's RPDO/SYNC watchdog 0x2000 when the rig file does not say (ms): on by default, so
+#: a drive whose host stops sending SYNC and RPDOs stops by itself (0 turns it off).
+DEFAULT_WATCHDOG_MS = 500
+#: How many of the host's heartbeat periods a drive waits for the next one before it stops
+#: (its consumer heartbeat time 0x1016, when the rig file does not say): three heartbeats
+#: may be lost or late, and 4 x 20 ms stays within the 100 ms a stop on host loss may take.
+CONSUMER_HEARTBEAT_PERIODS = 4
 
 
 @dataclass(frozen=True)
@@ -44,7 +52,11 @@ class NodeSpec:
     serial: int | None = None
     heartbeat_ms: int = 50
     heartbeat_timeout_s: float = 0.5
-    watchdog_ms: int = 0
+    watchdog_ms: int = DEFAULT_WATCHDOG_MS
+    #: Drives: how long (ms) the drive waits for the host's heartbeat before it reacts
+    #: (0x1016 consumer time; 0x6007 says how, default quick stop). 0: it does not watch the
+    #: host. The parser fills in CONSUMER_HEARTBEAT_PERIODS x [master] heartbeat_ms.
+    consumer_heartbeat_ms: int = 0
     rate_hz: int = 1000
     sync: bool = True           # F/T: sample on SYNC (lock-step) rather than free-running
     limits: dict[str, float] = field(default_factory=dict)
@@ -55,6 +67,15 @@ class NodeSpec:
     @property
     def is_drive(self) -> bool:
         return NODE_KINDS[self.kind] == "cia402"
+
+
+@dataclass(frozen=True)
+class MasterSpec:
+    """The host as a CANopen node: the NMT master produces a heartbeat too (0x700 + node_id),
+    which every drive watches (its 0x1016), so the drives stop when the host dies."""
+
+    node_id: int = 127
+    heartbeat_ms: int = 20      # 0: the host sends no heartbeat (and the drives watch nothing)
 
 
 @dataclass(frozen=True)
@@ -82,6 +103,7 @@ class RigSpec:
     nodes: tuple[NodeSpec, ...]
     calibration_dir: Path
     description: str = ""
+    master: MasterSpec = MasterSpec()
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -108,23 +130,26 @@ class RigSpec:
         for key, value in overrides.items():
             if value is not None:
                 bus[key] = value
-        return RigSpec(self.name, self.source, bus, self.clock, self.sim, self.nodes, self.calibration_dir, self.description)
+        return replace(self, bus=bus)
 
     def with_comm_timeouts(self, *, heartbeat_timeout_s: float, watchdog_ms: int) -> "RigSpec":
-        """A copy whose heartbeat consumers and drive watchdogs allow at least these. For a host
-        and an emulator sharing one machine (or one interpreter), where a scheduling stall is
-        not a lost node; never for a rig file describing real hardware. A disabled watchdog
-        (0) stays disabled."""
+        """A copy whose heartbeat consumers and drive watchdogs allow at least these (the
+        drives' consumer time for the host's heartbeat at least ``watchdog_ms`` too). For a
+        host and an emulator sharing one machine (or one interpreter), where a scheduling
+        stall is not a lost node; never for a rig file describing real hardware. A disabled
+        watchdog or consumer (0) stays disabled."""
+        def at_least(value: int) -> int:
+            return 0 if value == 0 else max(value, int(watchdog_ms))
         nodes = tuple(replace(
             n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, heartbeat_timeout_s),
-            watchdog_ms=0 if n.watchdog_ms == 0 else max(n.watchdog_ms, int(watchdog_ms)))
+            watchdog_ms=at_least(n.watchdog_ms), consumer_heartbeat_ms=at_least(n.consumer_heartbeat_ms))
             for n in self.nodes)
         return replace(self, nodes=nodes)
 
     def with_clock(self, mode: str | None = None, period_s: float | None = None) -> "RigSpec":
         clock = ClockSpec(mode or self.clock.mode, period_s or self.clock.period_s)
         _check_clock(clock, self.source)
-        return RigSpec(self.name, self.source, self.bus, clock, self.sim, self.nodes, self.calibration_dir, self.description)
+        return replace(self, clock=clock)
 
 
 def _number(value: Any, where: str, *, positive: bool = False) -> float:
@@ -147,7 +172,7 @@ def _check_clock(clock: ClockSpec, source: Path) -> None:
     _number(clock.period_s, f"{source}: [clock] period_s", positive=True)
 
 
-def _node(raw: Any, i: int, source: Path) -> NodeSpec:
+def _node(raw: Any, i: int, source: Path, master: MasterSpec) -> NodeSpec:
     where = f"{source}: [[nodes]] #{i + 1}"
     if not isinstance(raw, dict):
         raise ConfigError(f"{where} must be a table")
@@ -178,11 +203,24 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
     if not isinstance(sim, dict):
         raise ConfigError(f"{where}: [sim] must be a table")
     calibration = raw.get("calibration")
+    if "consumer_heartbeat_ms" in raw and NODE_KINDS[kind] != "cia402":
+        raise ConfigError(f"{where}: consumer_heartbeat_ms is for drives (0x1016); a {kind} does not watch the host")
+    consumer_default = CONSUMER_HEARTBEAT_PERIODS * master.heartbeat_ms if NODE_KINDS[kind] == "cia402" else 0
+    consumer_ms = _integer(raw.get("consumer_heartbeat_ms", min(consumer_default, 65535)),
+                           f"{where}: consumer_heartbeat_ms", 0, 65535)
+    if consumer_ms and not master.heartbeat_ms:
+        raise ConfigError(f"{where}: consumer_heartbeat_ms = {consumer_ms} but [master] heartbeat_ms = 0 "
+                          "(the host sends no heartbeat to watch): set one of them")
+    if consumer_ms and consumer_ms <= master.heartbeat_ms:
+        raise ConfigError(f"{where}: consumer_heartbeat_ms {consumer_ms} must be longer than [master] "
+                          f"heartbeat_ms {master.heartbeat_ms} (CiA 301: else every heartbeat is late)")
     return NodeSpec(
         name=name, kind=kind, node_id=node_id, serial=serial,
         heartbeat_ms=_integer(raw.get("heartbeat_ms", 50), f"{where}: heartbeat_ms", 0, 65535),
         heartbeat_timeout_s=_number(raw.get("heartbeat_timeout_s", 0.5), f"{where}: heartbeat_timeout_s", positive=True),
-        watchdog_ms=_integer(raw.get("watchdog_ms", 0), f"{where}: watchdog_ms", 0, 65535),
+        watchdog_ms=_integer(raw.get("watchdog_ms", DEFAULT_WATCHDOG_MS if NODE_KINDS[kind] == "cia402" else 0),
+                             f"{where}: watchdog_ms", 0, 65535),
+        consumer_heartbeat_ms=consumer_ms,
         rate_hz=_integer(raw.get("rate_hz", 1000), f"{where}: rate_hz", 1, 2000),
         sync=bool(raw.get("sync", True)), limits=limits, sim=dict(sim), eds=raw.get("eds"),
         calibration=None if calibration is None else (source.parent / str(calibration)),
@@ -223,24 +261,33 @@ def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
     if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
         raise ConfigError(f"{source}: [clock] period_s {clock.period_s} s is not a whole number of "
                           f"[sim] physics_dt {sim.physics_dt} s steps (the lock-step world advances whole steps)")
+    master_raw = _table(data, "master", _MASTER_KEYS, source)
+    master = MasterSpec(
+        node_id=_integer(master_raw.get("node_id", MasterSpec.node_id), f"{source}: [master] node_id",
+                         1, MAX_CANOPEN_NODE_ID),
+        heartbeat_ms=_integer(master_raw.get("heartbeat_ms", MasterSpec.heartbeat_ms),
+                              f"{source}: [master] heartbeat_ms", 0, 65535))
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, list) or not nodes_raw:
         raise ConfigError(f"{source}: the rig has no [[nodes]]")
-    nodes = tuple(_node(raw, i, source) for i, raw in enumerate(nodes_raw))
-    seen_ids: dict[int, str] = {}
+    nodes = tuple(_node(raw, i, source, master) for i, raw in enumerate(nodes_raw))
+    seen_ids: dict[int, str] = {master.node_id: "[master]"}
     seen_names: set[str] = set()
     for n in nodes:
         if n.name in seen_names:
             raise ConfigError(f"{source}: duplicate node name '{n.name}'")
         seen_names.add(n.name)
         # Heartbeats (0x700 + id) are shared by all kinds, so ids are unique across kinds.
+        if n.node_id == master.node_id:
+            raise ConfigError(f"{source}: node '{n.name}' has node id {n.node_id}, the host's own ([master] node_id, "
+                              "its heartbeat 0x700 + id): give one of them another id")
         if n.node_id in seen_ids:
             raise ConfigError(f"{source}: duplicate node id {n.node_id}: '{seen_ids[n.node_id]}' and '{n.name}'")
         seen_ids[n.node_id] = n.name
     return RigSpec(
         name=str(rig.get("name", source.stem)), source=source, bus=dict(bus), clock=clock, sim=sim, nodes=nodes,
         calibration_dir=(source.parent / str(rig.get("calibration_dir", "calibration"))).resolve(),
-        description=str(rig.get("description", "")),
+        description=str(rig.get("description", "")), master=master,
     )
 
 

@@ -186,3 +186,50 @@ def test_hand_sim_broken_rig_file(tmp_path):
     path = write_rig(tmp_path, edited(reference_data(), lambda d: node_entry(d, "table").update(kind="linear_stage")))
     line = assert_one_line_error(hand_sim("--rig", str(path), "--interface", "virtual"))
     assert "unknown node kind 'linear_stage'" in line
+
+
+# ---- the host's heartbeat and the drives' watch on it ([master], consumer_heartbeat_ms) ----
+
+def test_drives_watch_the_host_heartbeat_and_their_watchdog_is_on_by_default(tmp_path):
+    def edit(d):
+        d.pop("master", None)
+        for name in ("gripper", "table"):
+            node_entry(d, name).pop("watchdog_ms", None)
+            node_entry(d, name).pop("consumer_heartbeat_ms", None)
+    spec = load_rig(write_rig(tmp_path, edited(reference_data(), edit)))
+    assert (spec.master.node_id, spec.master.heartbeat_ms) == (127, 20)
+    for node in spec.nodes:
+        if node.is_drive:
+            assert node.watchdog_ms > 0 and node.consumer_heartbeat_ms == 4 * spec.master.heartbeat_ms
+        else:
+            assert node.consumer_heartbeat_ms == 0
+    packaged = load_rig(REFERENCE_RIG)
+    assert all(n.watchdog_ms > 0 and 0 < n.consumer_heartbeat_ms <= 100 for n in packaged.nodes if n.is_drive)
+
+
+def test_a_node_cannot_take_the_hosts_node_id(tmp_path):
+    message = load_broken(tmp_path, lambda d: d.setdefault("master", {}).update(node_id=3))
+    assert "node 'ft_left'" in message and "[master] node_id" in message
+
+
+def test_a_consumer_time_not_longer_than_the_host_period_is_refused(tmp_path):
+    message = load_broken(tmp_path, lambda d: node_entry(d, "gripper").update(consumer_heartbeat_ms=20))
+    assert "node 'gripper'" in message and "consumer_heartbeat_ms" in message and "heartbeat_ms 20" in message
+
+
+def test_a_consumer_time_without_a_host_heartbeat_is_refused(tmp_path):
+    def edit(d):
+        d.setdefault("master", {})["heartbeat_ms"] = 0
+    message = load_broken(tmp_path, edit)
+    assert "node 'gripper'" in message and "[master] heartbeat_ms = 0" in message
+
+
+def test_consumer_heartbeat_is_for_drives_only(tmp_path):
+    message = load_broken(tmp_path, lambda d: node_entry(d, "ft_left").update(consumer_heartbeat_ms=80))
+    assert "node 'ft_left'" in message and "consumer_heartbeat_ms is for drives" in message
+
+
+def test_relaxed_comm_timeouts_relax_the_watch_on_the_host_too():
+    spec = load_rig(REFERENCE_RIG).with_comm_timeouts(heartbeat_timeout_s=2.0, watchdog_ms=2000)
+    assert all(n.consumer_heartbeat_ms == 2000 for n in spec.nodes if n.is_drive)
+    assert all(n.consumer_heartbeat_ms == 0 for n in spec.nodes if not n.is_drive)

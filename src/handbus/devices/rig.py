@@ -2,7 +2,9 @@
 
 Opens the bus and its frame pump, creates one driver per node, brings the nodes up in
 order (presence by heartbeat, configuration by SDO/commands, NMT start, streams on), owns
-the SYNC producer, and exposes the typed drivers. Nothing above the rig sees a frame.
+the SYNC producer and the host's own heartbeat ([master] in the rig file, which every drive
+watches through its 0x1016, so the drives stop when the host dies), and exposes the typed
+drivers. Nothing above the rig sees a frame.
 
 Lock-step: ``await rig.step()`` sends one SYNC and returns when every drive's TPDO2 for
 it arrived (the emulator answers tactile, F/T, TPDO1, TPDO2 in that order, so all inputs
@@ -32,6 +34,7 @@ from handbus.devices.cia402.servo_amp import ServoAmp
 from handbus.devices.ft_board import FtBoard
 from handbus.devices.network.errors import DeviceTimeout
 from handbus.devices.network.heartbeat import HeartbeatConsumer
+from handbus.devices.network.heartbeat_producer import HeartbeatProducer
 from handbus.devices.network.nmt import NmtMaster
 from handbus.devices.tactile import TactileArray
 
@@ -95,6 +98,9 @@ class Rig:
         self.lock_step = spec.clock.mode == "lock-step"
         self.period_s = spec.clock.period_s
         self.nmt = NmtMaster(pump)
+        master = spec.master
+        self.host_heartbeat = (HeartbeatProducer(pump, master.node_id, master.heartbeat_ms / 1000.0)
+                          if master.heartbeat_ms else None)
         self.drivers: dict[str, object] = {}
         self.presence: dict[str, HeartbeatConsumer] = {}
         self.sync_stats = SyncStats()
@@ -129,16 +135,19 @@ class Rig:
 
     def _add(self, node: NodeSpec) -> None:
         pump = self.pump
+        # the drives watch the host's heartbeat (0x1016) when it sends one
+        host_watch = {"master_node_id": self.spec.master.node_id,
+                      "consumer_heartbeat_s": node.consumer_heartbeat_ms / 1000.0 if self.host_heartbeat else 0.0}
         if node.kind == "servo_amp":
             drv = ServoAmp(pump, node.node_id, name=node.name, limits=_drive_limits(node),
                            heartbeat_timeout_s=node.heartbeat_timeout_s, watchdog_s=node.watchdog_ms / 1000.0,
-                           **({"eds": node.eds} if node.eds else {}))
+                           **host_watch, **({"eds": node.eds} if node.eds else {}))
             drv.add_feedback_listener(lambda *_a, n=node.name: self._on_cycle(n))
             self.presence[node.name] = drv.heartbeat
         elif node.kind == "ball_screw_table":
             drv = BallScrewTable(pump, node.node_id, name=node.name, limits=_table_limits(node),
                                  heartbeat_timeout_s=node.heartbeat_timeout_s, watchdog_s=node.watchdog_ms / 1000.0,
-                                 **({"eds": node.eds} if node.eds else {}))
+                                 **host_watch, **({"eds": node.eds} if node.eds else {}))
             drv.add_feedback_listener(lambda *_a, n=node.name: self._on_cycle(n))
             self.presence[node.name] = drv.heartbeat
         elif node.kind == "ft_board":
@@ -208,9 +217,17 @@ class Rig:
     def missing_nodes(self) -> list[str]:
         return [n.name for n in self.spec.nodes if not self.presence[n.name].alive]
 
+    def start_heartbeat(self) -> None:
+        """The host's heartbeat on (bring_up does it first): the drives configured to watch
+        it (0x1016) start monitoring at its first beat."""
+        if self.host_heartbeat is not None:
+            self.host_heartbeat.start()
+
     async def bring_up(self, *, presence_timeout_s: float = 3.0, state_timeout_s: float = 2.0,
                        start_streams: bool = True) -> None:
-        """Presence -> configure every node (drives first) -> NMT start -> streams on."""
+        """Host heartbeat on -> presence -> configure every node (drives first) -> NMT start
+        -> streams on."""
+        self.start_heartbeat()
         await self.wait_for_nodes(presence_timeout_s)
         self.nmt.enter_pre_operational(0)
         for node in self.spec.nodes:
@@ -411,6 +428,9 @@ class Rig:
             await asyncio.wait_for(self.stop_streams(), 2.0)
         self.nmt.enter_pre_operational(0)
         await asyncio.sleep(0.01)
+        await self._release_host_watch()
+        if self.host_heartbeat is not None:
+            await self.host_heartbeat.stop()
         for drv in self.drivers.values():
             with contextlib.suppress(Exception):
                 drv.close()
@@ -419,6 +439,18 @@ class Rig:
                 hb.close()
         if self._owns_pump:
             await self.pump.stop()
+
+    async def _release_host_watch(self, timeout_s: float = 1.0) -> None:
+        """Tell the drives (stopped by now) to stop watching the host before its heartbeat
+        ends, so leaving on purpose is not a heartbeat loss. A drive that does not answer
+        (gone, faulted bus) is not waited for longer than ``timeout_s``: it will see the loss
+        and stop, which is what it should do anyway."""
+        if self.host_heartbeat is None or not self.host_heartbeat.running:
+            return
+        releases = [drv.release_host_watch() for drv in self.drives if drv.heartbeat.alive]
+        if releases:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(asyncio.gather(*releases, return_exceptions=True), timeout_s)
 
     async def __aenter__(self):
         return self

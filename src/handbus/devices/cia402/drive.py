@@ -109,6 +109,8 @@ class Cia402Drive:
         sdo_timeout_s: float = 0.5,
         watchdog_s: float = 0.1,
         state_timeout_s: float = 1.0,
+        master_node_id: int | None = None,
+        consumer_heartbeat_s: float = 0.0,
     ):
         self.name = name
         self.node_id = node_id
@@ -116,6 +118,10 @@ class Cia402Drive:
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.watchdog_s = watchdog_s
         self.state_timeout_s = state_timeout_s
+        #: The host's heartbeat the drive watches (0x1016:1): the master's node id and the
+        #: drive's consumer time (s); None / 0: the drive does not watch the host.
+        self.master_node_id = master_node_id
+        self.consumer_heartbeat_s = consumer_heartbeat_s
         self.od = self._load_od(eds, node_id)
         self._pump = pump
 
@@ -201,8 +207,9 @@ class Cia402Drive:
 
     # -- bring-up ------------------------------------------------------------------------
     async def configure(self) -> None:
-        """Read identity, modes and factor objects; write heartbeat, watchdog, max current;
-        verify the PDO mapping. Call in PRE_OPERATIONAL (or OPERATIONAL), before ``enable``."""
+        """Read identity, modes and factor objects; write heartbeat, watchdog, the consumer
+        heartbeat of the host (0x1016), max current; verify the PDO mapping. Call in
+        PRE_OPERATIONAL (or OPERATIONAL), before ``enable``, with the host's heartbeat running."""
         read = self.sdo.read
         device_type = await read(odi.DEVICE_TYPE)
         if device_type & 0xFFFF != CIA402_PROFILE:
@@ -230,12 +237,43 @@ class Cia402Drive:
         # Producer heartbeat at a third of our timeout: two lost heartbeats are tolerated.
         await self.sdo.write(odi.PRODUCER_HEARTBEAT, 0, max(1, int(self.heartbeat_timeout_s * 1000 / 3)))
         await self.sdo.write(odi.WATCHDOG_MS, 0, round(self.watchdog_s * 1000))
+        await self._configure_host_watch()
         await self.sdo.write(odi.MAX_CURRENT, 0, self._max_current_per_mille())
         await self._configure_more()
         self.heartbeat.start_monitoring()
         self.configured = True
         log.info("%s: configured node %d, serial %d, modes %s", self.name, self.node_id,
                  self.identity.serial, sorted(m.name for m in self.supported_modes))
+
+    def host_watch_entry(self) -> int:
+        """The 0x1016:1 value that makes the drive watch the host: producer node id in bits
+        16-23, consumer time (ms) in bits 0-15 (CiA 301); 0 when it should watch nothing."""
+        time_ms = round(self.consumer_heartbeat_s * 1000)
+        if not self.master_node_id or time_ms <= 0:
+            return 0
+        if time_ms > 0xFFFF:
+            raise ConfigError(f"{self.name}: consumer heartbeat time {time_ms} ms does not fit 0x1016 (at most 65535 ms)")
+        return (self.master_node_id & 0xFF) << 16 | time_ms
+
+    async def _configure_host_watch(self) -> None:
+        entry = self.host_watch_entry()
+        if self.od.get(odi.CONSUMER_HEARTBEAT, 1) is None:
+            if entry:
+                raise ConfigError(
+                    f"{self.name}: {Path(self.od.source).name} has no consumer heartbeat 0x1016, so this "
+                    f"drive cannot stop on its own when the host dies; set consumer_heartbeat_ms = 0 "
+                    f"for node '{self.name}' in the rig file only if something else stops it")
+            return
+        # Written even when 0: an entry a previous host left (another node id) must not
+        # stop this drive while this host is alive.
+        await self.sdo.write(odi.CONSUMER_HEARTBEAT, 1, entry)
+
+    async def release_host_watch(self) -> None:
+        """Clean shutdown: the drive stops watching the host (0x1016:1 = 0) before the host's
+        heartbeat ends, so a host that leaves on purpose is not reported as lost (EMCY 0x8130
+        to the next host on the bus). The drives are stopped before this (Rig.close)."""
+        if self.configured and self.host_watch_entry() and self.od.get(odi.CONSUMER_HEARTBEAT, 1) is not None:
+            await self.sdo.write(odi.CONSUMER_HEARTBEAT, 1, 0)
 
     def _check_identity(self, identity: Identity) -> None:
         expected = {sub: self.od.get(odi.IDENTITY, sub) for sub in (1, 2)}
