@@ -111,10 +111,17 @@ def main(argv: list[str] | None = None) -> int:
 
 def status(host) -> dict:
     clock = host.clock.stats
-    return {"sim_time": round(host.world.time, 6), "syncs": clock.syncs, "substeps": clock.substeps,
-            "frames_in": host.frames_in, "frames_out": host.frames_out, "tx_errors": host.tx_errors,
-            "node_errors": host.node_errors, "echoes_dropped": host.echoes.dropped,
-            "max_lag_s": round(clock.max_lag_s, 6), "lag_resets": clock.lag_resets}
+    out = {"sim_time": round(host.world.time, 6), "syncs": clock.syncs, "substeps": clock.substeps,
+           "frames_in": host.frames_in, "frames_out": host.frames_out, "tx_errors": host.tx_errors,
+           "node_errors": host.node_errors, "echoes_dropped": host.echoes.dropped,
+           "max_lag_s": round(clock.max_lag_s, 6), "lag_resets": clock.lag_resets}
+    # The drives' watch on the host heartbeat (0x1016): its events carry the node's own clock
+    # (time.monotonic of this process; "wall_minus_monotonic" maps it to time.time()).
+    consumers = {n.name: n.heartbeat_consumer.report() for n in host.nodes if hasattr(n, "heartbeat_consumer")}
+    if consumers:
+        out["heartbeat_consumers"] = consumers
+        out["wall_minus_monotonic"] = time.time() - time.monotonic()
+    return out
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ that tests can measure the reaction on the emulator's clock, not on the machine'
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 from handbus.firmware_sim.cia402.object_dictionary import RuntimeObjectDictionary, SdoAbort
@@ -63,6 +63,15 @@ class HeartbeatEvent:
         """Last heartbeat to reaction."""
         return self.detected - self.last_seen
 
+    @property
+    def on_first_tick(self) -> bool:
+        """The reaction came at the node's first tick past the deadline (or, after a stall of
+        the node itself, at the tick after that one): as early as the node's clock allows."""
+        return self.previous_tick < self.deadline <= self.detected or self.deferred
+
+    def as_dict(self) -> dict:
+        return {**asdict(self), "latency_s": self.latency_s, "on_first_tick": self.on_first_tick}
+
 
 class _Watch:
     __slots__ = ("time_s", "last_seen", "active")
@@ -86,7 +95,8 @@ class HeartbeatConsumer:
         self.on_back = on_back
         self.subs = tuple(range(1, od[odi.CONSUMER_HEARTBEAT, 0] + 1)) if od.has_index(odi.CONSUMER_HEARTBEAT) else ()
         self.events: list[HeartbeatEvent] = []
-        self.heartbeats_seen = 0
+        self.heartbeats_seen = 0              # from watched producers
+        self.heard: dict[int, int] = {}       # node id -> heartbeats received, watched or not
         self._watches: dict[int, _Watch] = {}
         self._lost: set[int] = set()
         self._previous_tick: float | None = None
@@ -134,6 +144,7 @@ class HeartbeatConsumer:
 
     # -- frames and ticks ----------------------------------------------------------------
     def heartbeat(self, node_id: int, wall_time: float) -> None:
+        self.heard[node_id] = self.heard.get(node_id, 0) + 1
         watch = self._watches.get(node_id)
         if watch is None:
             return
@@ -163,6 +174,14 @@ class HeartbeatConsumer:
             self.events.append(event)
             self.on_lost(event)
         self._overdue_deferred = False
+
+    def report(self) -> dict:
+        """What hand-sim prints in its status: the watches, the heartbeats heard, the events."""
+        # dict()/list() copy in one step under the GIL: the status thread may ask while the
+        # simulation thread adds to them
+        return {"watched": {str(k): w.time_s for k, w in dict(self._watches).items()},
+                "heard": {str(k): v for k, v in dict(self.heard).items()},
+                "events": [e.as_dict() for e in list(self.events)]}
 
     def reset(self) -> None:
         """Communication reset: 0x1016 is back at its power-on value (the OD did that)."""
