@@ -253,3 +253,37 @@ async def test_reset_communication_keeps_the_application_objects_reset_node_does
         listen.close()
         await pump.stop()
         final_status(sim)
+
+
+async def test_a_clean_close_is_not_a_host_loss():
+    """Rig.close stops the drives, then clears their 0x1016 before its heartbeat ends: no
+    EMCY 0x8130 is left for the next host to find, and the drives watch nothing."""
+    import time
+    import uuid
+
+    from handbus.devices.rig import Rig
+    from handbus.firmware_sim.assembly import build_emulated_rig
+
+    channel = f"host-loss-{uuid.uuid4()}"
+    spec = load_rig(REFERENCE_RIG).with_bus(interface="virtual", channel=channel, options={})
+    emulator = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel))
+    emulator.start()
+    try:
+        host_bus = can.Bus(interface="virtual", channel=channel)
+        rig = await Rig.open(spec, bus=host_bus)
+        drives = [emulator.node("gripper"), emulator.node("table")]
+        try:
+            await rig.bring_up(presence_timeout_s=SAFETY_S)
+            expected = {spec.master.node_id: spec.node("gripper").consumer_heartbeat_ms / 1000.0}
+            assert all(d.heartbeat_consumer.watched == expected for d in drives)
+            await wait_for(lambda: all(d.heartbeat_consumer.heard.get(spec.master.node_id) for d in drives),
+                           "the host's heartbeat at the drives")
+        finally:
+            await rig.close()
+            host_bus.shutdown()
+        assert all(d.heartbeat_consumer.watched == {} for d in drives)
+        time.sleep(3 * spec.node("gripper").consumer_heartbeat_ms / 1000.0)   # past any deadline
+        assert [e for d in drives for e in d.heartbeat_consumer.events] == []
+    finally:
+        emulator.stop()
+        emulator.bus.shutdown()
