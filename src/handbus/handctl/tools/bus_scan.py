@@ -10,7 +10,9 @@ rig file expects even if silent (its heartbeat may be off), for its identity:
 - F/T boards and tactile arrays: READ_SERIAL and READ_STATUS on their command channel; a
   tactile array also READ_SCALE (its pressure LSB in Pa).
 
-A node not in the rig file is probed as a drive first, then as an F/T board, then as a
+A heartbeat from the rig file's ``[master] node_id`` is a host (the NMT master sends one
+too, which the drives watch): it is listed as kind "host" and not probed. A node not in
+the rig file is probed as a drive first, then as an F/T board, then as a
 tactile array, and gets the kind that answered. A rig-file node that neither sent a
 heartbeat nor answered is *missing*. Identity reads go to all nodes at once (one SDO or
 command in flight per node, as the protocol requires).
@@ -136,8 +138,15 @@ async def scan_bus(pump, spec=None, *, listen_s: float = 1.0, timeout_s: float =
     finally:
         untap()
     expected = {n.node_id: n for n in spec.nodes} if spec is not None else {}
+    host_id = spec.master.node_id if spec is not None else None
     nodes: dict[int, ScannedNode] = {}
+    hosts: list[ScannedNode] = []
     for node_id in sorted(set(states) | set(expected)):
+        if node_id == host_id:
+            hosts.append(ScannedNode(node_id=node_id, name="host", kind="host", nmt_state=nmt_state_name(states[node_id]),
+                                     heartbeats=counts.get(node_id, 0), in_rig=True,
+                                     notes=["a host's heartbeat ([master] node_id): another host drives this bus"]))
+            continue
         spec_node = expected.get(node_id)
         nodes[node_id] = ScannedNode(
             node_id=node_id, name=spec_node.name if spec_node else None,
@@ -145,7 +154,7 @@ async def scan_bus(pump, spec=None, *, listen_s: float = 1.0, timeout_s: float =
             nmt_state=nmt_state_name(states[node_id]) if node_id in states else None,
             heartbeats=counts.get(node_id, 0), in_rig=spec_node is not None)
     await asyncio.gather(*(_identify(pump, n, timeout_s) for n in nodes.values()))
-    present, missing = [], []
+    present, missing = list(hosts), []
     for node_id, node in nodes.items():
         spec_node = expected.get(node_id)
         if node.nmt_state is None and not node.identity:
