@@ -5,17 +5,23 @@ controllers' ``BusBudget``; it sits above both so that the daemon and the experi
 
 from __future__ import annotations
 
-from handbus.controllers.runtime import BusBudget, drive_traffic, ft_board_traffic, sync_traffic, tactile_traffic
+from handbus.controllers.runtime import (BusBudget, FrameBits, FrameStream, NodeTraffic, drive_traffic,
+                                        ft_board_traffic, sync_traffic, tactile_traffic)
+from handbus.controllers.runtime.bus_budget import HEARTBEAT
 from handbus.rig_file import RigSpec
 
 
 def rig_bus_budget(spec: RigSpec, *, torque_commands: bool = False) -> BusBudget:
     """The frames of ``spec``'s rig per control period against its [bus] bit rate: SYNC, each
     drive's TPDO1 + TPDO2 and RPDO1 (every commanded axis), the F/T boards' two sample
-    frames per SYNC, the tactile arrays' images, every heartbeat. ``torque_commands``: the
+    frames per SYNC, the tactile arrays' images, every heartbeat (the host's own too,
+    [master]). ``torque_commands``: the
     servo amps are commanded in cyclic synchronous torque, one RPDO2 each instead of the
     RPDO1 (the three-finger rig)."""
     nodes = [sync_traffic()]
+    if spec.master.heartbeat_ms:
+        nodes.append(NodeTraffic("host", "host", (FrameStream(HEARTBEAT, FrameBits().heartbeat,
+                                                              per_second=1000.0 / spec.master.heartbeat_ms),)))
     for node in spec.nodes:
         heartbeat_s = node.heartbeat_ms / 1000.0 if node.heartbeat_ms else None
         if node.kind == "servo_amp" and torque_commands:

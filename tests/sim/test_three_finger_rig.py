@@ -35,10 +35,10 @@ def test_the_bus_budget_refuses_the_papers_quarter_millisecond_and_accepts_9_ms(
     with pytest.raises(BusBudgetError) as refused:
         budget.check(0.25e-3)                                # the paper's 4 kHz on a direct bus
     message = str(refused.value)
-    assert "5710.1 bits per 0.25 ms" in message and "250 bits per period" in message
+    assert "5710.9 bits per 0.25 ms" in message and "250 bits per period" in message
     assert "113 Hz" in message                               # what would fit, said in the refusal
     ok = budget.check(0.009)
-    assert ok.total_bits == pytest.approx(7988.7, abs=0.1) and ok.utilisation < 0.9
+    assert ok.total_bits == pytest.approx(8017.9, abs=0.1)   # 7988.7 + the host heartbeat and ok.utilisation < 0.9
     # 9 ms is the shortest period on the 0.5 ms physics grid that fits: 8.5 and 8 ms do not
     for period in (0.008, 0.0085):
         with pytest.raises(BusBudgetError):

@@ -1138,7 +1138,7 @@ EXPERIMENT = Experiment(
               "defaults)", exclusive_minimum=0.0, maximum=30.0),
         Param("travel_mm", 10.0, "mm", "P_cmd travel from t = 0.6 to 3.6 s (through the wall)",
               exclusive_minimum=0.0, maximum=40.0),
-        Param("period_ms", 9.0, "ms", "control period = SYNC period (the rig's bus allows >= 8.83 ms)",
+        Param("period_ms", 9.0, "ms", "control period = SYNC period (the rig's bus allows >= 8.87 ms)",
               minimum=0.25, maximum=20.0),
         Param("reference_period_ms", REFERENCE_PERIOD_MS, "ms", "control period of the reference run on the "
               "paper's direct bus (no bus budget: the paper's 0.25 ms takes about 4 times the wall time of 1 ms)",
