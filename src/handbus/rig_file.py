@@ -132,17 +132,21 @@ class RigSpec:
                 bus[key] = value
         return replace(self, bus=bus)
 
-    def with_comm_timeouts(self, *, heartbeat_timeout_s: float, watchdog_ms: int) -> "RigSpec":
+    def with_comm_timeouts(self, *, heartbeat_timeout_s: float, watchdog_ms: int,
+                           consumer_heartbeat_ms: int | None = None) -> "RigSpec":
         """A copy whose heartbeat consumers and drive watchdogs allow at least these (the
-        drives' consumer time for the host's heartbeat at least ``watchdog_ms`` too). For a
-        host and an emulator sharing one machine (or one interpreter), where a scheduling
-        stall is not a lost node; never for a rig file describing real hardware. A disabled
-        watchdog or consumer (0) stays disabled."""
-        def at_least(value: int) -> int:
-            return 0 if value == 0 else max(value, int(watchdog_ms))
+        drives' consumer time for the host's heartbeat at least ``consumer_heartbeat_ms``,
+        by default ``watchdog_ms``). For a host and an emulator sharing one machine (or one
+        interpreter), where a scheduling stall is not a lost node; never for a rig file
+        describing real hardware. A disabled watchdog or consumer (0) stays disabled."""
+        consumer_min = watchdog_ms if consumer_heartbeat_ms is None else consumer_heartbeat_ms
+
+        def at_least(value: int, minimum: int) -> int:
+            return 0 if value == 0 else max(value, int(minimum))
         nodes = tuple(replace(
             n, heartbeat_timeout_s=max(n.heartbeat_timeout_s, heartbeat_timeout_s),
-            watchdog_ms=at_least(n.watchdog_ms), consumer_heartbeat_ms=at_least(n.consumer_heartbeat_ms))
+            watchdog_ms=at_least(n.watchdog_ms, watchdog_ms),
+            consumer_heartbeat_ms=at_least(n.consumer_heartbeat_ms, consumer_min))
             for n in self.nodes)
         return replace(self, nodes=nodes)
 

@@ -184,3 +184,25 @@ def test_a_stall_of_the_emulator_itself_defers_the_event_by_one_tick():
     h.tick(0.6)
     assert emcy_codes(h.tick(0.601)) == [EmcyCode.HEARTBEAT_ERROR]
     assert h.node.heartbeat_consumer.events[-1].deferred
+
+
+def test_frames_waiting_unhandled_hold_the_event_at_most_one_more_consumer_time():
+    # In lock-step the runner hands a node one frame between ticks: after a burst the host's
+    # heartbeat can be on the bus but not yet handled. The drive then judges once the
+    # backlog is gone, and a backlog that never ends still stops it one consumer time later.
+    h = enabled(watched(servo(), 50))
+    backlog = [True]
+    h.node.frames_waiting = lambda: backlog[0]
+    beat(h, 0.1)
+    assert emcy_codes(run_ticks(h, 0.1, 0.149)) == []
+    assert emcy_codes(run_ticks(h, 0.150, 0.170)) == []            # overdue, but frames wait
+    beat(h, 0.1705)                                                # ...and one was its heartbeat
+    backlog[0] = False
+    assert emcy_codes(run_ticks(h, 0.171, 0.2205 - 0.001)) == []
+    assert h.node.heartbeat_consumer.events == []
+    backlog[0] = True                                              # a flood that never ends
+    assert emcy_codes(run_ticks(h, 0.2205, 0.2704)) == []
+    assert emcy_codes(run_ticks(h, 0.2705, 0.2715)) == [EmcyCode.HEARTBEAT_ERROR]
+    (event,) = h.node.heartbeat_consumer.events
+    assert event.deferred and event.latency_s <= 2 * 0.050 + 0.001
+    assert h.node.psm.state == PowerState.QUICK_STOP_ACTIVE

@@ -44,6 +44,9 @@ class EmulatedNode:
         self.heartbeat_ms = heartbeat_ms
         self.nmt_state = NmtState.PRE_OPERATIONAL
         self.transmit: Transmit = lambda arbitration_id, data: None
+        #: Whether received frames wait unhandled (the runner's backlog): a timer that judges
+        #: another node's silence asks first (cia402/heartbeat_consumer.py).
+        self.frames_waiting: Callable[[], bool] = lambda: False
         self.world = None
         self.powered = True
         self.malformed_frames = 0
@@ -52,9 +55,11 @@ class EmulatedNode:
         self._booted = False
 
     # -- wiring -------------------------------------------------------------------------
-    def attach(self, transmit: Transmit, world=None) -> None:
+    def attach(self, transmit: Transmit, world=None, frames_waiting: Callable[[], bool] | None = None) -> None:
         self.transmit = transmit
         self.world = world
+        if frames_waiting is not None:
+            self.frames_waiting = frames_waiting
 
     def rx_ids(self) -> Iterable[int]:
         """Identifiers this node listens to. Subclasses extend: ``[*super().rx_ids(), ...]``."""

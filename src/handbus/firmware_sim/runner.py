@@ -150,7 +150,7 @@ class NodeHost:
         self.node_errors = 0
         self._routes: dict[int, list] = {}
         for node in self.nodes:
-            node.attach(self._transmitter(node), world)
+            node.attach(self._transmitter(node), world, self.frames_waiting)
             for arb_id in node.rx_ids():
                 self._routes.setdefault(arb_id, []).append(node)
             # a node that keeps the base class's empty pre_step (F/T boards, tactile arrays)
@@ -233,6 +233,18 @@ class NodeHost:
             if readable:
                 self._drain()
         return self._ready.popleft() if self._ready else None
+
+    def frames_waiting(self) -> bool:
+        """Frames received and not yet handled: in the ready queue, the inbox, or the socket."""
+        if self._ready:
+            return True
+        if self._fd is None:
+            return not self.inbox.empty()
+        try:
+            readable, _, _ = select.select([self._fd], [], [], 0)
+        except (OSError, ValueError):
+            return False
+        return bool(readable)
 
     def _drain(self) -> None:
         if self._udp is not None:

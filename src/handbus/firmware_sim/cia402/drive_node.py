@@ -96,7 +96,8 @@ class Cia402Node(EmulatedNode):
         self.errors = ErrorStatus(self._send_emcy)
         self.sdo = SdoServer(self.od)
         self.pdos = PdoMap(self.od, lambda: self.nmt_state == NmtState.OPERATIONAL)
-        self.heartbeat_consumer = HeartbeatConsumer(self.od, self._on_producer_lost, self._on_producer_back)
+        self.heartbeat_consumer = HeartbeatConsumer(self.od, self._on_producer_lost, self._on_producer_back,
+                                                    lambda: self.frames_waiting())
         self._sdo_request_id = cob_id(Function.SDO_REQUEST, node_id)
         self._sdo_response_id = cob_id(Function.SDO_RESPONSE, node_id)
         self._emcy_id = cob_id(Function.EMCY, node_id)
@@ -223,10 +224,12 @@ class Cia402Node(EmulatedNode):
         elif arbitration_id in self._rpdo_by_id:
             self._on_rpdo(self._rpdo_by_id[arbitration_id], data, wall_time)
         elif HEARTBEAT_BASE < arbitration_id < HEARTBEAT_BASE + 128:
-            if len(data) == 1 and self.alive:   # a heartbeat is one byte, the NMT state
-                self.heartbeat_consumer.heartbeat(arbitration_id - HEARTBEAT_BASE, wall_time)
-            else:
-                self.malformed_frames += 1
+            producer = arbitration_id - HEARTBEAT_BASE
+            if len(data) == 1:                  # a heartbeat is one byte, the NMT state
+                if self.alive:
+                    self.heartbeat_consumer.heartbeat(producer, wall_time)
+            elif producer in self.heartbeat_consumer.watched:
+                self.malformed_frames += 1      # not a heartbeat; another node's is not ours to count
 
     def _on_sync_frame(self, data: bytes, wall_time: float) -> None:
         try:

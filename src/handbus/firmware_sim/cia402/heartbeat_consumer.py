@@ -11,13 +11,17 @@ heartbeat event fires once when the next one is not in within the consumer time;
 producer is then watched again from its next heartbeat (which ends the event).
 
 Timing runs on the node's wall-time ticks (``tick``, about every millisecond, node.py):
-the event fires at the first tick past ``last heartbeat + consumer time``. One exception
-keeps an emulator on a loaded machine from tripping on its own stall: when the tick comes
-more than ``SELF_STALL_S`` after the previous one, the node itself was not running, and
-heartbeats may be waiting unread in its socket; the event then waits for the next tick, by
-when the runner has delivered them (frames are handled before every tick). A real node's
-comms stack never stalls like that; this only removes false events, a host that is really
-gone is caught one tick later.
+the event fires at the first tick past ``last heartbeat + consumer time``. Two exceptions
+keep an emulator from tripping on its own lateness, both cases where the producer's
+heartbeat may be on the bus but not yet handled by this node:
+- the tick came more than ``SELF_STALL_S`` after the previous one (the node itself was not
+  running): the event waits one tick;
+- frames wait unread (``frames_waiting()``, the runner's receive backlog: in lock-step it
+  hands the node one frame between ticks, so a burst of 300 frames can hold a heartbeat for
+  tens of milliseconds): the event waits until they are handled, at most one more consumer
+  time, so a bus flooded for ever still cannot keep a drive running without its host.
+A real node's comms stack handles a frame in microseconds and never stalls like that; both
+only remove false events, and an event that waited says so (``deferred``).
 
 Every event is kept in ``events`` (a ``HeartbeatEvent`` with the node's own timestamps) so
 that tests can measure the reaction on the emulator's clock, not on the machine's speed.
@@ -55,7 +59,8 @@ class HeartbeatEvent:
     deadline: float             # last_seen + consumer time
     detected: float             # the tick that fired the event
     previous_tick: float        # the tick before it
-    deferred: bool              # the first tick past the deadline followed a self-stall
+    deferred: bool              # it waited for the node's own stall or receive backlog (module doc)
+    overdue_seen: float         # the first tick that found it overdue (= detected unless deferred)
     state_after: str = ""       # the drive's power state once it reacted (filled by the drive)
 
     @property
@@ -65,21 +70,25 @@ class HeartbeatEvent:
 
     @property
     def on_first_tick(self) -> bool:
-        """The reaction came at the node's first tick past the deadline (or, after a stall of
-        the node itself, at the tick after that one): as early as the node's clock allows."""
-        return self.previous_tick < self.deadline <= self.detected or self.deferred
+        """The node saw the deadline pass at its first tick after it, and reacted then, or
+        as soon as it had handled the frames it had not got to (``deferred``, at most one
+        consumer time later): as early as it could."""
+        first = self.previous_tick < self.deadline <= self.detected
+        return first or (self.deferred and self.detected - self.overdue_seen <= self.consumer_time_s + 0.01)
 
     def as_dict(self) -> dict:
         return {**asdict(self), "latency_s": self.latency_s, "on_first_tick": self.on_first_tick}
 
 
 class _Watch:
-    __slots__ = ("time_s", "last_seen", "active")
+    __slots__ = ("time_s", "last_seen", "active", "deferred", "deferred_since")
 
     def __init__(self, time_s: float):
         self.time_s = time_s
         self.last_seen = 0.0
         self.active = False          # a heartbeat was seen and no event fired since
+        self.deferred = False        # overdue, but its heartbeat may wait unread (module doc)
+        self.deferred_since = 0.0    # the first tick that found it overdue and waited
 
 
 class HeartbeatConsumer:
@@ -89,10 +98,11 @@ class HeartbeatConsumer:
     producer whose loss was signalled beats again."""
 
     def __init__(self, od: RuntimeObjectDictionary, on_lost: Callable[[HeartbeatEvent], None],
-                 on_back: Callable[[int], None]):
+                 on_back: Callable[[int], None], frames_waiting: Callable[[], bool] = lambda: False):
         self.od = od
         self.on_lost = on_lost
         self.on_back = on_back
+        self.frames_waiting = frames_waiting
         self.subs = tuple(range(1, od[odi.CONSUMER_HEARTBEAT, 0] + 1)) if od.has_index(odi.CONSUMER_HEARTBEAT) else ()
         self.events: list[HeartbeatEvent] = []
         self.heartbeats_seen = 0              # from watched producers
@@ -100,7 +110,6 @@ class HeartbeatConsumer:
         self._watches: dict[int, _Watch] = {}
         self._lost: set[int] = set()
         self._previous_tick: float | None = None
-        self._overdue_deferred = False
         for sub in self.subs:
             od.on_write(odi.CONSUMER_HEARTBEAT, sub, validate=self._validator(sub), action=lambda _v: self.reload())
         self.reload()
@@ -151,6 +160,7 @@ class HeartbeatConsumer:
         self.heartbeats_seen += 1
         watch.last_seen = wall_time
         watch.active = True
+        watch.deferred = False
         if node_id in self._lost:
             self._lost.discard(node_id)
             self.on_back(node_id)
@@ -161,19 +171,22 @@ class HeartbeatConsumer:
             return
         stalled = previous is not None and wall_time - previous > SELF_STALL_S
         for node_id, watch in self._watches.items():
-            if not watch.active or wall_time < watch.last_seen + watch.time_s:
+            deadline = watch.last_seen + watch.time_s
+            if not watch.active or wall_time < deadline:
                 continue
-            if stalled and not self._overdue_deferred:
-                self._overdue_deferred = True   # see the module doc: one more tick first
-                return
+            if not watch.deferred:
+                watch.deferred_since = wall_time
+            if wall_time < watch.deferred_since + watch.time_s and (stalled or self.frames_waiting()):
+                watch.deferred = True            # see the module doc: handle the frames first
+                continue
             watch.active = False
             self._lost.add(node_id)
-            event = HeartbeatEvent(node_id, watch.time_s, watch.last_seen, watch.last_seen + watch.time_s,
-                                   wall_time, previous if previous is not None else wall_time,
-                                   self._overdue_deferred)
+            event = HeartbeatEvent(node_id, watch.time_s, watch.last_seen, deadline, wall_time,
+                                   previous if previous is not None else wall_time, watch.deferred,
+                                   watch.deferred_since if watch.deferred else wall_time)
+            watch.deferred = False
             self.events.append(event)
             self.on_lost(event)
-        self._overdue_deferred = False
 
     def report(self) -> dict:
         """What hand-sim prints in its status: the watches, the heartbeats heard, the events."""
@@ -186,5 +199,4 @@ class HeartbeatConsumer:
     def reset(self) -> None:
         """Communication reset: 0x1016 is back at its power-on value (the OD did that)."""
         self._lost.clear()
-        self._overdue_deferred = False
         self.reload()
