@@ -67,7 +67,8 @@ def test_handctl_rigs_lists_and_copies(tmp_path, capsys):
     assert [r["name"] for r in rows if r["default"]] == ["reference"]
     assert handctl(["rigs", "copy", "three_finger", str(tmp_path / "hand.toml")]) == 0
     assert "copied rig 'three_finger'" in capsys.readouterr().out
-    assert tomllib.loads((tmp_path / "hand.toml").read_text())["rig"]["name"] == "three_finger"
+    copied = tomllib.loads((tmp_path / "hand.toml").read_text())
+    assert copied == tomllib.loads(packaged_rig("three_finger").read_text())
     assert handctl(["rigs", "copy", "nope", str(tmp_path)]) == 2
     assert "no packaged rig 'nope'" in capsys.readouterr().err
     assert handctl(["rigs", "copy"]) == 2
