@@ -54,10 +54,22 @@ class Recording:
         root = self.directory / "telemetry"
         return sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
 
+    @property
+    def format(self) -> str:
+        """"blf" (raw.blf + Parquet telemetry) or "mcap" (one recording.mcap)."""
+        return self.manifest.get("format", "blf")
+
     def frames(self) -> Iterator[can.Message]:
+        if self.format == "mcap":
+            from .mcap_reader import mcap_frames
+            yield from mcap_frames(self.raw_path)
+            return
         yield from can.LogReader(str(self.raw_path))
 
     def telemetry(self, device: str) -> pa.Table:
+        if self.format == "mcap":
+            raise KeyError(f"{self.directory}: an MCAP recording keeps its telemetry in {self.raw_path.name} "
+                           f"(read it with handbus.recording.mcap_reader.mcap_messages)")
         entry = self.manifest.get("telemetry", {}).get(device)
         sub = entry["dir"] if entry else f"telemetry/{device_dir_name(device)}"
         path = self.directory / sub

@@ -3,6 +3,7 @@
     handctl record --rig rigs/reference.toml --direct --out rec/run1 --for 10
     handctl record --rig rigs/reference.toml --out rec/run1 --for 10    # the daemon records
     handctl record --rig rigs/reference.toml --stop                     # stop the daemon's recording
+    handctl record --rig rigs/reference.toml --direct --out rec/run2 --format mcap   # one MCAP file
 
 --direct listens on the bus itself (taking the bus lock, so not while a daemon owns it) and
 writes raw.blf (every frame, python-can BLF: can.LogReader, CANalyzer, asammdf read it),
@@ -13,6 +14,13 @@ Ctrl-C, record_stop, and prints what the daemon wrote. Ctrl-C or SIGTERM stop a 
 cleanly: everything queued is written. A recorder that fell behind says so and exits 1; so
 does a --direct recording on udp_multicast whose socket the kernel dropped datagrams from
 (counted in manifest.json, "transport").
+
+--format mcap writes recording.mcap (and manifest.json) instead of raw.blf + Parquet: one
+channel per device signal with its JSON Schema, the raw frames on /can/frames, the rig file
+and calibrations attached (handbus/recording/mcap_schemas.py lists the channels); Foxglove
+and PlotJuggler open it (docs/foxglove/handbus.layout.json is a layout for it). Through a
+daemon, record_start is sent with format "mcap". handctl convert turns a BLF + Parquet
+recording into MCAP.
 """
 
 from __future__ import annotations
@@ -37,6 +45,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--for", dest="duration", type=float, metavar="SECONDS",
                         help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--stop", action="store_true", help="through a daemon: stop its recording and report it")
+    parser.add_argument("--format", choices=("blf", "mcap"), default="blf",
+                        help="blf: raw.blf + Parquet telemetry (default); mcap: one recording.mcap")
     parser.add_argument("--queue-limit", type=int, default=100_000, metavar="N",
                         help="--direct: frames (and rows) the recorder may hold before it drops (default 100000)")
 
@@ -54,6 +64,11 @@ def _check(args) -> None:
             raise BadInput(f"--out {args.out}: exists and is not a directory")
         if args.out.is_dir() and (args.out / "manifest.json").exists():
             raise BadInput(f"--out {args.out}: already holds a recording; choose a new directory")
+    if args.format == "mcap":
+        try:
+            import mcap  # noqa: F401
+        except ImportError:
+            raise BadInput("--format mcap needs the mcap package: pip install 'handbus[live]'") from None
     if args.queue_limit < 1:
         raise BadInput(f"--queue-limit {args.queue_limit}: must be at least 1")
 
@@ -83,7 +98,7 @@ def _print_summary(where: str, frames: int, rows: int | None, dropped: int, file
 
 
 async def _direct(args) -> int:
-    from handbus.recording import Recorder
+    from handbus.recording import McapRecorder, Recorder
     from handbus.handctl.tools.direct_bus import open_direct, resolve_bus, udp_kernel_drops
     from handbus.handctl.tools.passive_telemetry import PassiveTelemetry
 
@@ -98,7 +113,10 @@ async def _direct(args) -> int:
             behind_said.append(stats)
 
     async with open_direct(target, f"handctl record (rig {rig_name})") as direct:
-        rec = Recorder(args.out, rig_name=rig_name, queue_limit=args.queue_limit)
+        if args.format == "mcap":
+            rec = McapRecorder(args.out, rig_name=rig_name, spec=direct.spec, queue_limit=args.queue_limit)
+        else:
+            rec = Recorder(args.out, rig_name=rig_name, queue_limit=args.queue_limit)
         rec.on_behind = on_behind
         decoder = PassiveTelemetry(rec.telemetry, direct.spec)
         drops_before = udp_kernel_drops(direct.pump.bus)
@@ -115,8 +133,11 @@ async def _direct(args) -> int:
             if transport_drops is not None:
                 rec.manifest_extra["transport"] = {"udp_kernel_drops": transport_drops}
             summary = await rec.stop()
-    files = [str(f) for f in summary.files if f.suffix != ".parquet"] + [
-        f"{args.out / 'telemetry' / d}/ ({n} rows)" for d, n in sorted(summary.telemetry.items())]
+    if args.format == "mcap":
+        files = [str(f) for f in summary.files] + [f"  {d}: {n} rows" for d, n in sorted(summary.telemetry.items())]
+    else:
+        files = [str(f) for f in summary.files if f.suffix != ".parquet"] + [
+            f"{args.out / 'telemetry' / d}/ ({n} rows)" for d, n in sorted(summary.telemetry.items())]
     _print_summary(str(args.out), summary.frames, summary.telemetry_rows, summary.dropped, files)
     if transport_drops:
         print(f"handctl record: the kernel dropped {transport_drops} datagrams on the udp_multicast socket "
@@ -129,6 +150,8 @@ async def _through_daemon(args) -> int:
     async with daemon_client(args) as daemon:
         if not args.stop:
             params = {"dir": str(args.out)} if args.out is not None else {}
+            if args.format != "blf":
+                params["format"] = args.format
             started = await daemon.request("record_start", params)
             where = started.get("dir") or args.out or "the daemon's recording directory"
             print(f"the daemon of rig {daemon.rig} is recording into {where}"

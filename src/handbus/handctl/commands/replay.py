@@ -3,9 +3,11 @@
     handctl replay rec/run1 --rig rigs/reference.toml              # a recording directory
     handctl replay trace.blf --interface socketcan --channel vcan0 --speed 2
     handctl replay trace.asc --rig rigs/reference.toml --speed 0     # as fast as the bus takes
+    handctl replay rec/run2/recording.mcap --rig rigs/reference.toml  # an MCAP recording (/can/frames)
 
-FILE is a recording directory (its raw.blf) or any log can.LogReader reads (.blf, .asc,
-.csv, .log, .trc, .mf4 ...). Frames go out in their recorded order with their recorded
+FILE is a recording directory (its raw.blf or recording.mcap), an MCAP file (its
+/can/frames channel, handbus/recording/mcap_schemas.py) or any log can.LogReader reads
+(.blf, .asc, .csv, .log, .trc, .mf4 ...). Frames go out in their recorded order with their recorded
 spacing divided by --speed (python-can's MessageSync; 0 sends back to back). Error frames
 in the log are skipped (a bus cannot send them) and counted. The bus lock is taken first,
 so replay refuses a bus that a hand-daemon or another tool owns.
@@ -24,7 +26,7 @@ NAME = "replay"
 HELP = "send a recorded log back onto a bus (refuses a bus a daemon owns)"
 ORDER = 33
 
-_LOG_SUFFIXES = (".blf", ".asc", ".csv", ".log", ".trc", ".mf4", ".db")
+_LOG_SUFFIXES = (".blf", ".asc", ".csv", ".log", ".trc", ".mf4", ".db", ".mcap")
 
 
 def add_arguments(parser) -> None:
@@ -53,9 +55,36 @@ def log_path(path: Path) -> tuple[Path, int | None]:
     return path, None
 
 
+class _McapLog:
+    """An MCAP file's /can/frames as a python-can reader (iterable, ``stop()``)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __iter__(self):
+        from handbus.recording.mcap_reader import mcap_frames
+        return iter(mcap_frames(self.path))
+
+    def stop(self) -> None:
+        pass
+
+
+def _mcap_reader(path: Path):
+    try:
+        import mcap  # noqa: F401
+    except ImportError:
+        raise BadInput(f"{path}: replaying MCAP needs the mcap package: pip install 'handbus[live]'") from None
+    return _McapLog(path)
+
+
 def read_log(path: Path):
     import can
 
+    from handbus.recording.mcap_schemas import is_mcap
+    if path.suffix.lower() == ".mcap" or is_mcap(path):
+        if not is_mcap(path):
+            raise BadInput(f"{path}: not an MCAP file (its first bytes are not the MCAP magic)")
+        return _mcap_reader(path)
     try:
         return can.LogReader(str(path))
     except Exception as exc:  # noqa: BLE001 - python-can's readers raise struct.error, ValueError, their own
