@@ -336,7 +336,7 @@ class CommandHandlers:
 
     async def cmd_record_start(self, p: dict) -> dict:
         directory = Path(p["dir"]) if "dir" in p else None
-        return await self.d.start_recording(directory)
+        return await self.d.start_recording(directory, p.get("format", "blf"))
 
     async def cmd_record_stop(self, p: dict) -> dict:
         return await self.d.stop_recording()

@@ -73,6 +73,7 @@ class DaemonOptions:
     spin_s: float = 0.0005
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
+    foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
 
 
 class DaemonTicker:
@@ -119,6 +120,7 @@ class Daemon:
         self.link: MqttLink | None = None
         self.recorder = None
         self.recording_dir: Path | None = None
+        self.live_view = None              # daemon/live_view.py, with --foxglove
         self._broker = None
         self._recorder_class = None
         self._recorder_error: str | None = "not loaded"
@@ -353,7 +355,7 @@ class Daemon:
                 "force_target": params["force"] if controller.name == "force_servo" else None}
 
     # -- recording -------------------------------------------------------------------------
-    async def start_recording(self, directory: Path | None) -> dict:
+    async def start_recording(self, directory: Path | None, fmt: str = "blf") -> dict:
         if self.recorder is not None:
             raise CommandError("wrong_state", f"already recording into {self.recording_dir}; send record_stop first")
         Recorder = self._recorder_class
@@ -367,12 +369,16 @@ class Daemon:
             base.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise CommandError("bad_params", f"record_start: cannot create {base}: {exc}") from None
-        rec = Recorder(base, rig_name=self.rig_id)
+        from handbus.daemon.recording_formats import make_recorder
+        try:
+            rec = make_recorder(self, fmt, base, Recorder)
+        except ImportError as exc:
+            raise CommandError("internal", str(exc)) from None
         rec.on_behind = self.events.recorder_behind
         rec.start(self.rig.pump)
         self.recorder, self.recording_dir = rec, base
         self.status_changed()
-        return {"dir": str(base), "recording": True}
+        return {"dir": str(base), "recording": True, "format": fmt}
 
     async def stop_recording(self) -> dict:
         rec = self.recorder
@@ -387,6 +393,8 @@ class Daemon:
     # -- telemetry and events ----------------------------------------------------------------
     def _emit_telemetry(self, device: str, message: dict) -> None:
         self.link.publish_telemetry(device, message)
+        if self.live_view is not None:
+            self.live_view.offer(device, message)
         rec = self.recorder
         if rec is not None:
             values = {}
@@ -513,6 +521,10 @@ class Daemon:
         self.sampler = TelemetrySampler(self.rig, lambda: self.loop.stats, self.ticker, rates, self._emit_telemetry)
         self.events = EventSource(self.rig, self._emit_event, lambda: self.sampler.rig_time, self._on_fault)
         self.ticker.on_period = self.sampler.on_period
+        if self.opts.foxglove is not None:
+            from handbus.daemon.live_view import LiveView
+            self.live_view = LiveView(self, self.opts.foxglove)
+            self.live_view.start()
         self._tasks.append(asyncio.create_task(self._run_loop(), name="control-loop"))
         if self.opts.tare_at_start:
             await self._tare_all()
@@ -608,6 +620,8 @@ class Daemon:
 
     async def _close_rig(self) -> None:
         self.state.offline("daemon stopped")
+        if self.live_view is not None:
+            self.live_view.close()
         if self.sampler is not None:
             self.sampler.close()
         if self.events is not None:

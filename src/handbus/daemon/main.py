@@ -5,6 +5,7 @@
     hand-daemon --rig lab.toml --mqtt mqtts://daemon:PASS@broker.lab:8883 --tls-ca ca.crt
     hand-daemon --rig rigs/reference.toml --sim --sim-port 43200   # emulated bus on a known udp port
     hand-daemon --rig rigs/reference.toml --sim --telemetry-rate gripper=200 --telemetry-rate tactile_array=0
+    hand-daemon --rig rigs/reference.toml --sim --foxglove                # + Foxglove live view, ws://127.0.0.1:8765
 
 Credentials: in the URL, or in $HANDBUS_MQTT_URL (keeps the password off the command line).
 Exit: 0 after SIGTERM/SIGINT (axes stopped, recording closed, offline published); 2 for a
@@ -49,6 +50,14 @@ def _parser() -> argparse.ArgumentParser:
     tls.add_argument("--tls-cert", type=Path, help="client certificate (brokers that require one)")
     tls.add_argument("--tls-key", type=Path, help="client key")
     tls.add_argument("--tls-insecure", action="store_true", help="do not check the broker's host name (lab CAs on IPs)")
+    live = p.add_argument_group("Foxglove live view (read-only; docs/foxglove.md)")
+    live.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+                      help="serve the live channels over the Foxglove WebSocket protocol (default port 8765; "
+                           "0: any free port); off unless given")
+    live.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDR",
+                      help="address the live view binds (default 127.0.0.1: this machine only)")
+    live.add_argument("--foxglove-rate", type=float, default=20.0, metavar="HZ",
+                      help="most messages per second per live channel (default 20)")
     p.add_argument("--presence-timeout", type=float, default=15.0, help="s to wait for every node's heartbeat")
     p.add_argument("--no-tare", action="store_true", help="do not tare the F/T boards / baseline the tactile arrays at start")
     p.add_argument("--spin-s", type=float, default=0.0005, help="loop pacing: s of yield-spin before each deadline")
@@ -87,6 +96,18 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--sim-port {args.sim_port}: must be 1..65535")
     if not 0 <= args.broker_port <= 65535:
         parser.error(f"--broker-port {args.broker_port}: must be 0..65535")
+    foxglove = None
+    if args.foxglove is not None:
+        if not 0 <= args.foxglove <= 65535:
+            parser.error(f"--foxglove {args.foxglove}: the port must be 0..65535")
+        if not 0 < args.foxglove_rate <= 200:
+            parser.error(f"--foxglove-rate {args.foxglove_rate:g}: give 0 < HZ <= 200")
+        try:
+            import foxglove  # noqa: F401
+        except ImportError:
+            parser.error("--foxglove needs the foxglove-sdk package: pip install 'handbus[live]'")
+        from handbus.daemon.live_view import LiveViewOptions
+        foxglove = LiveViewOptions(port=args.foxglove, host=args.foxglove_host, rate_hz=args.foxglove_rate)
     tls = None
     if args.tls_ca or args.tls_cert or args.tls_key or args.tls_insecure:
         if bool(args.tls_cert) != bool(args.tls_key):
@@ -98,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                             broker_password_file=args.broker_password_file, broker_acl_file=args.broker_acl_file,
                             tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
                             spin_s=args.spin_s, max_backoff_s=args.max_backoff,
-                            sim_port=args.sim_port)
+                            sim_port=args.sim_port, foxglove=foxglove)
     try:
         daemon = Daemon(options)
         from handbus.daemon.telemetry import parse_rates
