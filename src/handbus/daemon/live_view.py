@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 8765
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_RATE_HZ = 20.0
-DEFAULT_FRAMES_PER_S = 500
+DEFAULT_FRAMES_PER_S = 200
 QUEUE_LIMIT = 4096
 
 _KIND_TOPICS = {"ft_board": (("wrench", "handbus.Wrench"),),
