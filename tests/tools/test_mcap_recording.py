@@ -57,9 +57,9 @@ async def _record_both(blf_dir, mcap_dir, steps: int = 150):
         async with Stepper(emu.rig) as stepper:
             await stepper.until(steps)
         untap()
+        await pump.stop()               # no frame after this: both recorders saw the same ones
         await blf.stop()
         summary = await mc.stop()
-        await pump.stop()
         return emu.spec, rows, summary
     finally:
         await emu.close()
@@ -193,3 +193,21 @@ def test_daemon_shaped_rows_land_on_foxglove_shaped_channels(tmp_path):
     assert [w["force"]["z"] for w in wrench] == [2.0 + i for i in range(20)] and wrench[0]["force"]["y"] is None
     joint = next(b for _t, _s, b, _n in mcap_messages(rec.path, ["/gripper/joint_states"]))
     assert joint["joints"] == [{"name": "gripper", "position": 0.01, "effort": 0.02}]
+
+
+def test_a_killed_writers_file_reads_up_to_its_last_complete_chunk(tmp_path):
+    """No summary, no footer, a torn last chunk: the frames before it read back in order."""
+    import os
+    rec = McapRecorder(tmp_path / "k", rig_name="t")
+    rec.start(None)
+    sent = []
+    for i in range(30_000):
+        msg = can.Message(timestamp=1.0 + i * 1e-4, arbitration_id=0x180 + i % 5, data=os.urandom(8), is_rx=True)
+        sent.append(_key(msg))
+        rec.frame(msg)
+    rec.stop_sync()
+    data = rec.path.read_bytes()
+    rec.path.write_bytes(data[:len(data) * 2 // 3])
+    got = [_key(m) for m in mcap_frames(rec.path)]
+    assert 0 < len(got) < len(sent)
+    assert got == sent[:len(got)]

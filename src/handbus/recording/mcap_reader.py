@@ -15,7 +15,10 @@ from typing import Iterator
 
 import can
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import make_reader
+from mcap.records import Channel, Schema
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader
 
 from .mcap_schemas import CAN_TOPIC, is_mcap  # noqa: F401 - is_mcap re-exported
 
@@ -25,18 +28,26 @@ def _records(path: Path, topics: list[str] | None):
         reader = make_reader(f)
         try:
             summary = reader.get_summary()
-        except McapError:
-            summary = None
+        except (McapError, ValueError):
+            summary = None          # no footer or summary: a writer that never finished
         if summary is not None:
             yield from reader.iter_messages(topics=topics, log_time_order=True)
             return
-    with open(path, "rb") as f:             # no summary (killed writer): read what is there
+    with open(path, "rb") as f:             # no summary (killed writer): stream what is there
+        schemas: dict = {}
+        channels: dict = {}
         try:
-            for schema, channel, message in NonSeekingReader(f).iter_messages(topics=topics):
-                yield schema, channel, message
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, McapMessage):
+                    channel = channels.get(record.channel_id)
+                    if channel is not None and (topics is None or channel.topic in topics):
+                        yield schemas.get(channel.schema_id), channel, record
         except (McapError, EOFError, ValueError):
-            return
-
+            return          # the end of what the writer got out: a torn chunk or no footer
 
 def mcap_messages(path: Path | str, topics: list[str] | None = None) -> Iterator[tuple[str, str, dict, int]]:
     """(topic, schema name, decoded body, log time ns) of every message (of ``topics``)."""
