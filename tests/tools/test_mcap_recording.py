@@ -211,3 +211,44 @@ def test_a_killed_writers_file_reads_up_to_its_last_complete_chunk(tmp_path):
     got = [_key(m) for m in mcap_frames(rec.path)]
     assert 0 < len(got) < len(sent)
     assert got == sent[:len(got)]
+
+
+async def test_handctl_record_direct_format_mcap_in_its_own_process(tmp_path):
+    """The CLI path: hand-sim in one process, the host rig stepping it here, `handctl record
+    --direct --format mcap` in a third; the file holds every frame its pump counted."""
+    import os
+    import subprocess
+    import sys
+
+    from handbus.devices.rig import Rig
+    from handbus.rig_file import load_rig
+    from tools_fixtures import REFERENCE_RIG, free_udp_port, start_hand_sim, stop_process
+
+    port = free_udp_port()
+    sim = start_hand_sim(REFERENCE_RIG, port)
+    out = tmp_path / "rec"
+    try:
+        rig = await Rig.open(load_rig(REFERENCE_RIG).with_bus(interface="udp_multicast", options={"port": port}))
+        try:
+            await rig.bring_up(presence_timeout_s=10.0)
+            async with Stepper(rig):
+                proc = await asyncio.create_subprocess_exec(
+                    sys.executable, "-m", "handbus.handctl.main", "record", "--direct", "--rig", str(REFERENCE_RIG),
+                    "--port", str(port), "--out", str(out), "--for", "3", "--format", "mcap",
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                    env={**os.environ, "HANDBUS_LOCK_DIR": str(tmp_path / "locks")})
+                stdout, stderr = await asyncio.wait_for(proc.communicate(), 120)
+        finally:
+            await rig.close()
+    finally:
+        stop_process(sim)
+    rec = read_recording(out)
+    m = rec.manifest
+    kernel_drops = m["transport"]["udp_kernel_drops"]
+    assert proc.returncode == (1 if kernel_drops else 0), stderr.decode()
+    assert "recording.mcap" in stdout.decode()
+    assert rec.format == "mcap" and m["complete"] and m["dropped"] == 0
+    counts, attachments, _ = _check_file(rec.raw_path)
+    assert counts["/can/frames"] == m["raw"]["frames"] == m["raw"]["pump_frames_in"] > 0
+    assert f"rig/{REFERENCE_RIG.name}" in attachments
+    assert sum(n for t, n in counts.items() if t.split("/")[-1] not in ("frames", "image")) == m["telemetry_rows"] > 0

@@ -9,5 +9,8 @@
 - `sim_child`: the `hand-sim` child process of --sim.
 - `systemd`: sd_notify (READY, WATCHDOG, STOPPING).
 - `daemon`: the wiring, start to clean stop.
+- `recording_formats`: the recorder of a record_start format (blf, mcap); `grasp_probe`: /grasp.
+- `live_view`: the Foxglove live view of --foxglove (read-only, loopback by default).
 - `bench`: `python -m handbus.daemon.bench`, round trip and telemetry figures.
+- `live_view_bench`: `python -m handbus.daemon.live_view_bench`, the loop with and without the live view.
 """
