@@ -134,6 +134,10 @@ async def test_live_view_serves_every_channel_with_its_schema_and_mcap_records(o
         validators[schema].validate(body)
         counts[topic] += 1
     assert set(expected) <= set(counts), sorted(set(expected) - set(counts))
+    motor = [b for _t, _s, b, _n in mcap_messages(rec.raw_path, ["/gripper/motor"])]
+    assert {"OPERATION_ENABLED"} <= {m["state"] for m in motor}          # the CiA 402 state, as over MQTT
+    bus = [b for _t, _s, b, _n in mcap_messages(rec.raw_path, ["/bus/telemetry"])]
+    assert bus and all(isinstance(b["frames_per_s"], dict) for b in bus)
     assert counts["/can/frames"] == rec.manifest["raw"]["frames"] > 1000
     assert sum(n for t, n in counts.items() if t.split("/")[-1] not in ("frames", "image", "joint_states")
                and t != "/grasp") == rec.manifest["telemetry_rows"]

@@ -396,12 +396,13 @@ class Daemon:
         if self.live_view is not None:
             self.live_view.offer(device, message)
         rec = self.recorder
+        whole = getattr(rec, "takes_whole_messages", False)     # MCAP: the strings and rate tables too
         if rec is not None:
             values = {}
             for k, v in message.items():
                 if k in ("seq", "t"):
                     continue
-                if isinstance(v, (bool, int, float)):
+                if whole or isinstance(v, (bool, int, float)):
                     values[k] = v
                 elif v is None:
                     values[k] = math.nan

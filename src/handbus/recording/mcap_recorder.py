@@ -34,6 +34,9 @@ Source = Callable[[int], list]
 
 class McapRecorder(Recorder):
     format = "mcap"
+    #: JSON keeps what Parquet columns cannot: a drive's CiA 402 state name, the bus's
+    #: per-message rates. The daemon hands such a recorder its telemetry messages whole.
+    takes_whole_messages = True
 
     def __init__(self, directory: Path, *, rig_name: str, spec=None, **kw):
         super().__init__(directory, rig_name=rig_name, **kw)
