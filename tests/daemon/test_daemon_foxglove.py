@@ -141,3 +141,12 @@ async def test_live_view_serves_every_channel_with_its_schema_and_mcap_records(o
     assert counts["/can/frames"] == rec.manifest["raw"]["frames"] > 1000
     assert sum(n for t, n in counts.items() if t.split("/")[-1] not in ("frames", "image", "joint_states")
                and t != "/grasp") == rec.manifest["telemetry_rows"]
+
+
+@pytest.mark.parametrize("argv, said", [(["--foxglove", "70000"], "0..65535"),
+                                        (["--foxglove", "--foxglove-rate", "0"], "0 < HZ")])
+def test_bad_foxglove_options_are_refused_before_anything_starts(argv, said, capsys):
+    from handbus.daemon.main import main
+    with pytest.raises(SystemExit) as exc:
+        main(["--sim", *argv])
+    assert exc.value.code == 2 and said in capsys.readouterr().err

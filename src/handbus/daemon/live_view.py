@@ -87,6 +87,8 @@ class LiveView:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_images: dict[str, object] = {}
+        self.publisher_cpu_s = 0.0          # CPU time of the publisher thread (encoding + handing over)
+        self._started = time.monotonic()
 
     @property
     def port(self) -> int | None:
@@ -126,6 +128,10 @@ class LiveView:
         if self._server is not None:
             self._server.stop()
             self._server = None
+        lived = max(1e-9, time.monotonic() - self._started)
+        log.warning("Foxglove live view closed: %d messages published, %d dropped on the loop side, "
+                    "publisher thread CPU %.3f s in %.1f s (%.2f ms/s)", sum(self.published.values()), self.dropped,
+                    self.publisher_cpu_s, lived, 1e3 * self.publisher_cpu_s / lived)
 
     # -- loop side: cheap, never blocks ---------------------------------------------------
     def offer(self, device: str, message: dict) -> None:
@@ -156,11 +162,14 @@ class LiveView:
     def _publisher(self) -> None:
         period = self._min_dt
         next_at = time.monotonic()
+        self._started = time.monotonic()
         while not self._stop.is_set():
+            cpu0 = time.thread_time()
             try:
                 self._publish_once()
             except Exception:  # noqa: BLE001 - a viewer's trouble must not end the daemon
                 log.exception("live view: publishing failed")
+            self.publisher_cpu_s += time.thread_time() - cpu0
             next_at += period
             delay = next_at - time.monotonic()
             if delay < 0:

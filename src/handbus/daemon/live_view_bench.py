@@ -6,7 +6,9 @@ app does with a layout open). Over ``--window`` s of each run, from the daemon's
 ``telemetry/loop`` messages: the loop's period error (the p99 of how late ticks came, per
 second: median and worst second), its overruns and late ticks; from /proc: the daemon's
 CPU; and what the viewer received per second. Figures only, no verdict: the machine's other
-load counts in every one of them, so compare runs made one after the other.
+load counts in every one of them, so compare runs made one after the other. The live
+view's own cost, less dependent on that load: its publisher thread's CPU time per second
+(from the daemon's log line at exit).
 """
 
 from __future__ import annotations
@@ -113,6 +115,8 @@ async def one_run(label: str, tmp: Path, args) -> dict:
     finally:
         stop_viewer.set()
         stop(daemon)
+    import re
+    found = re.search(r"\(([0-9.]+) ms/s\)", (tmp / f"{label}.log").read_text(errors="replace"))
     loop = client.loop
     p99 = np.asarray([m["period_error_p99_s"] for m in loop if m.get("period_error_p99_s") is not None]) * 1e6
     return {"run": label, "seconds": len(loop),
@@ -122,7 +126,8 @@ async def one_run(label: str, tmp: Path, args) -> dict:
             "late_ticks": loop[-1]["late_ticks"] - loop[0]["late_ticks"] if loop else None,
             "rate_hz": round(float(np.median([m["rate_hz"] for m in loop])), 1) if loop else None,
             "daemon_cpu_percent": round(cpu, 1), "viewer_channels": counts["channels"],
-            "viewer_msgs_per_s": round(received / elapsed, 1)}
+            "viewer_msgs_per_s": round(received / elapsed, 1),
+            "publisher_cpu_ms_per_s": float(found.group(1)) if found else None}
 
 
 async def run(args) -> list[dict]:
@@ -144,11 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     results = asyncio.run(run(args))
     print()
     print(f"{'run':9} {'p99 err median':>15} {'p99 err worst':>14} {'overruns':>9} {'late':>6} {'loop Hz':>8} "
-          f"{'CPU %':>6} {'channels':>9} {'viewer msg/s':>13}")
+          f"{'CPU %':>6} {'channels':>9} {'viewer msg/s':>13} {'publisher ms/s':>15}")
     for r in results:
         print(f"{r['run']:9} {r['period_error_p99_us_median']:13.1f}us {r['period_error_p99_us_worst']:12.1f}us "
               f"{r['overruns']:9d} {r['late_ticks']:6d} {r['rate_hz']:8.1f} {r['daemon_cpu_percent']:6.1f} "
-              f"{r['viewer_channels']:9d} {r['viewer_msgs_per_s']:13.1f}")
+              f"{r['viewer_channels']:9d} {r['viewer_msgs_per_s']:13.1f} "
+              f"{'-' if r['publisher_cpu_ms_per_s'] is None else format(r['publisher_cpu_ms_per_s'], '.2f'):>15}")
     return 0
 
 
