@@ -97,8 +97,13 @@ class LiveView:
     # -- setup --------------------------------------------------------------------------
     def start(self) -> None:
         fx = self._fx
-        self._server = fx.start_server(name=f"hand-daemon {self._daemon.rig_id}", host=self.options.host,
-                                       port=self.options.port, capabilities=[], context=self._context)
+        try:
+            self._server = fx.start_server(name=f"hand-daemon {self._daemon.rig_id}", host=self.options.host,
+                                           port=self.options.port, capabilities=[], context=self._context)
+        except RuntimeError as exc:
+            raise RuntimeError(f"--foxglove {self.options.port}: cannot serve the live view on "
+                               f"{self.options.host}:{self.options.port} ({exc}); give another port "
+                               f"(--foxglove PORT, 0: any free one)") from None
         for topic, schema in expected_topics(self._daemon.spec).items():
             self._channel(topic, schema)
         pump = self._daemon.rig.pump
