@@ -18,7 +18,7 @@ does a --direct recording on udp_multicast whose socket the kernel dropped datag
 --format mcap writes recording.mcap (and manifest.json) instead of raw.blf + Parquet: one
 channel per device signal with its JSON Schema, the raw frames on /can/frames, the rig file
 and calibrations attached (handbus/recording/mcap_schemas.py lists the channels); Foxglove
-and PlotJuggler open it (docs/foxglove/handbus.layout.json is a layout for it). Through a
+and PlotJuggler open it (docs/foxglove/reference.layout.json is a layout for it). Through a
 daemon, record_start is sent with format "mcap". handctl convert turns a BLF + Parquet
 recording into MCAP.
 """
@@ -64,7 +64,7 @@ def _check(args) -> None:
             raise BadInput(f"--out {args.out}: exists and is not a directory")
         if args.out.is_dir() and (args.out / "manifest.json").exists():
             raise BadInput(f"--out {args.out}: already holds a recording; choose a new directory")
-    if args.format == "mcap":
+    if args.format == "mcap" and args.direct:      # through a daemon, the daemon writes it
         try:
             import mcap  # noqa: F401
         except ImportError:
