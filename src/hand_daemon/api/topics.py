@@ -7,7 +7,8 @@ other's commands; the broker's ACL grants by the same prefix (config/mosquitto/)
     handbus/v1/<rig>/telemetry/<device>   decimated samples, each with seq and sample time
     handbus/v1/<rig>/events/<kind>        fault, emcy, bus_error, overrun, state, recorder
     handbus/v1/<rig>/cmd/<command>        requests (MQTT v5: response topic + correlation data)
-    handbus/v1/<rig>/reply/<client>       where clients ask their responses to go
+    handbus/v1/<rig>/reply/<user>/<client> where a client asks its responses to go; the
+                                          broker lets only that user and client id read it
 
 Both the daemon and the clients (handctl, tests) build topics here and nowhere else.
 """
@@ -68,8 +69,20 @@ def command(rig: str, name: str = "+") -> str:
     return f"{rig_root(rig)}/cmd/{name}"
 
 
-def reply(rig: str, client: str) -> str:
-    return f"{rig_root(rig)}/reply/{client}"
+def reply(rig: str, *levels: str) -> str:
+    """``reply(rig, user, client_id)``: the reply topic the ACL's ``reply/%u/%c`` pattern
+    lets only that client read (docs/security.md)."""
+    for level in levels:
+        if not level or any(c in level for c in "/+#"):
+            raise ValueError(f"reply topic level {level!r} must be non-empty without '/', '+', '#'")
+    return "/".join((f"{rig_root(rig)}/reply", *levels))
+
+
+def is_reply_topic(rig: str, topic: str) -> bool:
+    """True for a topic under ``rig``'s reply/ subtree: the only place the daemon sends replies
+    (a Response Topic elsewhere, e.g. status or cmd/, would have it publish there)."""
+    prefix = f"{rig_root(rig)}/reply/"
+    return topic.startswith(prefix) and len(topic) > len(prefix) and not any(c in topic for c in "+#")
 
 
 def command_name(rig: str, topic: str) -> str | None:

@@ -14,6 +14,10 @@ a matching ``deny`` wins over any grant, a client with no matching grant is refu
 ``read`` also grants SUBSCRIBE to any filter the rule's topic covers (every topic the
 filter matches is matched by the rule). A pattern is skipped for a client whose user name
 or client id contains ``+``, ``#`` or ``/`` so an id cannot widen the rule it is put into.
+
+``with_fixed_user`` gives one user rules of the program's own that no file can change
+(hand-daemon's account on its embedded broker): the file's rules and patterns do not apply
+to that user at all.
 """
 
 from __future__ import annotations
@@ -66,11 +70,22 @@ class AccessControl:
     """All rules of one ACL file."""
 
     def __init__(self, anonymous: list[Rule], users: dict[str, list[Rule]],
-                 patterns: list[Rule], source: str = "<memory>"):
+                 patterns: list[Rule], source: str = "<memory>",
+                 fixed: dict[str, list[Rule]] | None = None):
         self.anonymous = anonymous
         self.users = users
         self.patterns = patterns
         self.source = source
+        self.fixed = dict(fixed or {})
+
+    def with_fixed_user(self, username: str, rules: "AccessControl | str") -> "AccessControl":
+        """A copy where ``username`` gets exactly ``rules`` (an ACL text's rules for that
+        user, or its anonymous section if it names none), whatever this ACL says of it."""
+        if isinstance(rules, str):
+            rules = AccessControl.parse(rules, f"<rules of {username}>")
+        own = rules.users.get(username, rules.anonymous)
+        return AccessControl(self.anonymous, self.users, self.patterns, self.source,
+                             {**self.fixed, username: list(own)})
 
     @classmethod
     def load(cls, path: Path) -> "AccessControl":
@@ -107,6 +122,8 @@ class AccessControl:
         return cls(anonymous, users, patterns, source)
 
     def for_client(self, username: str | None, client_id: str) -> ClientRules:
+        if username is not None and username in self.fixed:
+            return ClientRules(list(self.fixed[username]))
         rules = list(self.anonymous if username is None else self.users.get(username, []))
         for pattern in self.patterns:
             topic = pattern.topic

@@ -9,6 +9,13 @@ One ``user:hash`` per line. The two hashes Mosquitto 2 writes are understood:
 
 Plain-text passwords are refused when the file is loaded, with the command that hashes
 them, so a broker never quietly runs with a file Mosquitto itself would not accept.
+
+``with_account`` adds an account that lives only in memory (hand-daemon's own account on its
+embedded broker, and the local operator credential): it replaces a file entry of that name,
+so nobody holding a file password can log in under it.
+
+``may_take_over`` is the broker's rule for a client id already in use: only the same user
+(or, for an anonymous holder, anyone) may take the session over.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import base64
 import binascii
 import hashlib
 import hmac
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,9 +108,30 @@ class PasswordFile:
     def users(self) -> list[str]:
         return sorted(self._hashes)
 
+    def with_account(self, username: str, password: str | bytes) -> "PasswordFile":
+        """A copy with ``username`` accepting exactly ``password`` (kept only in memory, as a
+        salted SHA-512: the secrets given here are long random tokens, so no slow hash is needed)."""
+        if not username or ":" in username:
+            raise PasswordFileError(f"account name {username!r} must be non-empty and have no ':'")
+        secret = password.encode() if isinstance(password, str) else password
+        salt = os.urandom(16)
+        hashes = dict(self._hashes)
+        hashes[username] = _Hash("sha512", 0, salt, hashlib.sha512(secret + salt).digest())
+        return PasswordFile(hashes, self.source)
+
     def check(self, username: str, password: bytes | None) -> bool:
         """True only for a known user with the right password."""
         entry = self._hashes.get(username)
         if entry is None or password is None:
             return False
         return entry.matches(password)
+
+
+def may_take_over(holder: str | None, claimant: str | None) -> bool:
+    """May a client of user ``claimant`` take over a session (client id) held by ``holder``?
+
+    Only the same user may: otherwise a viewer that learns or guesses an operator's (or the
+    daemon's) client id could disconnect it and swallow what is sent to it. A session held
+    anonymously carries no identity to protect, so any client may take it over.
+    """
+    return holder is None or holder == claimant

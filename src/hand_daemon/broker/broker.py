@@ -35,7 +35,8 @@ log = logging.getLogger(__name__)
 
 class EmbeddedBroker:
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *,
-                 password_file: Path | None = None, acl_file: Path | None = None,
+                 password_file: "Path | PasswordFile | None" = None,
+                 acl_file: "Path | AccessControl | None" = None,
                  allow_anonymous: bool | None = None,
                  max_packet_size: int = 1 << 20,
                  max_pending_messages: int = 1000,
@@ -58,8 +59,10 @@ class EmbeddedBroker:
                              "against (make one with: mosquitto_passwd -c FILE USER)")
         self.host = host
         self._requested_port = port
-        self.passwords = PasswordFile.load(password_file) if password_file is not None else None
-        self.acl = AccessControl.load(acl_file) if acl_file is not None else None
+        # A path is read here; a PasswordFile / AccessControl built in memory is used as given.
+        self.passwords = (PasswordFile.load(password_file) if isinstance(password_file, (str, Path))
+                          else password_file)
+        self.acl = AccessControl.load(acl_file) if isinstance(acl_file, (str, Path)) else acl_file
         self.allow_anonymous = self.passwords is None if allow_anonymous is None else allow_anonymous
         self.max_packet_size = min(max_packet_size, p.VARINT_MAX)
         self.max_pending_messages = max_pending_messages

@@ -16,6 +16,7 @@ import secrets
 from typing import TYPE_CHECKING
 
 from . import packets as p
+from .auth import may_take_over
 from .session import Message, Session, Subscription
 from .topic_match import valid_topic_filter, valid_topic_name
 
@@ -118,6 +119,11 @@ def _accept(broker: "EmbeddedBroker", connect: p.Connect, writer, peer) -> Sessi
             return None
         assigned = "auto-" + secrets.token_hex(8)
     client_id = connect.client_id or assigned
+    holder = broker.sessions.get(client_id)
+    if holder is not None and not may_take_over(holder.username, connect.username):
+        _refuse(broker, connect, writer, p.Reason.CLIENT_IDENTIFIER_NOT_VALID,
+                "client id in use by another user's session (takeover refused)", peer)
+        return None
     rules = broker.acl.for_client(connect.username, client_id) if broker.acl is not None else None
     session = Session(client_id, connect, writer, rules=rules, stats=broker.stats,
                       max_pending_messages=broker.max_pending_messages,

@@ -24,7 +24,6 @@ import asyncio
 import json
 import logging
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -335,8 +334,7 @@ class CommandHandlers:
                 "wall_s": round(time.monotonic() - started, 3)}
 
     async def cmd_record_start(self, p: dict) -> dict:
-        directory = Path(p["dir"]) if "dir" in p else None
-        return await self.d.start_recording(directory)
+        return await self.d.start_recording(requested=p.get("dir"))     # checked: recording_paths.py
 
     async def cmd_record_stop(self, p: dict) -> dict:
         return await self.d.stop_recording()

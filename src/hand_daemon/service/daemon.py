@@ -49,6 +49,7 @@ from hand_daemon.service import systemd
 from hand_daemon.service.commands import CommandError, CommandHandlers, error
 from hand_daemon.service.events import EventSource
 from hand_daemon.service.mqtt_link import BrokerUrl, MqttLink, Request, TlsOptions, parse_broker_url
+from hand_daemon.service.recording_paths import recording_dir
 from hand_daemon.service.sim_child import SimChild, relaxed_timers
 from hand_daemon.service.state_machine import RigState, StateMachine
 from hand_daemon.service.telemetry import TelemetrySampler, parse_rates
@@ -76,6 +77,7 @@ class DaemonOptions:
     spin_s: float = 0.0005
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
+    recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
 
 
 class DaemonTicker:
@@ -356,20 +358,23 @@ class Daemon:
                 "force_target": params["force"] if controller.name == "force_servo" else None}
 
     # -- recording -------------------------------------------------------------------------
-    async def start_recording(self, directory: Path | None) -> dict:
+    async def start_recording(self, directory: Path | None = None, *, requested: str | None = None) -> dict:
+        """Record into ``directory`` (the command line's --record: trusted as given) or, for a
+        client's record_start, into ``requested`` under the recording directory only."""
         if self.recorder is not None:
             raise CommandError("wrong_state", f"already recording into {self.recording_dir}; send record_stop first")
         Recorder = self._recorder_class
         if Recorder is None:
             raise CommandError("internal", f"recording is not available in this installation ({self._recorder_error})")
-        base = directory or self.opts.record_dir or Path("recordings")
         if directory is None:
-            base = Path(base) / time.strftime(f"{self.rig_id}-%Y%m%d-%H%M%S")
-        base = Path(base)
-        try:
-            base.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CommandError("bad_params", f"record_start: cannot create {base}: {exc}") from None
+            root = self.opts.recordings_dir or self.opts.record_dir or Path("recordings")
+            base = recording_dir(root, requested, time.strftime(f"{self.rig_id}-%Y%m%d-%H%M%S"))
+        else:
+            base = Path(directory)
+            try:
+                base.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise CommandError("bad_params", f"record_start: cannot create {base}: {exc}") from None
         rec = Recorder(base, rig_name=self.rig_id)
         rec.on_behind = self.events.recorder_behind
         rec.start(self.rig.pump)
@@ -555,17 +560,11 @@ class Daemon:
         url = self.opts.mqtt_url or os.environ.get("HANDBUS_MQTT_URL")
         if url:
             return parse_broker_url(url)
-        from hand_daemon.broker import EmbeddedBroker   # imported only when needed
-        self._broker = EmbeddedBroker("127.0.0.1", self.opts.broker_port, password_file=self.opts.broker_password_file,
-                                      acl_file=self.opts.broker_acl_file)
-        try:
-            await self._broker.start()
-        except OSError as exc:
-            self._broker = None
-            raise RuntimeError(f"embedded broker: {exc}; or use the broker already there with "
-                               f"--mqtt mqtt://127.0.0.1:{self.opts.broker_port}") from None
-        log.info("embedded broker on 127.0.0.1:%d", self._broker.port)
-        return BrokerUrl("mqtt", "127.0.0.1", self._broker.port)
+        # imported only when needed; the daemon logs in to it with credentials of its own
+        from hand_daemon.service.embedded_setup import start_embedded_broker
+        self._broker, url = await start_embedded_broker(self.opts.broker_port, self.opts.broker_password_file,
+                                                        self.opts.broker_acl_file)
+        return url
 
     async def _safe_stop(self) -> None:
         """Quick stop everything, then disable the drives while SYNC still flows."""

@@ -5,6 +5,8 @@
   publishes the same itself before disconnecting.
 - Status is retained and republished on every change and on every (re)connect.
 - It subscribes to its own rig's ``cmd/+`` only: another rig's commands never reach it.
+- Its client id is random and new at every connect (``session_client_id``); replies go only
+  to Response Topics under its rig's ``reply/`` (``topics.is_reply_topic``).
 - Reconnects forever with exponential backoff (``min_backoff_s`` doubling to
   ``max_backoff_s``, back to the minimum after a successful connect).
 - Outgoing queues are bounded. Telemetry: drop the oldest when full (a stale sample is worth
@@ -23,7 +25,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import os
+import secrets
 import socket
 import ssl
 from collections import deque
@@ -106,6 +108,14 @@ class Request:
     correlation_data: bytes | None
 
 
+def session_client_id() -> str:
+    """A new client id for each connection: 128 random bits, published nowhere (not in the
+    status, not in any topic), so no client can name the daemon's session to take it over
+    (Mosquitto 2.0 lets any authenticated client take over any client id). New at each
+    connect, so a session someone did take over is not fought over: the next one is fresh."""
+    return f"hand-daemon-{secrets.token_hex(16)}"
+
+
 def _json(payload: dict) -> bytes:
     return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
 
@@ -132,7 +142,8 @@ class MqttLink:
         self._task: asyncio.Task | None = None
         self.connected = asyncio.Event()
         self.stats = {"connects": 0, "disconnects": 0, "published": 0, "requests": 0,
-                      "telemetry_dropped": 0, "events_dropped": 0, "replies_dropped": 0, "ignored": 0}
+                      "telemetry_dropped": 0, "events_dropped": 0, "replies_dropped": 0, "ignored": 0,
+                      "replies_refused": 0}
         self.last_error: str | None = None
 
     # -- what the daemon calls (never blocks) ---------------------------------------------
@@ -151,6 +162,13 @@ class MqttLink:
     def reply(self, request: Request, payload: dict) -> None:
         if not request.response_topic:
             return   # the contract asks for a Response Topic; without one nobody listens
+        if not topics.is_reply_topic(self.rig, request.response_topic):
+            # A Response Topic of status, cmd/ or another rig would have the daemon publish
+            # there with its own rights (a forged status, a command to itself): never.
+            self.stats["replies_refused"] += 1
+            log.warning("%s: Response Topic %r is not under %s: no reply sent", request.name,
+                        request.response_topic[:200], topics.reply(self.rig))
+            return
         if len(self._replies) >= REPLY_CAP:
             self.stats["replies_dropped"] += 1
             log.error("reply queue full (%d): dropping the reply to %s", REPLY_CAP, request.name)
@@ -179,7 +197,7 @@ class MqttLink:
             if self._tls.insecure:
                 kwargs["tls_insecure"] = True
         client = aiomqtt.Client(self.url.host, self.url.port, username=self.url.username,
-                                password=self.url.password, identifier=f"hand-daemon-{self.rig}-{os.getpid()}",
+                                password=self.url.password, identifier=session_client_id(),
                                 protocol=aiomqtt.ProtocolVersion.V5, will=will, keepalive=self._keepalive,
                                 max_queued_outgoing_messages=1000, timeout=5, socket_options=NO_DELAY, **kwargs)
         client.pending_calls_threshold = 2 * BATCH + 10     # a batch in flight is expected, not a warning

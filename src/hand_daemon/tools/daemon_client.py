@@ -23,18 +23,29 @@ The broker URL: ``mqtt://[user:pass@]host[:port]`` or ``mqtts://...`` (TLS, syst
 ``?ca=/path/ca.crt`` for a private CA, ``&insecure=1`` to skip the host name check), from
 ``--mqtt`` or the ``HANDBUS_MQTT_URL`` environment variable, else mqtt://localhost:1883
 (where ``hand-daemon``'s embedded broker listens by default).
+
+Credentials: those in the URL; else, for a broker on this machine (a loopback address), the
+local operator credential hand-daemon made for its embedded broker
+(hand_daemon.service.credentials, $XDG_STATE_HOME/handbus/operator.json), so the README's
+walk-through needs no password; else none (anonymous: the embedded broker lets it watch only).
+The local credential is never sent to a broker on another host.
+
+Replies come on ``handbus/v1/<rig>/reply/<user>/<client id>`` (``anonymous`` for no user):
+the brokers' ACLs (docs/security.md) let only this client read it.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import json
 import os
 import secrets
 import ssl
 from collections.abc import AsyncIterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from hand_daemon.api import topics
@@ -104,6 +115,30 @@ def parse_mqtt_url(url: str) -> BrokerAddress:
         insecure=query.get("insecure", ["0"])[0] in ("1", "true", "yes"))
 
 
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def with_local_credential(address: BrokerAddress) -> tuple[BrokerAddress, Path | None]:
+    """``address`` with the local operator credential filled in if it names no user and the
+    broker is on this machine; and the file it came from (None: not used)."""
+    if address.username is not None or not is_loopback(address.host):
+        return address, None
+    from hand_daemon.service.credentials import CredentialError, load_credential
+    try:
+        credential = load_credential()
+    except CredentialError as exc:
+        raise BadInput(str(exc)) from None
+    if credential is None:
+        return address, None
+    return replace(address, username=credential.username, password=credential.password), credential.path
+
+
 def add_daemon_arguments(parser) -> None:
     """--mqtt and --rig-id (which daemon to talk to) for a handctl command."""
     parser.add_argument("--mqtt", metavar="URL",
@@ -152,7 +187,7 @@ class DaemonClient:
     def __init__(self, url: str | None = None, *, rig: str | None = None, timeout_s: float = 5.0,
                  client_id: str | None = None):
         self.url = mqtt_url(url)
-        self.address = parse_mqtt_url(self.url)
+        self.address, self.credential_file = with_local_credential(parse_mqtt_url(self.url))
         if rig is not None:
             try:
                 topics.check_rig_id(rig)
@@ -160,7 +195,9 @@ class DaemonClient:
                 raise BadInput(str(exc)) from None
         self.rig = rig
         self.timeout_s = timeout_s
-        self.client_id = client_id or f"handctl-{os.getpid()}-{secrets.token_hex(4)}"
+        # Random, so no one can name this session to take it over (the daemon's broker also
+        # refuses a takeover by another user; Mosquitto 2.0 does not).
+        self.client_id = client_id or f"handctl-{secrets.token_hex(8)}"
         self._client = None
         self._stack: contextlib.AsyncExitStack | None = None
         self._reader: asyncio.Task | None = None
@@ -180,6 +217,13 @@ class DaemonClient:
         try:
             await stack.enter_async_context(client)
         except aiomqtt.MqttError as exc:
+            rc = getattr(exc, "rc", None)
+            if getattr(rc, "value", rc) in (4, 5, 134, 135):      # bad user name or password / not authorized
+                source = (f"the local credential {self.credential_file}" if self.credential_file
+                          else "the URL" if a.username else "no credentials")
+                raise DaemonUnavailable(f"the MQTT broker at {a.describe()} refused the login ({exc}) with "
+                                        f"{source}: give the account with --mqtt mqtt://USER:PASS@host:port "
+                                        f"or ${ENV_URL} (docs/security.md)") from None
             raise DaemonUnavailable(f"cannot reach the MQTT broker at {a.describe()}: {exc} "
                                     f"(is hand-daemon running? give its broker with --mqtt URL "
                                     f"or ${ENV_URL})") from None
@@ -188,7 +232,7 @@ class DaemonClient:
         try:
             if self.rig is None:
                 self.rig = await self._discover_rig()
-            self._reply_topic = topics.reply(self.rig, self.client_id)
+            self._reply_topic = topics.reply(self.rig, a.username or "anonymous", self.client_id)
             await client.subscribe(self._reply_topic, qos=1)
         except BaseException:
             await self.close()
@@ -264,7 +308,10 @@ class DaemonClient:
                                     f"within {timeout:g} s on {self.address.describe()} "
                                     + (f"(a long command: it may still be working; see `handctl daemon "
                                        f"status`, raise --timeout)" if long else
-                                       "(is it running with that rig id? --rig-id, --timeout)")) from None
+                                       "(is it running with that rig id? --rig-id, --timeout)")
+                                    + ("; this client has no credentials, and a broker that lets anonymous "
+                                       "clients only watch drops their commands (docs/security.md)"
+                                       if self.address.username is None else "")) from None
         finally:
             self._pending.pop(correlation, None)
         try:
