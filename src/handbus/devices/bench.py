@@ -90,7 +90,7 @@ async def _over_udp(rig_path: str, n_sdo: int, n_cycles: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="hand-bench", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--rig", default="rigs/reference.toml")
+    p.add_argument("--rig", default="reference", help="a packaged rig's name or a rig TOML file (default: reference)")
     p.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
     p.add_argument("--json", type=Path, help="also write the figures to this file")
     args = p.parse_args(argv)
