@@ -19,4 +19,12 @@ for account in daemon operator viewer; do
     fi
     mosquitto_passwd -b "$file" "$account" "$password"
 done
-echo "wrote $file (accounts: daemon, operator, viewer)" >&2
+# Mosquitto started as root (or as a service) reads this file as the user 'mosquitto', after
+# dropping root: let that group read it, nobody else.
+if [ "$(id -u)" = 0 ] && getent group mosquitto >/dev/null 2>&1; then
+    chgrp mosquitto "$file"
+    chmod 640 "$file"
+    echo "wrote $file (accounts: daemon, operator, viewer; root:mosquitto 0640, readable by Mosquitto as a service)" >&2
+else
+    echo "wrote $file (accounts: daemon, operator, viewer; mode 0600: start mosquitto as this user)" >&2
+fi

@@ -98,9 +98,11 @@ class DaemonProcess:
 def cli_request(broker: Mosquitto, account: str, rig: str, command: str, payload: str = "{}",
                 timeout_s: float = 10.0) -> dict | None:
     """One request with mosquitto_pub and its reply read with mosquitto_sub (None: no reply)."""
-    reply_topic = f"handbus/v1/{rig}/reply/cli-{uuid.uuid4().hex[:8]}"
+    # The shipped ACL lets only this user with this client id read reply/<user>/<client id>.
+    reader = f"cli-{uuid.uuid4().hex[:8]}"
+    reply_topic = f"handbus/v1/{rig}/reply/{account}/{reader}"
     correlation = uuid.uuid4().hex
-    sub = subprocess.Popen(["mosquitto_sub", *broker.auth(account), "-t", reply_topic, "-C", "1",
+    sub = subprocess.Popen(["mosquitto_sub", *broker.auth(account), "-i", reader, "-t", reply_topic, "-C", "1",
                             "-W", str(int(timeout_s)), "-F", "%D %p"], stdout=subprocess.PIPE, text=True)
     time.sleep(0.4)   # let the subscription land before the request goes out
     subprocess.run(["mosquitto_pub", *broker.auth(account), "-q", "1", "-t", f"handbus/v1/{rig}/cmd/{command}",
@@ -119,7 +121,8 @@ class Api:
 
     def __init__(self, broker: Mosquitto, rig: str, account: str = "operator"):
         self.broker, self.rig, self.account = broker, rig, account
-        self.reply_topic = f"handbus/v1/{rig}/reply/test-{uuid.uuid4().hex[:8]}"
+        self.client_id = f"test-{uuid.uuid4().hex[:8]}"
+        self.reply_topic = f"handbus/v1/{rig}/reply/{account}/{self.client_id}"
         self._pending: dict[bytes, asyncio.Future] = {}
         self.messages: dict[str, list[dict]] = {}
         self._client: aiomqtt.Client | None = None
@@ -128,7 +131,8 @@ class Api:
     async def __aenter__(self) -> "Api":
         from mosquitto import PASSWORDS
         self._client = aiomqtt.Client("127.0.0.1", self.broker.port, username=self.account,
-                                      password=PASSWORDS[self.account], protocol=aiomqtt.ProtocolVersion.V5)
+                                      password=PASSWORDS[self.account], identifier=self.client_id,
+                                      protocol=aiomqtt.ProtocolVersion.V5)
         await self._client.__aenter__()
         await self._client.subscribe(self.reply_topic, qos=1)
         self._task = asyncio.create_task(self._read())

@@ -129,15 +129,26 @@ def test_bad_acl_lines_are_named():
 
 
 def test_the_repository_acl_keeps_viewers_off_the_command_topics():
-    """config/mosquitto/acl (the example Mosquitto uses) read by the embedded broker."""
+    """config/mosquitto/acl (the example Mosquitto uses) read by the embedded broker: viewers
+    publish nothing, only the daemon publishes status and replies, a reply is read only by
+    the user and client id it is addressed to (docs/security.md)."""
     acl = AccessControl.load(Path(__file__).resolve().parents[2] / "config" / "mosquitto" / "acl")
     viewer = acl.for_client("viewer", "handctl-1")
     for command in ("jog", "grasp", "estop", "info"):
         assert not viewer.may_publish(f"handbus/v1/reference/cmd/{command}")
-    assert viewer.may_publish("handbus/v1/reference/reply/handctl-1")
-    assert viewer.may_subscribe("handbus/v1/reference/#")
-    for account in ("operator", "daemon"):
-        rules = acl.for_client(account, account)
-        assert rules.may_publish("handbus/v1/reference/cmd/jog")
-        assert rules.may_subscribe("handbus/v1/reference/cmd/+")
+    assert not viewer.may_publish("handbus/v1/reference/reply/operator/handctl-2")     # no forged replies
+    assert viewer.may_subscribe("handbus/v1/reference/status")
+    assert not viewer.may_subscribe("handbus/v1/reference/#")
+    operator = acl.for_client("operator", "handctl-2")
+    assert operator.may_publish("handbus/v1/reference/cmd/jog")
+    assert not operator.may_read("handbus/v1/reference/cmd/jog")        # nobody else's correlation data
+    assert operator.may_read("handbus/v1/reference/reply/operator/handctl-2")
+    assert not operator.may_read("handbus/v1/reference/reply/operator/handctl-3")
+    assert not operator.may_subscribe("handbus/v1/reference/reply/#")
+    daemon = acl.for_client("daemon", "hand-daemon-x")
+    for account in (operator, viewer):
+        for topic in ("status", "telemetry/gripper", "events/fault", "reply/operator/handctl-2"):
+            assert not account.may_publish(f"handbus/v1/reference/{topic}")
+            assert daemon.may_publish(f"handbus/v1/reference/{topic}")
+    assert daemon.may_subscribe("handbus/v1/reference/cmd/+")
     assert not acl.for_client(None, "anon").may_read("handbus/v1/reference/status")

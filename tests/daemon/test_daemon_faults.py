@@ -141,7 +141,8 @@ def test_embedded_broker_when_no_mqtt_url(tmp_path):
     log = open(tmp_path / "daemon.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
                              "--rig-id", "e1", "--broker-port", str(port), "-v"], stdout=log, stderr=subprocess.STDOUT,
-                            env={**os.environ, "HANDBUS_LOCK_DIR": str(tmp_path / "locks")})
+                            env={**os.environ, "HANDBUS_LOCK_DIR": str(tmp_path / "locks"),
+                                 "XDG_STATE_HOME": str(tmp_path / "state")})
     try:
         status = None
         deadline = time.monotonic() + 90
@@ -155,11 +156,15 @@ def test_embedded_broker_when_no_mqtt_url(tmp_path):
                     break
             assert proc.poll() is None, (tmp_path / "daemon.log").read_text()[-3000:]
         assert status and status["state"] == "ready", (tmp_path / "daemon.log").read_text()[-3000:]
-        reply_topic = "handbus/v1/e1/reply/cli"
-        sub = subprocess.Popen(["mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), "-V", "mqttv5", "-t", reply_topic,
-                                "-C", "1", "-W", "10"], stdout=subprocess.PIPE, text=True)
+        # Commands need the local operator credential the daemon made (docs/security.md).
+        credential = json.loads((tmp_path / "state" / "handbus" / "operator.json").read_text())
+        login = ["-u", credential["username"], "-P", credential["password"]]
+        reply_topic = f"handbus/v1/e1/reply/{credential['username']}/cli"
+        sub = subprocess.Popen(["mosquitto_sub", "-h", "127.0.0.1", "-p", str(port), "-V", "mqttv5", *login, "-i", "cli",
+                                "-t", reply_topic, "-C", "1", "-W", "10"], stdout=subprocess.PIPE, text=True)
         time.sleep(0.4)
-        subprocess.run(["mosquitto_pub", "-h", "127.0.0.1", "-p", str(port), "-V", "mqttv5", "-t", "handbus/v1/e1/cmd/arm",
+        subprocess.run(["mosquitto_pub", "-h", "127.0.0.1", "-p", str(port), "-V", "mqttv5", *login,
+                        "-t", "handbus/v1/e1/cmd/arm",
                         "-m", "{}", "-D", "publish", "response-topic", reply_topic], check=True)
         out, _ = sub.communicate(timeout=20)
         assert json.loads(out)["result"]["state"] == "armed"

@@ -15,7 +15,10 @@ daemon creates, on its first start, an operator account in a file only its user 
   group or others may read is not trusted: the daemon replaces it with a new credential
   (the old one may have leaked), a client refuses it and says how to fix it;
 - the daemon's own account on its embedded broker (``DAEMON_USER``) is a new random
-  password in memory at every start, never written anywhere.
+  password in memory at every start, never written anywhere;
+- a client sends it only to a broker on this machine whose listening socket belongs to the
+  same user (``listener_owner_problem``): any local user may listen on 127.0.0.1:1883 while
+  the daemon is down, and must not collect the credential that way.
 
 What each account may do on the embedded broker is in embedded_setup.py (docs/security.md).
 """
@@ -34,6 +37,7 @@ FILE_NAME = "operator.json"
 OPERATOR_USER = "operator"
 #: hand-daemon's account on its own embedded broker (in memory only; no file can claim it).
 DAEMON_USER = "hand-daemon"
+
 
 class CredentialError(ValueError):
     """The credential file cannot be used; the message names the file and the fix."""
@@ -142,3 +146,38 @@ def ensure_credential(path: Path | None = None) -> tuple[Credential, str]:
 def daemon_credential() -> Credential:
     """hand-daemon's account on its embedded broker: new at every start, in memory only."""
     return Credential(DAEMON_USER, secrets.token_urlsafe(32))
+
+
+_LISTEN = "0A"      # TCP_LISTEN in /proc/net/tcp's "st" column
+
+
+def listener_uids(port: int) -> set[int] | None:
+    """The uids owning a TCP socket listening on ``port`` (any address), from /proc/net/tcp
+    and tcp6; None where the kernel does not tell (no /proc: not Linux)."""
+    uids: set[int] = set()
+    seen = False
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        seen = True
+        for line in lines:
+            fields = line.split()
+            if len(fields) > 7 and fields[3] == _LISTEN and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                uids.add(int(fields[7]))
+    return uids if seen else None
+
+
+def listener_owner_problem(port: int) -> str | None:
+    """Why the local credential must not be sent to the broker on 127.0.0.1:``port`` (None:
+    its listening socket is this user's, or the kernel does not say)."""
+    uids = listener_uids(port)
+    if not uids:
+        return None         # nothing listens (the connect fails anyway) or not Linux
+    others = sorted(uid for uid in uids if uid != os.geteuid())
+    if others:
+        return (f"port {port} on this machine is held by uid {others[0]}, not by this user (uid "
+                f"{os.geteuid()}, who owns the local hand-daemon credential): another program may be "
+                f"on hand-daemon's port, so the credential is not sent")
+    return None

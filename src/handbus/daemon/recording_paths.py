@@ -1,10 +1,11 @@
 """Where ``record_start`` may write: under the daemon's recording directory, nowhere else.
 
 A client names a directory relative to that root (``{"dir": "run1"}`` or ``"2026/run1"``);
-the daemon refuses with ``bad_params`` anything that would land outside it: an absolute
-path, a ``..`` level, or a path that leaves the root through a symlink (checked on the
-resolved path, after the directory is made, so a link planted on the way is caught too).
-The root itself comes from the command line (``--recordings-dir``), which is trusted.
+the daemon refuses with ``forbidden_path`` anything that would land outside it: an
+absolute path, ``~``, a ``..`` level, a NUL or backslash, or a path that leaves the root
+through a symlink (checked on the resolved path before the directory is made, and again
+after, so a link planted meanwhile is caught too). The root itself comes from the command
+line (``--recordings-dir``, else ``--record``'s directory, else ./recordings), which is trusted.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from handbus.daemon.commands import CommandError
 
 
 def _refuse(requested: str, why: str, root: Path) -> CommandError:
-    return CommandError("bad_params", f"record_start: dir {requested[:200]!r} {why}; give a name relative to "
+    return CommandError("forbidden_path", f"record_start: dir {requested[:200]!r} {why}; give a name relative to "
                                       f"the daemon's recording directory {root} (e.g. \"run1\" or \"2026/run1\")")
 
 

@@ -77,7 +77,7 @@ COMMAND_PARAMS: dict[str, dict] = {
 assert set(COMMAND_PARAMS) == set(COMMANDS), "every command of api/topics.py needs a schema"
 
 ERROR_CODES = ("bad_json", "unknown_command", "bad_params", "not_armed", "wrong_state", "device_fault",
-               "unknown_device", "busy", "timeout", "not_sim", "internal")
+               "unknown_device", "busy", "timeout", "not_sim", "forbidden_path", "internal")
 STATES = ("offline", "ready", "armed", "running", "fault", "estop")
 
 REPLY = {

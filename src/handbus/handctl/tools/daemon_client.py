@@ -28,7 +28,8 @@ Credentials: those in the URL; else, for a broker on this machine (a loopback ad
 local operator credential hand-daemon made for its embedded broker
 (handbus.daemon.credentials, $XDG_STATE_HOME/handbus/operator.json), so the README's
 walk-through needs no password; else none (anonymous: the embedded broker lets it watch only).
-The local credential is never sent to a broker on another host.
+The local credential is never sent to a broker on another host, nor to a local port that
+another user's program listens on.
 
 Replies come on ``handbus/v1/<rig>/reply/<user>/<client id>`` (``anonymous`` for no user):
 the brokers' ACLs (docs/security.md) let only this client read it.
@@ -129,13 +130,17 @@ def with_local_credential(address: BrokerAddress) -> tuple[BrokerAddress, Path |
     broker is on this machine; and the file it came from (None: not used)."""
     if address.username is not None or not is_loopback(address.host):
         return address, None
-    from handbus.daemon.credentials import CredentialError, load_credential
+    from handbus.daemon.credentials import CredentialError, listener_owner_problem, load_credential
     try:
         credential = load_credential()
     except CredentialError as exc:
         raise BadInput(str(exc)) from None
     if credential is None:
         return address, None
+    problem = listener_owner_problem(address.port)
+    if problem:
+        raise BadInput(f"{problem}; check what listens there (ss -ltnp), or give the account with "
+                       f"--mqtt mqtt://USER:PASS@{address.host}:{address.port}")
     return replace(address, username=credential.username, password=credential.password), credential.path
 
 
