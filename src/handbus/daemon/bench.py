@@ -82,14 +82,19 @@ def proc_figures(pid: int) -> tuple[float, int]:
 
 
 class Client:
-    def __init__(self, port: int, rig: str):
+    def __init__(self, port: int, rig: str, login: tuple[str, str] | None = None):
+        """``login``: (user, password); the embedded broker takes commands only with the local
+        operator credential the daemon made (docs/security.md)."""
         self.port, self.rig = port, rig
-        self.reply_topic = f"handbus/v1/{rig}/reply/bench-{uuid.uuid4().hex[:6]}"
+        self.user, self.password = login or (None, None)
+        self.identifier = f"bench-{uuid.uuid4().hex[:6]}"
+        self.reply_topic = f"handbus/v1/{rig}/reply/{self.user or 'anonymous'}/{self.identifier}"
         self.pending: dict[bytes, asyncio.Future] = {}
         self.telemetry = 0
 
     async def run(self, body):
         async with aiomqtt.Client("127.0.0.1", self.port, protocol=aiomqtt.ProtocolVersion.V5,
+                                  username=self.user, password=self.password, identifier=self.identifier,
                                   socket_options=NO_DELAY) as client:
             await client.subscribe(self.reply_topic, qos=1)
             reader = asyncio.create_task(self._read(client))
@@ -135,9 +140,10 @@ async def wait_ready(port: int, rig: str, daemon: subprocess.Popen, timeout_s: f
     raise RuntimeError("hand-daemon not ready in time")
 
 
-async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, args) -> dict:
+async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, args,
+                  login: tuple[str, str] | None = None) -> dict:
     await wait_ready(port, rig, daemon)
-    client = Client(port, rig)
+    client = Client(port, rig, login)
 
     async def round_trips(mqtt):
         for _ in range(10):                                    # warm-up
@@ -172,7 +178,8 @@ async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, arg
 
 
 def spawn_daemon(rig: str, *extra: str, log: Path) -> subprocess.Popen:
-    env = {**os.environ, "HANDBUS_LOCK_DIR": str(log.parent / "locks")}
+    # its local operator credential (embedded broker) goes under the bench's directory
+    env = {**os.environ, "HANDBUS_LOCK_DIR": str(log.parent / "locks"), "XDG_STATE_HOME": str(log.parent / "state")}
     return subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
                              "--rig-id", rig, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
 
@@ -207,7 +214,10 @@ async def run(args) -> list[dict]:
                 daemon = spawn_daemon("bench", "--broker-port", str(port), *extra, log=tmp / "d2.log")
                 try:
                     wait_port(port)
-                    results.append({"rates": label, **await measure("embedded", port, daemon, "bench", args)})
+                    from handbus.daemon.credentials import load_credential
+                    operator = load_credential(tmp / "state" / "handbus" / "operator.json")
+                    results.append({"rates": label, **await measure("embedded", port, daemon, "bench", args,
+                                                                    (operator.username, operator.password))})
                 finally:
                     stop(daemon)
             print(json.dumps(results[-2:] if len(args.brokers) == 2 else results[-1:], indent=None), flush=True)
