@@ -5,8 +5,8 @@
   publishes the same itself before disconnecting.
 - Status is retained and republished on every change and on every (re)connect.
 - It subscribes to its own rig's ``cmd/+`` only: another rig's commands never reach it.
-- Its client id is random and new at every connect (``session_client_id``); replies go only
-  to Response Topics under its rig's ``reply/`` (``topics.is_reply_topic``).
+- Its client id is random, made once per link (``session_client_id``) and published nowhere;
+  replies go only to Response Topics under its rig's ``reply/`` (``topics.is_reply_topic``).
 - Reconnects forever with exponential backoff (``min_backoff_s`` doubling to
   ``max_backoff_s``, back to the minimum after a successful connect).
 - Outgoing queues are bounded. Telemetry: drop the oldest when full (a stale sample is worth
@@ -109,10 +109,12 @@ class Request:
 
 
 def session_client_id() -> str:
-    """A new client id for each connection: 128 random bits, published nowhere (not in the
-    status, not in any topic), so no client can name the daemon's session to take it over
-    (Mosquitto 2.0 lets any authenticated client take over any client id). New at each
-    connect, so a session someone did take over is not fought over: the next one is fresh."""
+    """The daemon's client id: 128 random bits, published nowhere (not in the status, not in
+    any topic), so no client can name the daemon's session to take it over (Mosquitto 2.0 lets
+    any authenticated client take over any client id). One per link, the same at every
+    reconnect: the reconnect then takes over a half-dead earlier connection at once, whose
+    offline will is published before the new status; a new id would leave that connection to
+    time out later and its will would overwrite the ready status."""
     return f"hand-daemon-{secrets.token_hex(16)}"
 
 
@@ -131,6 +133,7 @@ class MqttLink:
         self._status = status
         self._tls = tls if (tls is not None or not url.tls) else TlsOptions()
         self._keepalive = keepalive_s
+        self._client_id = session_client_id()      # in no status, topic or reply
         self.min_backoff_s, self.max_backoff_s = min_backoff_s, max_backoff_s
         self._telemetry: deque[tuple[str, bytes]] = deque(maxlen=telemetry_queue)
         self._events: deque[tuple[str, bytes]] = deque(maxlen=event_queue)
@@ -197,7 +200,7 @@ class MqttLink:
             if self._tls.insecure:
                 kwargs["tls_insecure"] = True
         client = aiomqtt.Client(self.url.host, self.url.port, username=self.url.username,
-                                password=self.url.password, identifier=session_client_id(),
+                                password=self.url.password, identifier=self._client_id,
                                 protocol=aiomqtt.ProtocolVersion.V5, will=will, keepalive=self._keepalive,
                                 max_queued_outgoing_messages=1000, timeout=5, socket_options=NO_DELAY, **kwargs)
         client.pending_calls_threshold = 2 * BATCH + 10     # a batch in flight is expected, not a warning
