@@ -45,7 +45,7 @@ def daemon(tmp_path_factory):
     url = f"mqtt://127.0.0.1:{port}"
     log = open(root / "daemon.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
-                             "--mqtt", url, "--rig-id", RIG_ID],
+                             "--mqtt", url, "--rig-id", RIG_ID, "--recordings-dir", str(root / "recordings")],
                             stdout=log, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + BOOT_TIMEOUT_S
@@ -101,12 +101,12 @@ def test_monitor_through_the_daemon_shows_its_bus_telemetry(daemon, tmp_path):
 
 
 def test_record_through_the_daemon(daemon, tmp_path):
-    url, _root = daemon
-    out = tmp_path / "rec"
-    res = handctl("record", "--mqtt", url, "--rig-id", RIG_ID, "--out", str(out), "--for", "3", lock_dir=tmp_path)
+    url, root = daemon
+    # through a daemon, --out names a directory under the daemon's --recordings-dir
+    res = handctl("record", "--mqtt", url, "--rig-id", RIG_ID, "--out", "rec", "--for", "3", lock_dir=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "recorded" in res.stdout and "DROPPED" not in res.stdout
-    recording = read_recording(out)
+    recording = read_recording(root / "recordings" / "rec")
     m = recording.manifest
     assert m["complete"] and m["dropped"] == 0
     frames = sum(1 for _ in recording.frames())

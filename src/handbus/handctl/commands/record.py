@@ -1,14 +1,15 @@
 """handctl record: record the bus (raw frames) and its decoded telemetry to a directory.
 
     handctl record --rig rigs/reference.toml --direct --out rec/run1 --for 10
-    handctl record --rig rigs/reference.toml --out rec/run1 --for 10    # the daemon records
+    handctl record --rig rigs/reference.toml --out run1 --for 10        # the daemon records (under its recording dir)
     handctl record --rig rigs/reference.toml --stop                     # stop the daemon's recording
 
 --direct listens on the bus itself (taking the bus lock, so not while a daemon owns it) and
 writes raw.blf (every frame, python-can BLF: can.LogReader, CANalyzer, asammdf read it),
 telemetry/<device>/part-*.parquet decoded from the frames in wire units (see
 handbus/handctl/tools/passive_telemetry.py) and manifest.json. Through a daemon it sends
-record_start (with --out as the daemon's directory, if given) and, after --for seconds or on
+record_start (with --out as the directory, if given: a name relative to the daemon's recording
+directory, its --recordings-dir; anything that leaves it is refused, forbidden_path) and, after --for seconds or on
 Ctrl-C, record_stop, and prints what the daemon wrote. Ctrl-C or SIGTERM stop a recording
 cleanly: everything queued is written. A recorder that fell behind says so and exits 1; so
 does a --direct recording on udp_multicast whose socket the kernel dropped datagrams from
@@ -33,7 +34,7 @@ ORDER = 32
 
 def add_arguments(parser) -> None:
     add_target_arguments(parser)
-    parser.add_argument("--out", type=Path, metavar="DIR", help="directory for the recording (--direct: required)")
+    parser.add_argument("--out", type=Path, metavar="DIR", help="directory for the recording (--direct: required; through a daemon: a name under its --recordings-dir)")
     parser.add_argument("--for", dest="duration", type=float, metavar="SECONDS",
                         help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--stop", action="store_true", help="through a daemon: stop its recording and report it")
