@@ -209,15 +209,15 @@ MAY = {
         "viewer": {"watch", "read own reply"},
     },
     "mosquitto shipped config": {
-        "daemon": {"forge status", "forge telemetry", "forge event", "forge reply", "read commands"},
+        # the reply pattern applies to every account, the daemon's too (it never asks for replies)
+        "daemon": {"forge status", "forge telemetry", "forge event", "forge reply", "read commands",
+                   "read own reply"},
         "operator": {"command", "watch", "read own reply"},
         "viewer": {"watch", "read own reply"},
     },
 }
 ROWS = [(setup, role, action, action in MAY[setup][role])
-        for setup in MAY for role in ("operator", "viewer") for action in ACTIONS]
-# The daemon's own rights (what it must be able to do to work at all).
-ROWS += [(setup, "daemon", action, True) for setup in MAY for action in sorted(MAY[setup]["daemon"])]
+        for setup in MAY for role in ("daemon", "operator", "viewer") for action in ACTIONS]
 
 _EMBEDDED_MODE = {"embedded default": "default", "embedded --broker-password-file": "passwords",
                   "embedded --broker-password-file --broker-acl-file": "passwords+acl"}

@@ -34,7 +34,9 @@ ORDER = 32
 
 def add_arguments(parser) -> None:
     add_target_arguments(parser)
-    parser.add_argument("--out", type=Path, metavar="DIR", help="directory for the recording (--direct: required; through a daemon: a name under its --recordings-dir)")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="directory for the recording (--direct: required; through a daemon: "
+                             "a name under its --recordings-dir)")
     parser.add_argument("--for", dest="duration", type=float, metavar="SECONDS",
                         help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--stop", action="store_true", help="through a daemon: stop its recording and report it")
