@@ -48,6 +48,10 @@ def daemon(tmp_path_factory):
     port = _free_tcp_port()
     url = f"mqtt://127.0.0.1:{port}"
     log = open(tmp / "hand-daemon.log", "wb")
+    # The daemon's local operator credential (its embedded broker takes commands only with it)
+    # goes under tmp, and this process's DaemonClients find it there (docs/security.md).
+    env = pytest.MonkeyPatch()
+    env.setenv("XDG_STATE_HOME", str(tmp / "state"))
     proc = subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(RIG), "--sim",
                              "--broker-port", str(port), "--rig-id", RIG_ID],
                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "HANDBUS_LOCK_DIR": str(tmp / "locks")})
@@ -72,6 +76,7 @@ def daemon(tmp_path_factory):
             proc.kill()
             proc.wait()
         log.close()
+        env.undo()
 
 
 async def _status(url: str) -> dict:

@@ -193,6 +193,10 @@ class DaemonClient:
                  client_id: str | None = None):
         self.url = mqtt_url(url)
         self.address, self.credential_file = with_local_credential(parse_mqtt_url(self.url))
+        if self.address.username is not None and (not self.address.username
+                                                  or any(c in self.address.username for c in "/+#")):
+            # it is a level of the reply topic (reply/<user>/<client id>), as the ACL's %u is
+            raise BadInput(f"MQTT user name {self.address.username!r}: must be non-empty without '/', '+' or '#'")
         if rig is not None:
             try:
                 topics.check_rig_id(rig)
