@@ -114,3 +114,26 @@ async def test_anonymous_allowed_explicitly_gets_only_the_anonymous_section(tmp_
                                  ("handbus/v1/rig1/telemetry/#", p.SubscriptionOptions(0))]))
         assert await raw.recv() == p.Suback(1, [0, p.Reason.NOT_AUTHORIZED])
         raw.close()
+
+
+async def test_a_client_id_is_taken_over_only_by_the_same_user(secured):
+    """Another account naming a connected client id is refused (0x85) and the holder keeps
+    its session; the same account reconnecting takes it over (0x8E to the old connection).
+    Before: anyone who knew an id could disconnect its holder and get what was sent to it."""
+    async with account(secured, "daemon", "the-daemon") as holder:
+        await holder.subscribe(f"{CMD}/#", qos=1)
+        with pytest.raises(aiomqtt.MqttCodeError) as err:
+            async with account(secured, "viewer", "the-daemon"):
+                pass
+        assert err.value.rc.value == p.Reason.CLIENT_IDENTIFIER_NOT_VALID
+        assert secured.sessions["the-daemon"].username == "daemon"
+        async with account(secured, "operator", "op") as operator:
+            await operator.publish(f"{CMD}/estop", b"{}", qos=1)
+        assert (await next_message(holder)).payload == b"{}"          # still connected and served
+    login = {"username": "daemon", "password": PASSWORDS["daemon"].encode()}
+    first, _ = await RawClient.connect(secured.port, "the-daemon", **login)
+    second, connack = await RawClient.connect(secured.port, "the-daemon", **login)
+    assert connack.reason_code == 0                                  # same user: takeover allowed
+    closing = await first.until_closed()
+    assert isinstance(closing[-1], p.Disconnect) and closing[-1].reason_code == p.Reason.SESSION_TAKEN_OVER
+    second.close()
