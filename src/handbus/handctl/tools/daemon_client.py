@@ -10,7 +10,7 @@
 
 Requests follow the shared contract (handbus.daemon.api.topics): PUBLISH to
 ``handbus/v1/<rig>/cmd/<command>`` with the JSON parameters, an MQTT v5 Response Topic
-(``handbus/v1/<rig>/reply/<client id>``) and a Correlation Data of our own; the daemon
+(``handbus/v1/<rig>/reply/<user>/<client id>``) and a Correlation Data of our own; the daemon
 answers there with ``{"ok": true, "result": ...}`` or ``{"ok": false, "error": {"code",
 "message"}}``. An error answer raises DaemonError carrying the daemon's code and message;
 no answer within the timeout, or no broker, raises DaemonUnavailable saying what to check.
