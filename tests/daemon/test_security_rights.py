@@ -1,8 +1,8 @@
 """docs/security.md's table, row by row: who may do what on each broker set-up.
 
 Set-ups: the embedded broker as hand-daemon starts it (embedded_setup.start_embedded_broker)
-by default, with --broker-password-file, with --broker-password-file and --broker-acl-file
-(the shipped config/mosquitto/acl), and a real Mosquitto with the shipped ACL. Every check is
+by default, with --broker-acl-file (the shipped config/mosquitto/acl), with
+--broker-password-file, with both, and a real Mosquitto with the shipped ACL. Every check is
 done through the broker with real MQTT clients: a publish counts as allowed only if a client
 entitled to read the topic receives it, a read only if the message arrives.
 """
@@ -66,12 +66,12 @@ async def embedded(tmp_path: Path, monkeypatch, mode: str):
     if mode in ("passwords", "passwords+acl"):
         password_file = make_password_file(tmp_path / "passwd",
                                            {"operator": "op-secret", "viewer": "view-secret"})
-    if mode == "passwords+acl":
+    if mode in ("passwords+acl", "acl"):
         acl_file = ACL
     broker, url = await start_embedded_broker(0, password_file, acl_file)
     try:
         logins = {"daemon": _login(url.username, url.password)}
-        if mode == "default":
+        if mode in ("default", "acl"):
             operator = cr.load_credential()
             logins["operator"] = _login(operator.username, operator.password)
             logins["viewer"] = _login(None, None)            # anonymous: watch only
@@ -198,6 +198,11 @@ MAY = {
         "operator": {"command", "watch", "read own reply"},
         "viewer": {"watch"},                                         # anonymous
     },
+    "embedded --broker-acl-file": {          # the shipped ACL; no password file: the local credential
+        "daemon": {"forge status", "forge telemetry", "forge event", "forge reply", "read commands"},
+        "operator": {"command", "watch", "read own reply"},
+        "viewer": set(),                                             # anonymous: the ACL has nothing for it
+    },
     "embedded --broker-password-file": {
         "daemon": {"forge status", "forge telemetry", "forge event", "forge reply", "read commands"},
         "operator": {"command", "watch", "read own reply"},
@@ -219,7 +224,7 @@ MAY = {
 ROWS = [(setup, role, action, action in MAY[setup][role])
         for setup in MAY for role in ("daemon", "operator", "viewer") for action in ACTIONS]
 
-_EMBEDDED_MODE = {"embedded default": "default", "embedded --broker-password-file": "passwords",
+_EMBEDDED_MODE = {"embedded default": "default", "embedded --broker-acl-file": "acl", "embedded --broker-password-file": "passwords",
                   "embedded --broker-password-file --broker-acl-file": "passwords+acl"}
 
 
