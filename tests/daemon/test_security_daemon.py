@@ -141,6 +141,24 @@ def test_the_daemon_client_id_is_published_nowhere(default_daemon):
         assert "hand-daemon-" not in json.dumps(doc)
 
 
+def test_even_knowing_its_client_id_no_other_account_takes_the_daemons_session(default_daemon):
+    """The embedded broker refuses a takeover by another user (0x85). The id is read here from
+    the daemon's own log (-v), as if it had leaked."""
+    import re
+    found = re.findall(r"connected as '(hand-daemon-[0-9a-f]{32})' \(user 'hand-daemon'", default_daemon.log_path.read_text())
+    assert found, default_daemon.log()
+    daemon_id = found[-1]
+    c = default_daemon.credential()
+    for login in ([], ["-u", c["username"], "-P", c["password"]]):
+        out = subprocess.run(["mosquitto_sub", *default_daemon.sub_args(*login), "-i", daemon_id,
+                              "-t", f"handbus/v1/{default_daemon.rig}/status", "-C", "1", "-W", "3"],
+                             capture_output=True, text=True, timeout=20)
+        assert out.returncode != 0 and not out.stdout.strip(), (login, out)
+    info = default_daemon.operator("info")
+    assert info and info["ok"], info
+    assert info["result"]["mqtt"]["disconnects"] == 0 and info["result"]["mqtt"]["connects"] == 1
+
+
 def test_a_response_topic_outside_reply_gets_no_publish(default_daemon):
     """An operator naming the status topic as its Response Topic must not make the daemon
     publish a reply there (a forged status in the daemon's name)."""
