@@ -46,6 +46,7 @@ from handbus.daemon import systemd
 from handbus.daemon.commands import CommandError, CommandHandlers, error
 from handbus.daemon.events import EventSource
 from handbus.daemon.mqtt_link import BrokerUrl, MqttLink, Request, TlsOptions, parse_broker_url
+from handbus.daemon.recording_paths import recording_dir
 from handbus.daemon.sim_child import SimChild, relaxed_timers
 from handbus.daemon.state_machine import RigState, StateMachine
 from handbus.daemon.telemetry import TelemetrySampler, parse_rates
@@ -74,6 +75,7 @@ class DaemonOptions:
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
+    recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
 
 
 class DaemonTicker:
@@ -355,20 +357,24 @@ class Daemon:
                 "force_target": params["force"] if controller.name == "force_servo" else None}
 
     # -- recording -------------------------------------------------------------------------
-    async def start_recording(self, directory: Path | None, fmt: str = "blf") -> dict:
+    async def start_recording(self, directory: Path | None = None, fmt: str = "blf", *,
+                              requested: str | None = None) -> dict:
+        """Record into ``directory`` (the command line's --record: trusted as given) or, for a
+        client's record_start, into ``requested`` under the recording directory only."""
         if self.recorder is not None:
             raise CommandError("wrong_state", f"already recording into {self.recording_dir}; send record_stop first")
         Recorder = self._recorder_class
         if Recorder is None:
             raise CommandError("internal", f"recording is not available in this installation ({self._recorder_error})")
-        base = directory or self.opts.record_dir or Path("recordings")
         if directory is None:
-            base = Path(base) / time.strftime(f"{self.rig_id}-%Y%m%d-%H%M%S")
-        base = Path(base)
-        try:
-            base.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CommandError("bad_params", f"record_start: cannot create {base}: {exc}") from None
+            root = self.opts.recordings_dir or self.opts.record_dir or Path("recordings")
+            base = recording_dir(root, requested, time.strftime(f"{self.rig_id}-%Y%m%d-%H%M%S"))
+        else:
+            base = Path(directory)
+            try:
+                base.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise CommandError("bad_params", f"record_start: cannot create {base}: {exc}") from None
         from handbus.daemon.recording_formats import make_recorder
         try:
             rec = make_recorder(self, fmt, base, Recorder)
@@ -565,17 +571,11 @@ class Daemon:
         url = self.opts.mqtt_url or os.environ.get("HANDBUS_MQTT_URL")
         if url:
             return parse_broker_url(url)
-        from handbus.mqtt_broker import EmbeddedBroker   # imported only when needed
-        self._broker = EmbeddedBroker("127.0.0.1", self.opts.broker_port, password_file=self.opts.broker_password_file,
-                                      acl_file=self.opts.broker_acl_file)
-        try:
-            await self._broker.start()
-        except OSError as exc:
-            self._broker = None
-            raise RuntimeError(f"embedded broker: {exc}; or use the broker already there with "
-                               f"--mqtt mqtt://127.0.0.1:{self.opts.broker_port}") from None
-        log.info("embedded broker on 127.0.0.1:%d", self._broker.port)
-        return BrokerUrl("mqtt", "127.0.0.1", self._broker.port)
+        # imported only when needed; the daemon logs in to it with credentials of its own
+        from handbus.daemon.embedded_setup import start_embedded_broker
+        self._broker, url = await start_embedded_broker(self.opts.broker_port, self.opts.broker_password_file,
+                                                        self.opts.broker_acl_file)
+        return url
 
     async def _safe_stop(self) -> None:
         """Quick stop everything, then disable the drives while SYNC still flows."""
