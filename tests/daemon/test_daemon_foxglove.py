@@ -83,14 +83,15 @@ async def _until(pred, timeout_s: float, what: str):
 async def test_live_view_serves_every_channel_with_its_schema_and_mcap_records(own_broker, tmp_path):
     broker = own_broker
     port = free_tcp_port()
-    daemon = DaemonProcess(broker, "fx1", tmp_path, "--foxglove", str(port))
-    rec_dir = tmp_path / "rec"
+    daemon = DaemonProcess(broker, "fx1", tmp_path, "--foxglove", str(port),
+                           "--recordings-dir", str(tmp_path / "recordings"))
+    rec_dir = tmp_path / "recordings" / "rec"
     expected = expected_topics(load_rig(REFERENCE_RIG))
     try:
         await asyncio.get_running_loop().run_in_executor(None, daemon.wait_ready)
         assert f"ws://127.0.0.1:{port}" in daemon.log()
         async with Api(broker, "fx1") as api:
-            started = await api.ok("record_start", {"dir": str(rec_dir), "format": "mcap"})
+            started = await api.ok("record_start", {"dir": "rec", "format": "mcap"})
             assert started["format"] == "mcap"
             viewer = Viewer(port)
             async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
