@@ -174,22 +174,23 @@ async def test_unsubscribe_and_suback_codes_on_a_raw_v5_connection(broker):
     assert assigned and assigned in broker.sessions                 # empty id -> assigned one
     assert p.prop_get(connack.properties, p.Prop.MAXIMUM_PACKET_SIZE) == broker.max_packet_size
     raw.send(p.Subscribe(1, [("ok/+", p.SubscriptionOptions(2)), ("bad/#/x", p.SubscriptionOptions(0)),
-                             ("$share/g/t", p.SubscriptionOptions(1))]))
-    assert await raw.recv() == p.Suback(1, [2, p.Reason.TOPIC_FILTER_INVALID,
-                                            p.Reason.SHARED_SUBSCRIPTIONS_NOT_SUPPORTED])
-    raw.send(p.Unsubscribe(2, ["ok/+", "never"]))
-    assert await raw.recv() == p.Unsuback(2, [0, p.Reason.NO_SUBSCRIPTION_EXISTED])
+                             ("$share/g/t", p.SubscriptionOptions(1)), ("$share//t", p.SubscriptionOptions(0)),
+                             ("$share/g+/t", p.SubscriptionOptions(0)), ("$share/g", p.SubscriptionOptions(0))]))
+    assert await raw.recv() == p.Suback(1, [2, p.Reason.TOPIC_FILTER_INVALID, 1] +
+                                        [p.Reason.TOPIC_FILTER_INVALID] * 3)
+    raw.send(p.Unsubscribe(2, ["ok/+", "never", "$share/g/t", "$share/g/t"]))
+    assert await raw.recv() == p.Unsuback(2, [0, p.Reason.NO_SUBSCRIPTION_EXISTED, 0,
+                                              p.Reason.NO_SUBSCRIPTION_EXISTED])
+    assert broker.shared_groups == {}
     raw.send(p.Pingreq())
     assert await raw.recv() == p.Pingresp()
     raw.send(p.Disconnect())
     assert await raw.until_closed() == []
 
 
-async def test_subscription_identifiers_and_session_expiry_refused_politely(broker):
-    raw, connack = await RawClient.connect(
-        broker.port, "subid", properties=[(p.Prop.SESSION_EXPIRY_INTERVAL, 3600)])
-    assert p.prop_get(connack.properties, p.Prop.SESSION_EXPIRY_INTERVAL) == 0   # not kept
-    assert connack.session_present is False
+async def test_subscription_identifiers(broker):
+    raw, connack = await RawClient.connect(broker.port, "subid")
+    assert p.prop_get(connack.properties, p.Prop.SUBSCRIPTION_IDENTIFIER_AVAILABLE) == 1
     raw.send(p.Subscribe(1, [("id/#", p.SubscriptionOptions(0))], [(p.Prop.SUBSCRIPTION_IDENTIFIER, 42)]))
     assert await raw.recv() == p.Suback(1, [0])
     async with v5_client(broker, "pub") as pub:

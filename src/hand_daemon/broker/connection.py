@@ -2,10 +2,12 @@
 
 Whatever a client sends, only that client pays: a malformed packet or protocol error
 ends its connection (with DISCONNECT 0x81/0x82 in v5, as v5.0 section 4.13 asks), an
-oversized one with 0x95, silence longer than 1.5 x its keep-alive with 0x8D. The Will is
-published whenever the connection ends without a DISCONNECT of reason 0x00 from the
-client (v5.0 section 3.1.2.5); with Session Expiry 0 the session ends with the
-connection, so the Will Delay Interval never postpones it.
+oversized one with 0x95, silence longer than 1.5 x its keep-alive with 0x8D. When the
+broker ends a connection it half-closes it and reads on for a moment before closing, so
+the client reads the DISCONNECT and every ack before it rather than a TCP reset (a close
+with unread client bytes in the socket resets the connection and loses them). The Will
+is published whenever the connection ends without a DISCONNECT of reason 0x00 from the
+client (v5.0 section 3.1.2.5), after its Will Delay if the session is kept (broker.py).
 """
 
 from __future__ import annotations
@@ -31,26 +33,33 @@ _V3_CONNACK = {
     p.Reason.BAD_AUTHENTICATION_METHOD: 5,
 }
 _V3_FAILURE = 0x80      # the only SUBACK failure code v3.1.1 has
+_SHARE_PREFIX = "$share/"
 
 
 async def serve_connection(broker: "EmbeddedBroker", reader: asyncio.StreamReader,
                            writer: asyncio.StreamWriter) -> None:
     peer = writer.get_extra_info("peername")
-    session: Session | None = None
-    publish_will = True
     try:
         connect = await _read_connect(broker, reader, writer, peer)
-        if connect is None:
-            return
-        session = _accept(broker, connect, writer, peer)
-        if session is None:
-            return
-        publish_will = await _serve_session(broker, session, reader)
     except asyncio.CancelledError:
-        pass        # kicked (taken over, slow consumer) or the broker is stopping
+        _close(writer)          # the broker is stopping
+        raise
+    session = _accept(broker, connect, writer, peer) if connect is not None else None
+    if session is None:
+        await _linger_then_close(reader, writer)        # the refusal is read, not reset
+        return
+    publish_will, linger = True, True
+    try:
+        publish_will, linger = await _serve_session(broker, session, reader)
+    except asyncio.CancelledError:
+        # Kicked (taken over, slow consumer) or the broker is stopping: this task goes on
+        # to close the connection, so it is no longer being cancelled.
+        asyncio.current_task().uncancel()
     finally:
-        if session is not None:
-            broker._session_ended(session, publish_will)
+        broker.connection_ended(session, writer, publish_will)
+    if linger and not broker._stopping:
+        await _linger_then_close(reader, writer)
+    else:
         _close(writer)
 
 
@@ -119,12 +128,7 @@ def _accept(broker: "EmbeddedBroker", connect: p.Connect, writer, peer) -> Sessi
         assigned = "auto-" + secrets.token_hex(8)
     client_id = connect.client_id or assigned
     rules = broker.acl.for_client(connect.username, client_id) if broker.acl is not None else None
-    session = Session(client_id, connect, writer, rules=rules, stats=broker.stats,
-                      max_pending_messages=broker.max_pending_messages,
-                      max_backlog_bytes=broker.max_backlog_bytes,
-                      on_overflow=broker._slow_consumer)
-    session.task = asyncio.current_task()
-    broker._register(session)
+    session, present = broker.open_session(connect, client_id, writer, rules)
     props: p.Properties = []
     if v5:
         props = [
@@ -134,15 +138,21 @@ def _accept(broker: "EmbeddedBroker", connect: p.Connect, writer, peer) -> Sessi
             (p.Prop.RETAIN_AVAILABLE, 1),
             (p.Prop.WILDCARD_SUBSCRIPTION_AVAILABLE, 1),
             (p.Prop.SUBSCRIPTION_IDENTIFIER_AVAILABLE, 1),
-            (p.Prop.SHARED_SUBSCRIPTION_AVAILABLE, 0),
+            (p.Prop.SHARED_SUBSCRIPTION_AVAILABLE, 1),
         ]
         if assigned:
             props.append((p.Prop.ASSIGNED_CLIENT_IDENTIFIER, assigned))
-        if p.prop_get(connect.properties, p.Prop.SESSION_EXPIRY_INTERVAL, 0):
-            props.append((p.Prop.SESSION_EXPIRY_INTERVAL, 0))      # sessions are not kept
-    session.send(p.Connack(0, False, props))
-    log.info("%s connected as %r (user %r, MQTT %s, keep-alive %d s)", peer, client_id,
-             connect.username, "5.0" if v5 else "3.1.1", connect.keep_alive)
+        asked = p.prop_get(connect.properties, p.Prop.SESSION_EXPIRY_INTERVAL, 0)
+        if asked != session.expiry_interval:
+            # v5.0 3.2.2.3.2: the server's value replaces the client's ("kept for at most")
+            props.append((p.Prop.SESSION_EXPIRY_INTERVAL, session.expiry_interval))
+    session.send(p.Connack(0, present, props))
+    if present:
+        session.resume()
+    log.info("%s connected as %r (user %r, MQTT %s, keep-alive %d s, session %s)", peer,
+             client_id, connect.username, "5.0" if v5 else "3.1.1", connect.keep_alive,
+             "resumed" if present else f"kept {session.expiry_interval} s"
+             if session.expiry_interval else "ends with the connection")
     return session
 
 
@@ -176,8 +186,9 @@ class _KeepAliveWatchdog:
 
 
 async def _serve_session(broker: "EmbeddedBroker", session: Session,
-                         reader: asyncio.StreamReader) -> bool:
-    """Read and handle packets until the connection ends; True if the Will must go out."""
+                         reader: asyncio.StreamReader) -> tuple[bool, bool]:
+    """Read and handle packets until the connection ends: whether the Will must go out,
+    and whether the broker ended it (so it lingers for the client to read the reason)."""
     watchdog = _KeepAliveWatchdog(session.keep_alive)
     try:
         while True:
@@ -193,10 +204,10 @@ async def _serve_session(broker: "EmbeddedBroker", session: Session,
                 log.info("client %r silent for %.1f s (keep-alive %d s); disconnecting",
                          session.client_id, watchdog.allowance, session.keep_alive)
                 session.close(p.Reason.KEEP_ALIVE_TIMEOUT)
-                return True
+                return True, True
             except (asyncio.IncompleteReadError, ConnectionError):
                 log.info("client %r dropped the connection without DISCONNECT", session.client_id)
-                return True
+                return True, False
             watchdog.heard()
             try:
                 if first is None:
@@ -208,9 +219,9 @@ async def _serve_session(broker: "EmbeddedBroker", session: Session,
                 log.warning("client %r sent a bad packet (%s); disconnecting it (0x%02x)",
                             session.client_id, exc, exc.reason)
                 session.close(exc.reason)
-                return True
+                return True, True
             if result is not None:
-                return result
+                return result, False
     finally:
         watchdog.stop()
 
@@ -232,12 +243,22 @@ def _handle(broker: "EmbeddedBroker", session: Session, packet: p.Packet) -> boo
     elif isinstance(packet, p.Unsubscribe):
         codes = []
         for topic_filter in packet.filters:
-            existed = session.subscriptions.pop(topic_filter, None) is not None
+            if topic_filter.startswith(_SHARE_PREFIX):
+                existed = broker.leave_shared_group(session, topic_filter)
+            else:
+                existed = session.subscriptions.pop(topic_filter, None) is not None
             codes.append(p.Reason.SUCCESS if existed else p.Reason.NO_SUBSCRIPTION_EXISTED)
         session.send(p.Unsuback(packet.packet_id, codes if session.v5 else []))
     elif isinstance(packet, p.Pingreq):
         session.send(p.Pingresp())
     elif isinstance(packet, p.Disconnect):
+        expiry = p.prop_get(packet.properties, p.Prop.SESSION_EXPIRY_INTERVAL)
+        if expiry is not None:
+            if expiry and not session.asked_expiry:
+                # v5.0 3.14.2.2.2: not a valid DISCONNECT; the session ends, the Will goes out
+                raise p.protocol_error("DISCONNECT sets a Session Expiry Interval after "
+                                       "CONNECT asked for none")
+            session.expiry_interval = min(expiry, broker.max_session_expiry)
         with_will = packet.reason_code == p.Reason.DISCONNECT_WITH_WILL
         log.info("client %r disconnected (reason 0x%02x)", session.client_id, packet.reason_code)
         session.close()
@@ -299,15 +320,21 @@ def _on_subscribe(broker: "EmbeddedBroker", session: Session, packet: p.Subscrib
     codes: list[int] = []
     wants_retained: list[Subscription] = []
     for topic_filter, options in packet.topics:
-        if topic_filter.startswith("$share/"):
-            codes.append(p.Reason.SHARED_SUBSCRIPTIONS_NOT_SUPPORTED if session.v5 else _V3_FAILURE)
-        elif not valid_topic_filter(topic_filter):
+        shared = topic_filter.startswith(_SHARE_PREFIX)
+        inner = _shared_inner_filter(topic_filter) if shared else topic_filter
+        if shared and options.no_local:
+            raise p.protocol_error(f"No Local on the shared subscription {topic_filter!r}")
+        if inner is None or not valid_topic_filter(inner):
             codes.append(p.Reason.TOPIC_FILTER_INVALID if session.v5 else _V3_FAILURE)
-        elif session.rules is not None and not session.rules.may_subscribe(topic_filter):
+        elif session.rules is not None and not session.rules.may_subscribe(inner):
             broker.stats.acl_denied_subscribes += 1
             log.info("client %r (user %r) may not subscribe to %r", session.client_id,
                      session.username, topic_filter)
             codes.append(p.Reason.NOT_AUTHORIZED if session.v5 else _V3_FAILURE)
+        elif shared:
+            # A new shared subscription gets no retained messages (v5.0 section 4.8.2).
+            broker.join_shared_group(session, topic_filter, Subscription(inner, options, identifier))
+            codes.append(options.qos)
         else:
             existed = topic_filter in session.subscriptions
             subscription = Subscription(topic_filter, options, identifier)
@@ -320,6 +347,15 @@ def _on_subscribe(broker: "EmbeddedBroker", session: Session, packet: p.Subscrib
         broker.send_retained(session, subscription)
 
 
+def _shared_inner_filter(topic_filter: str) -> str | None:
+    """The filter of ``$share/<group>/<filter>``; None if the group name is empty or holds
+    a wildcard, or no filter follows it (v5.0 section 4.8.2)."""
+    group, slash, inner = topic_filter[len(_SHARE_PREFIX):].partition("/")
+    if not group or not slash or "+" in group or "#" in group:
+        return None
+    return inner
+
+
 def _close(writer: asyncio.StreamWriter) -> None:
     """Close now, flushing what is buffered; abort if the peer will not take it in 1 s."""
     transport = writer.transport
@@ -327,3 +363,27 @@ def _close(writer: asyncio.StreamWriter) -> None:
         return
     transport.close()
     asyncio.get_running_loop().call_later(1.0, transport.abort)
+
+
+#: How long a connection the broker ended stays half-open for the client to read it out.
+LINGER_SECONDS = 2.0
+
+
+async def _linger_then_close(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    """Send FIN after what is buffered (the DISCONNECT last), then read and discard what
+    the client still sends until it closes too, for at most ``LINGER_SECONDS``. Closing
+    with the client's bytes unread would make the kernel send a reset, and a reset makes
+    the client's kernel drop what it has not read yet: the acks and the DISCONNECT."""
+    transport = writer.transport
+    if transport.is_closing() or not transport.can_write_eof():
+        _close(writer)      # TLS cannot half-close: the close_notify ends it
+        return
+    try:
+        transport.write_eof()
+        async with asyncio.timeout(LINGER_SECONDS):
+            while await reader.read(65536):
+                pass
+    except (TimeoutError, ConnectionError, OSError):
+        pass
+    finally:
+        _close(writer)

@@ -26,6 +26,9 @@ MQTT_31 = 3     # "MQIsdp": framed like 3.1.1
 MQTT_311 = 4
 MQTT_5 = 5
 
+#: Session Expiry Interval 0xFFFFFFFF: the session never expires (v5.0 section 3.1.2.11.2).
+SESSION_NEVER_EXPIRES = 0xFFFF_FFFF
+
 #: The largest value a Variable Byte Integer can hold (four bytes of seven bits).
 VARINT_MAX = 268_435_455
 

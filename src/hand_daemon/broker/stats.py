@@ -12,11 +12,16 @@ from dataclasses import dataclass
 @dataclass
 class BrokerStats:
     connections_accepted: int = 0       # TCP connections, CONNECT or not
-    clients_connected: int = 0          # sessions alive now
+    clients_connected: int = 0          # sessions with a connection now
+    sessions_offline: int = 0           # sessions kept for a client that is away now
+    sessions_resumed: int = 0           # CONNACKs with Session Present 1
+    sessions_expired: int = 0           # kept sessions ended by their Session Expiry Interval
     auth_failures: int = 0              # CONNACK 0x86 / 0x87
     messages_received: int = 0          # PUBLISH packets routed (wills included)
     messages_sent: int = 0              # PUBLISH packets written to subscribers
-    messages_dropped: int = 0           # expired before sending, or over a client's maximum packet size
+    messages_dropped: int = 0           # expired, over a client's maximum packet size, or offline queue full
+    messages_expired: int = 0           # of those: their Message Expiry Interval passed first
+    offline_queue_full: int = 0         # of those: an offline session's queue was full
     acl_denied_publishes: int = 0
     acl_denied_subscribes: int = 0
     slow_consumer_disconnects: int = 0  # clients cut off with 0x97 for not reading
