@@ -35,8 +35,9 @@ from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
 from handbus.daemon.mqtt_link import NO_DELAY
+from handbus.rig_catalog import packaged_rig
 
-REFERENCE_RIG = Path(__file__).resolve().parents[3] / "rigs" / "reference.toml"
+REFERENCE_RIG = packaged_rig("reference")
 HIGH_RATES = ["servo_amp=500", "ball_screw_table=500", "ft_board=500", "tactile_array=500"]
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 

@@ -26,7 +26,8 @@ from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
 def _parser() -> argparse.ArgumentParser:
     p = Parser(prog="hand-daemon", description=__doc__.split("\n\n")[0],
                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--rig", required=True, type=Path, help="rig TOML file (rigs/reference.toml)")
+    p.add_argument("--rig", help="a packaged rig's name (handctl rigs) or a rig TOML file; "
+                   "default with --sim: reference; a real rig needs its own file")
     p.add_argument("--mqtt", metavar="URL", help="broker: mqtt://user:pass@host:port or mqtts://... "
                    "(default $HANDBUS_MQTT_URL, else an embedded broker on 127.0.0.1)")
     p.add_argument("--sim", action="store_true", help="run the emulated rig (hand-sim child, private "
@@ -63,7 +64,15 @@ def main(argv: list[str] | None = None) -> int:
                         format="hand-daemon %(levelname)s %(name)s: %(message)s")
     from handbus.daemon.daemon import Daemon, DaemonOptions
     from handbus.daemon.mqtt_link import TlsOptions, parse_broker_url
-    for path, flag in ((args.rig, "--rig"), (args.tls_ca, "--tls-ca"), (args.tls_cert, "--tls-cert"), (args.tls_key, "--tls-key")):
+    from handbus.rig_catalog import DEFAULT_RIG, looks_like_name
+    if args.rig is None:
+        if not args.sim:
+            parser.error("--rig RIG.toml is needed for a real rig (with --sim the packaged "
+                         f"{DEFAULT_RIG!r} rig is the default; handctl rigs lists them)")
+        args.rig = DEFAULT_RIG
+    if not looks_like_name(args.rig) and not Path(args.rig).is_file():
+        parser.error(f"--rig {args.rig}: no such file (packaged rigs go by name: handctl rigs)")
+    for path, flag in ((args.tls_ca, "--tls-ca"), (args.tls_cert, "--tls-cert"), (args.tls_key, "--tls-key")):
         if path is not None and not path.is_file():
             parser.error(f"{flag} {path}: no such file")
     if args.mqtt:

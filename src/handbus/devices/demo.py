@@ -216,7 +216,7 @@ def plot(trace: Trace, path: Path, move_start: float, move_end: float) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="hand-demo", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--rig", default="rigs/reference.toml", help="rig TOML file (default: rigs/reference.toml)")
+    p.add_argument("--rig", default="reference", help="a packaged rig's name or a rig TOML file (default: reference)")
     p.add_argument("--no-spawn", action="store_true", help="do not start hand-sim: use the rig file's bus (or --interface/--channel)")
     p.add_argument("--interface", help="with --no-spawn: python-can interface, overrides the rig file")
     p.add_argument("--channel", help="with --no-spawn: channel, overrides the rig file")

@@ -61,10 +61,11 @@ from handbus.experiments.base import (Check, Experiment, ExperimentContext, Expe
 from handbus.experiments.force_step import opened_rig
 from handbus.rig_budget import rig_bus_budget
 from handbus.firmware_sim.world.gear_friction import DEFAULT_DAMPING_RATIO
+from handbus.rig_catalog import packaged_rig
 
 NAME = "wall-push"
 #: The three-finger rig file of the repository.
-RIG_PATH = Path(__file__).resolve().parents[3] / "rigs" / "three_finger.toml"
+RIG_PATH = packaged_rig("three_finger")
 FINGER = "thumb"
 #: Start posture (abduction, flexion 1-3, rad): the pad faces the palm axis, tilted 34 deg up.
 #: Away from the singular postures (flexion 2 = 0 aligns the proximal and middle phalanges: with
