@@ -46,6 +46,8 @@ class EmbeddedBroker:
                  connect_timeout: float = 10.0,
                  max_session_expiry: int = 86400,
                  max_offline_sessions: int = 100,
+                 receive_maximum: int = 1024,
+                 topic_alias_maximum: int = 32,
                  ssl_context: ssl.SSLContext | None = None):
         """``password_file``/``acl_file`` are Mosquitto's formats (read now, so a bad file
         fails here with the line to fix). ``allow_anonymous`` defaults to True without a
@@ -55,7 +57,10 @@ class EmbeddedBroker:
         offline session queues at most as much. A client's session is kept for the Session
         Expiry Interval it asks for, at most ``max_session_expiry`` seconds (CONNACK tells
         it when it asked for more), and at most ``max_offline_sessions`` are kept at once
-        (beyond that the one away longest ends).
+        (beyond that the one away longest ends). ``receive_maximum`` is how many QoS 2
+        messages a client may have unreleased (no PUBREL yet) before it is disconnected with
+        0x93, ``topic_alias_maximum`` how many Topic Aliases it may set (0: none, a PUBLISH
+        with one is answered with DISCONNECT 0x94); CONNACK states both.
         ``ssl_context`` (a server context with its certificate loaded) makes it MQTT over
         TLS, for clients on other machines (mqtts://)."""
         if not 0 <= port <= 65535:
@@ -67,6 +72,10 @@ class EmbeddedBroker:
                              f"Interval (0..{p.SESSION_NEVER_EXPIRES} s; 0 keeps no session)")
         if max_offline_sessions < 0:
             raise ValueError(f"max_offline_sessions {max_offline_sessions}: give 0 or more")
+        if not 1 <= receive_maximum <= 65535:
+            raise ValueError(f"receive_maximum {receive_maximum} is not a Receive Maximum (1..65535)")
+        if not 0 <= topic_alias_maximum <= 65535:
+            raise ValueError(f"topic_alias_maximum {topic_alias_maximum}: give 0 (no aliases) to 65535")
         if allow_anonymous is False and password_file is None:
             raise ValueError("allow_anonymous=False needs a password_file to check names "
                              "against (make one with: mosquitto_passwd -c FILE USER)")
@@ -82,8 +91,8 @@ class EmbeddedBroker:
         self.max_session_expiry = max_session_expiry
         self.max_offline_sessions = max_offline_sessions
         self.ssl_context = ssl_context
-        self.receive_maximum = 1024         # QoS 2 messages a client may have unreleased
-        self.topic_alias_maximum = 32
+        self.receive_maximum = receive_maximum
+        self.topic_alias_maximum = topic_alias_maximum
         self.stats = BrokerStats()
         #: Every session by client id, connected (``writer`` set) or kept while away.
         self.sessions: dict[str, Session] = {}
@@ -179,7 +188,10 @@ class EmbeddedBroker:
                          client_id)
                 self._kick(old, p.Reason.SESSION_TAKEN_OVER)
                 will = old.detach()         # the old task finds its session taken and stops
-                if will is not None and (connect.clean_start or _will_delay(will) == 0):
+                # The Will waits for its delay only if the session lives on (v5.0 3.1.3.2.2):
+                # a resumed session then cancels it; an ended one sends it now.
+                session_ends = connect.clean_start or not old.expiry_interval
+                if will is not None and (session_ends or _will_delay(will) == 0):
                     self._publish_will(old, will)
             for timer in old.timers:
                 timer.cancel()
