@@ -391,15 +391,30 @@ async def test_incoming_qos2_quota_is_released_at_pubrel_and_exceeding_it_is_0x9
 
 async def test_default_receive_maximum_burst_like_the_interoperability_suite():
     """The interoperability suite's flow_control2: Receive Maximum + 1 QoS 2 PUBLISHes in
-    one go get Receive Maximum PUBRECs, then DISCONNECT 0x93 that the client can read."""
+    one go, and only then does the client read, answering each PUBREC with PUBREL as a
+    client does. Those PUBRELs reach a connection the broker has ended: they must be read
+    and dropped, not answered with a TCP reset, which would make the client's kernel
+    discard the PUBRECs and the DISCONNECT 0x93 it has not read yet."""
     async with EmbeddedBroker() as broker:
         raw, connack = await RawClient.connect(broker.port, "flood")
         quota = p.prop_get(connack.properties, p.Prop.RECEIVE_MAXIMUM)
         raw.send_bytes(b"".join(p.encode(p.Publish("flood/x", b"m", 2, False, False, pid))
                                 for pid in range(1, quota + 2)))
-        received = await raw.until_closed(timeout=30)
-        assert len(received) == quota + 1
-        assert received[-1] == p.Disconnect(p.Reason.RECEIVE_MAXIMUM_EXCEEDED)
+        await wait_until(lambda: "flood" not in broker.sessions, what="the broker to end it")
+        received = []
+        async with asyncio.timeout(30):
+            while True:
+                try:
+                    first, body = await p.read_packet(raw.reader, 1 << 16)
+                except asyncio.IncompleteReadError:
+                    break                               # the broker's FIN, after everything
+                packet = p.decode(first, body)
+                received.append(packet)
+                if isinstance(packet, p.Ack) and packet.kind == p.PacketType.PUBREC:
+                    raw.send(p.Ack(p.PacketType.PUBREL, packet.packet_id))
+                    await raw.writer.drain()
+        assert received == [p.Ack(p.PacketType.PUBREC, pid) for pid in range(1, quota + 1)] \
+            + [p.Disconnect(p.Reason.RECEIVE_MAXIMUM_EXCEEDED)]
 
 
 async def test_outgoing_qos2_holds_the_clients_quota_until_pubcomp(target):
