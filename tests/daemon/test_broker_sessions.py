@@ -11,77 +11,12 @@ runs against the embedded broker only.
 from __future__ import annotations
 
 import asyncio
-import subprocess
-from dataclasses import dataclass
-
-import pytest
-from paho.mqtt.packettypes import PacketTypes
-from paho.mqtt.properties import Properties
 
 from handbus.mqtt_broker import EmbeddedBroker
 from handbus.mqtt_broker import packets as p
 
 from broker_fixtures import RawClient, next_message, v5_client, wait_until
-from mosquitto import free_tcp_port, mosquitto_binary
-
-KEEP = [(p.Prop.SESSION_EXPIRY_INTERVAL, 60)]       # "keep my session for 60 s"
-
-
-@dataclass
-class Target:
-    kind: str
-    port: int
-    embedded: EmbeddedBroker | None = None
-
-
-def _aiomqtt_on(target: Target, identifier: str):
-    return v5_client(target, identifier)        # v5_client only reads ``.port``
-
-
-@pytest.fixture(params=["embedded", "mosquitto"])
-async def target(request, tmp_path):
-    if request.param == "embedded":
-        async with EmbeddedBroker() as broker:
-            yield Target("embedded", broker.port, broker)
-        return
-    binary = mosquitto_binary()
-    if binary is None:
-        pytest.skip("mosquitto is not installed: nothing to compare with")
-    port = free_tcp_port()
-    conf = tmp_path / "mosquitto.conf"
-    conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
-    proc = subprocess.Popen([binary, "-c", str(conf)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    try:
-        for _ in range(200):
-            try:
-                _, writer = await asyncio.open_connection("127.0.0.1", port)
-                writer.close()
-                break
-            except OSError:
-                await asyncio.sleep(0.05)
-        yield Target("mosquitto", port)
-    finally:
-        proc.kill()
-        proc.wait(10)
-
-
-async def quiet(raw: RawClient) -> None:
-    """Nothing else is on its way: a PINGREQ is answered before any other packet."""
-    raw.send(p.Pingreq())
-    assert await raw.recv() == p.Pingresp()
-
-
-async def subscribe(raw: RawClient, topic_filter: str, qos: int, packet_id: int = 1) -> None:
-    raw.send(p.Subscribe(packet_id, [(topic_filter, p.SubscriptionOptions(qos))]))
-    assert await raw.recv() == p.Suback(packet_id, [qos])
-
-
-def expiring(seconds: int) -> Properties:
-    props = Properties(PacketTypes.PUBLISH)
-    props.MessageExpiryInterval = seconds
-    return props
-
+from broker_targets import KEEP, expiring, quiet, subscribe, target  # noqa: F401  (fixture)
 
 # -- offline queueing and redelivery ------------------------------------------------------
 
@@ -91,7 +26,7 @@ async def test_offline_messages_are_queued_and_delivered_when_the_session_resume
     await subscribe(raw, "queue/#", 2)
     raw.send(p.Disconnect())
     await raw.until_closed()
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         for qos in (0, 1, 2):
             await pub.publish(f"queue/{qos}", f"qos {qos}".encode(), qos=qos)
     raw, connack = await RawClient.connect(target.port, "keeper", clean_start=False, properties=KEEP)
@@ -116,7 +51,7 @@ async def test_unacknowledged_publish_and_pubrel_are_sent_again_on_reconnect(tar
     packet id) and the PUBRELs of QoS 2 flows the client had not completed."""
     raw, _ = await RawClient.connect(target.port, "flaky", properties=KEEP)
     await subscribe(raw, "again/#", 2)
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("again/1", b"one", qos=1)
         await pub.publish("again/2", b"two", qos=2)
     one, two = await raw.recv(), await raw.recv()
@@ -142,7 +77,7 @@ async def test_unacknowledged_publish_and_pubrel_are_sent_again_on_reconnect(tar
 async def test_unreleased_incoming_qos2_survives_the_reconnect_and_is_delivered_once(target):
     """The client's side of 4.4: the broker routed a QoS 2 message at PUBLISH; after a
     reconnect the client's resent PUBLISH (DUP) and PUBREL complete it without a copy."""
-    async with _aiomqtt_on(target, "sub") as sub:
+    async with v5_client(target, "sub") as sub:
         await sub.subscribe("once/#", qos=2)
         raw, _ = await RawClient.connect(target.port, "sender", properties=KEEP)
         raw.send(p.Publish("once/x", b"exactly once", 2, False, False, 5))
@@ -178,13 +113,13 @@ async def test_session_expiry_interval_decides_whether_the_session_is_there(targ
     await subscribe(raw, "short/#", 1)
     raw.send(p.Disconnect())
     await raw.until_closed()
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("short/lost", b"for an expired session", qos=1)
     await asyncio.sleep(2.5)        # Mosquitto checks expiry about once a second
     raw, connack = await RawClient.connect(target.port, "short", clean_start=False, properties=KEEP)
     assert connack.session_present is False
     await quiet(raw)
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("short/after", b"no subscription any more", qos=1)
     await quiet(raw)
     raw.close()
@@ -199,7 +134,7 @@ async def test_clean_start_ends_a_kept_session(target):
     await raw.until_closed()
     raw, connack = await RawClient.connect(target.port, "fresh", clean_start=True, properties=KEEP)
     assert connack.session_present is False
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("fresh/x", b"old subscription is gone", qos=1)
     await quiet(raw)
     raw.close()
@@ -254,7 +189,7 @@ async def test_v311_clean_session_0_keeps_the_session_too(target):
     await subscribe(raw, "old/#", 1)
     raw.close()
     await raw.until_closed()
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("old/queued", b"while away", qos=1)
     raw, connack = await RawClient.connect(target.port, "old-keeper", p.MQTT_311, clean_start=False)
     assert connack.session_present is True
@@ -302,7 +237,7 @@ async def test_queued_message_expires_and_the_rest_carry_the_time_they_have_left
     await subscribe(raw, "expiry/#", 1)
     raw.send(p.Disconnect())
     await raw.until_closed()
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("expiry/short", b"1 s to live", qos=1, properties=expiring(1))
         await pub.publish("expiry/long", b"30 s to live", qos=1, properties=expiring(30))
     await asyncio.sleep(2.2)
@@ -320,7 +255,7 @@ async def test_queued_message_expires_and_the_rest_carry_the_time_they_have_left
 
 
 async def test_expired_retained_message_is_not_sent(target):
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("expiry/retained", b"stale", qos=1, retain=True, properties=expiring(1))
     await asyncio.sleep(2.2)
     raw, _ = await RawClient.connect(target.port, "late-reader")
@@ -338,7 +273,7 @@ async def test_a_motion_command_that_waited_while_the_daemon_was_away_expires(ta
     await subscribe(daemon, "handbus/v1/rig1/cmd/+", 1)
     daemon.drop()                                       # the daemon's link goes
     await asyncio.sleep(0.2)
-    async with _aiomqtt_on(target, "operator") as operator:
+    async with v5_client(target, "operator") as operator:
         props = expiring(1)
         props.ResponseTopic = "handbus/v1/rig1/reply/operator"
         props.CorrelationData = b"jog-1"
@@ -420,7 +355,7 @@ async def test_default_receive_maximum_burst_like_the_interoperability_suite():
 async def test_outgoing_qos2_holds_the_clients_quota_until_pubcomp(target):
     raw, _ = await RawClient.connect(target.port, "narrow2", properties=[(p.Prop.RECEIVE_MAXIMUM, 1)])
     await subscribe(raw, "narrow/#", 2)
-    async with _aiomqtt_on(target, "pub") as pub:
+    async with v5_client(target, "pub") as pub:
         await pub.publish("narrow/1", b"first", qos=2)
         await pub.publish("narrow/2", b"second", qos=2)
     first = await raw.recv()
