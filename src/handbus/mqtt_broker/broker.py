@@ -8,8 +8,9 @@ move to a real Mosquitto by pointing --mqtt at it with the same files.
     async with EmbeddedBroker("127.0.0.1", 0, password_file=..., acl_file=...) as broker:
         print(broker.port)
 
-Everything runs on the caller's event loop. Routing is a scan of the connected sessions'
-subscriptions (a rig has a handful of clients, so a trie would buy nothing). Sessions a
+Everything runs on the caller's event loop. Routing is a scan of every session's
+subscriptions, kept ones included (a rig has a handful of clients, so a trie would buy
+nothing), then one member of each matching shared-subscription group. Sessions a
 client asks to keep (Session Expiry Interval) are kept in memory, never on disk, for at
 most ``max_session_expiry`` seconds; see docs/embedded_broker.md for what is and is not
 supported.
