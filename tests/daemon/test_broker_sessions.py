@@ -15,7 +15,7 @@ import asyncio
 from handbus.mqtt_broker import EmbeddedBroker
 from handbus.mqtt_broker import packets as p
 
-from broker_fixtures import RawClient, next_message, v5_client, wait_until
+from broker_fixtures import PASSWORDS, RawClient, make_password_file, next_message, v5_client, wait_until
 from broker_targets import KEEP, expiring, quiet, subscribe, target  # noqa: F401  (fixture)
 
 # -- offline queueing and redelivery ------------------------------------------------------
@@ -228,6 +228,31 @@ async def test_kept_sessions_are_bounded_in_number():
             await wait_until(lambda: not broker.sessions[name].connected)
         assert sorted(broker.sessions) == ["s2", "s3"]       # the one away longest ended
         assert broker.stats.sessions_offline == 2
+
+
+async def test_only_the_same_user_resumes_a_kept_session(tmp_path):
+    """A kept session holds what its owner may read: another user who connects with its
+    client id starts a new session (Session Present 0) and gets none of it."""
+    passwords = make_password_file(tmp_path / "passwd")
+    async with EmbeddedBroker(password_file=passwords) as broker:
+        owner = dict(username="operator", password=PASSWORDS["operator"].encode())
+        raw, _ = await RawClient.connect(broker.port, "one-id", properties=KEEP, **owner)
+        await subscribe(raw, "private/#", 1)
+        raw.send(p.Disconnect())
+        await raw.until_closed()
+        async with v5_client(broker, "pub", username="operator", password=PASSWORDS["operator"]) as pub:
+            await pub.publish("private/x", b"for the operator", qos=1)
+        other, connack = await RawClient.connect(
+            broker.port, "one-id", clean_start=False, properties=KEEP,
+            username="viewer", password=PASSWORDS["viewer"].encode())
+        assert connack.session_present is False
+        await quiet(other)                          # the operator's queued message stays unread
+        other.close()
+        await wait_until(lambda: not broker.sessions["one-id"].connected)
+        raw, connack = await RawClient.connect(broker.port, "one-id", clean_start=False,
+                                               properties=KEEP, **owner)
+        assert connack.session_present is False     # it ended when the other user came
+        raw.close()
 
 
 # -- message expiry -------------------------------------------------------------------------

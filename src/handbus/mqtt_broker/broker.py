@@ -184,6 +184,10 @@ class EmbeddedBroker:
         old = self.sessions.get(client_id)
         resumed = None
         if old is not None:
+            # A kept session holds messages its owner's ACL let through: only the same user
+            # name resumes it; anyone else with that client id starts afresh (the old ends).
+            session_ends = (connect.clean_start or not old.expiry_interval
+                            or old.username != connect.username)
             if old.writer is not None:
                 log.info("client id %r connected again: closing the older connection (0x8E)",
                          client_id)
@@ -191,13 +195,15 @@ class EmbeddedBroker:
                 will = old.detach()         # the old task finds its session taken and stops
                 # The Will waits for its delay only if the session lives on (v5.0 3.1.3.2.2):
                 # a resumed session then cancels it; an ended one sends it now.
-                session_ends = connect.clean_start or not old.expiry_interval
                 if will is not None and (session_ends or _will_delay(will) == 0):
                     self._publish_will(old, will)
             for timer in old.timers:
                 timer.cancel()
             old.timers.clear()
-            if connect.clean_start or not old.expiry_interval:
+            if session_ends:
+                if old.username != connect.username and not connect.clean_start:
+                    log.info("client id %r: user %r does not resume the session of user %r",
+                             client_id, connect.username, old.username)
                 self._end_session(old, publish_pending_will=True)
             else:
                 old.pending_will = None     # back before its Will Delay passed: not sent
