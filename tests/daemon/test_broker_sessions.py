@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import asyncio
 
+from paho.mqtt.packettypes import PacketTypes
+from paho.mqtt.properties import Properties
+
 from handbus.mqtt_broker import EmbeddedBroker
 from handbus.mqtt_broker import packets as p
 
@@ -44,6 +47,24 @@ async def test_offline_messages_are_queued_and_delivered_when_the_session_resume
     await raw.until_closed()
     if target.embedded is not None:
         assert target.embedded.stats.sessions_resumed == 1
+
+
+async def test_aiomqtt_client_with_a_kept_session_gets_what_it_missed(target):
+    """The same with a stock client (aiomqtt on paho): Clean Start 0 and a Session
+    Expiry Interval on CONNECT, nothing else."""
+    connect_props = Properties(PacketTypes.CONNECT)
+    connect_props.SessionExpiryInterval = 60
+
+    def client():
+        return v5_client(target, "stock", clean_start=False, properties=connect_props)
+
+    async with client() as away:
+        await away.subscribe("stock/#", qos=1)
+    async with v5_client(target, "pub") as pub:
+        await pub.publish("stock/missed", b"while you were away", qos=1)
+    async with client() as back:
+        message = await next_message(back)
+        assert (str(message.topic), message.payload) == ("stock/missed", b"while you were away")
 
 
 async def test_unacknowledged_publish_and_pubrel_are_sent_again_on_reconnect(target):
