@@ -253,7 +253,8 @@ async def test_kept_sessions_are_bounded_in_number():
 
 async def test_only_the_same_user_resumes_a_kept_session(tmp_path):
     """A kept session holds what its owner may read: another user who connects with its
-    client id starts a new session (Session Present 0) and gets none of it."""
+    client id is refused (CONNACK 0x85, auth.may_take_over) and neither gets nor ends it; the
+    owner then resumes it and receives what was queued."""
     passwords = make_password_file(tmp_path / "passwd")
     async with EmbeddedBroker(password_file=passwords) as broker:
         owner = dict(username="operator", password=PASSWORDS["operator"].encode())
@@ -266,13 +267,14 @@ async def test_only_the_same_user_resumes_a_kept_session(tmp_path):
         other, connack = await RawClient.connect(
             broker.port, "one-id", clean_start=False, properties=KEEP,
             username="viewer", password=PASSWORDS["viewer"].encode())
+        assert connack.reason_code == p.Reason.CLIENT_IDENTIFIER_NOT_VALID
         assert connack.session_present is False
-        await quiet(other)                          # the operator's queued message stays unread
         other.close()
-        await wait_until(lambda: not broker.sessions["one-id"].connected)
         raw, connack = await RawClient.connect(broker.port, "one-id", clean_start=False,
                                                properties=KEEP, **owner)
-        assert connack.session_present is False     # it ended when the other user came
+        assert connack.session_present is True      # the other user's attempt changed nothing
+        message = await raw.recv()
+        assert message.topic == "private/x" and message.payload == b"for the operator"
         raw.close()
 
 
