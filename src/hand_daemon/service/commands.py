@@ -88,19 +88,30 @@ class CommandHandlers:
     # -- dispatch --------------------------------------------------------------------------
     async def handle(self, name: str, payload: bytes) -> dict:
         """The reply to one request (never raises)."""
+        params, refusal = self.parse(name, payload)
+        return refusal if refusal is not None else await self.execute(name, params)
+
+    def parse(self, name: str, payload: bytes) -> tuple[dict | None, dict | None]:
+        """The checks that need no rig: JSON, command name, schema. ``(params, None)``, or
+        ``(None, error reply)``. The daemon runs this on its main thread, so decoding a flood
+        of requests never costs the control thread anything (control_thread.py)."""
         try:
             params = parse_payload(payload)
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            return error("bad_json", f"the payload of {name} is not valid JSON ({exc}); send an object "
-                         f"such as {{}} or {{\"axis\": \"gripper\", \"velocity\": 2.0}}")
+            return None, error("bad_json", f"the payload of {name} is not valid JSON ({exc}); send an object "
+                               f"such as {{}} or {{\"axis\": \"gripper\", \"velocity\": 2.0}}")
         except schema.SchemaError as exc:
-            return error("bad_params", f"{name}: {exc}")
+            return None, error("bad_params", f"{name}: {exc}")
         if name not in COMMANDS:
-            return error("unknown_command", f"no command '{name}'; the commands are: {', '.join(COMMANDS)}")
+            return None, error("unknown_command", f"no command '{name}'; the commands are: {', '.join(COMMANDS)}")
         try:
             schema.check_params(name, params)
         except schema.SchemaError as exc:
-            return error("bad_params", f"{name}: {exc}; nothing done")
+            return None, error("bad_params", f"{name}: {exc}; nothing done")
+        return params, None
+
+    async def execute(self, name: str, params: dict) -> dict:
+        """The reply to a request that passed ``parse`` (never raises); on the control thread."""
         handler = getattr(self, f"cmd_{name}")
         try:
             if name in LONG_COMMANDS or (name == "jog" and self._is_table(params.get("axis"))):

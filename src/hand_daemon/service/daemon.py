@@ -1,18 +1,20 @@
-"""hand-daemon's wiring: from the rig file to a served API, and back to a safe stop.
+"""hand-daemon's API-facing half: the rig's state, status and info, requests, motion,
+recording, telemetry and events. Its life cycle (start-up, supervisor, recovery, the safe
+stop) is lifecycle.py, mixed in.
 
-Start: (embedded broker if no --mqtt) -> MQTT link (status offline until the rig is up) ->
-(--sim: hand-sim child on a private udp_multicast port, free-running) -> bus lock -> Rig
-open + bring_up -> F/T tare and tactile baseline (fingers open, nothing touching) -> the
-control loop (always running: it sends SYNC and runs whatever controllers are active) ->
-telemetry on the loop's tick, events, supervisor -> state ready, READY=1.
+Two threads (control_thread.py): the rig, the control loop, telemetry sampling and every
+command's handler run on the control thread's event loop; the MQTT link (requests decoded,
+replies/telemetry/events encoded), the recorder's telemetry rows, the emulator child and
+the embedded broker's process are the main thread's. A request is decoded and checked
+against the schema on the main thread (``CommandHandlers.parse``), handed to the control
+thread (``ControlThread.call_soon``), executed there, and its reply handed back through the
+``Outbox``. So the control loop never waits on the network: a flood of MQTT traffic costs
+it at most the GIL's switch interval, and the embedded broker runs in a process of its own.
 
-Stop (SIGTERM/SIGINT, or the loop of the event loop ending): STOPPING=1, every controller
-stopped with a quick stop of its axes, every drive quick-stopped then disabled while the
-loop still sends SYNC, recording flushed and closed, offline published, rig closed,
-child and broker stopped, exit 0.
-
-The control loop never waits for MQTT: the link only queues (bounded), and a broker that
-goes away changes nothing here. The jog is a dead-man inside the loop (controllers.py).
+Threading rules for code here: methods called by the link (``on_request``,
+``emergency_stop``, ``_status_for_link``) run on the main thread and only post to the
+control thread; everything else runs on the control thread and reaches the link only
+through ``self.outbox.post``. The jog is a dead-man inside the loop (controllers.py).
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ import contextlib
 import logging
 import math
 import os
-import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,33 +31,32 @@ from pathlib import Path
 from controllers.runtime import ControlLoop, PacedTicker, declaration_of
 from devices.cia402.ball_screw_table import BallScrewTable
 from devices.cia402.servo_amp import ServoAmp
-from devices.ft_board import FtBoard
 from devices.network.errors import DeviceTimeout
 from devices.rig import Rig
-from devices.tactile import TactileArray
-from handbus.bus import BusConfig
-from handbus.bus.bus_lock import BusLock, bus_key
+from handbus.bus.bus_lock import BusLock
 from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
 from hand_daemon.api import topics
-# Imported here, not where it is used: importing it (MuJoCo, via the experiments' runner)
-# blocks for a second, and inside the running event loop that is long enough for the
-# heartbeat monitors to time out.
-from hand_daemon.experiments.runner import rig_bus_budget
 from hand_daemon.service import controllers as ctl
-from hand_daemon.service import systemd
 from hand_daemon.service.commands import CommandError, CommandHandlers, error
+from hand_daemon.service.control_thread import ControlThread, Outbox
 from hand_daemon.service.events import EventSource
-from hand_daemon.service.mqtt_link import BrokerUrl, MqttLink, Request, TlsOptions, parse_broker_url
-from hand_daemon.service.sim_child import SimChild, relaxed_timers
+# lifecycle imports the experiments' runner (MuJoCo, a second to import): at import time,
+# never inside a running event loop, where that would trip the heartbeat monitors.
+from hand_daemon.service.lifecycle import DaemonLifecycle
+from hand_daemon.service.mqtt_link import MqttLink, Request, TlsOptions
+from hand_daemon.service.node_recovery import RebootTracker
+from hand_daemon.service.sim_child import SimChild
+from hand_daemon.service.sim_recovery import SimWatch
 from hand_daemon.service.state_machine import RigState, StateMachine
-from hand_daemon.service.telemetry import TelemetrySampler, parse_rates
+from hand_daemon.service.telemetry import TelemetrySampler
 
 log = logging.getLogger(__name__)
 
-TARE_SAMPLES = 100
-BASELINE_IMAGES = 5
+#: Requests handed to the control thread and not answered yet, beyond which a new one is
+#: answered ``busy`` on the main thread: a flood queues here, never in the control loop.
+MAX_REQUESTS_IN_FLIGHT = 256
 
 
 @dataclass
@@ -105,7 +105,7 @@ class DaemonTicker:
         return periods
 
 
-class Daemon:
+class Daemon(DaemonLifecycle):
     def __init__(self, options: DaemonOptions):
         self.opts = options
         self.spec = load_rig(options.rig_path)
@@ -120,6 +120,14 @@ class Daemon:
         self.sampler: TelemetrySampler | None = None
         self.events: EventSource | None = None
         self.link: MqttLink | None = None
+        self.control = ControlThread()
+        self.outbox: Outbox | None = None          # set by run(): control thread -> main thread
+        self._main_loop: asyncio.AbstractEventLoop | None = None
+        self._main_tasks: list[asyncio.Task] = []
+        self._status_snapshot: dict | None = None
+        self._in_flight = 0                        # requests handed to the control thread, unanswered
+        self.reboots: RebootTracker | None = None
+        self._sim_watch: SimWatch | None = None
         self.recorder = None
         self.recording_dir: Path | None = None
         self._broker = None
@@ -152,8 +160,20 @@ class Daemon:
                 "recording": self.recorder is not None}
 
     def status_changed(self) -> None:
+        """Control thread: snapshot the status here, where it changes, and publish it there."""
+        snapshot = self.status()
+        self._status_snapshot = snapshot
+        if self.outbox is not None:
+            self.outbox.post(self._publish_status)
+
+    def _publish_status(self) -> None:
         if self.link is not None:
             self.link.status_changed()
+
+    def _status_for_link(self) -> dict:
+        """Main thread (the link, on every (re)connect and change): the latest snapshot."""
+        snapshot = self._status_snapshot or self.status()
+        return {**snapshot, "time": round(time.time(), 3)}
 
     @property
     def sim_child(self) -> SimChild | None:
@@ -188,20 +208,60 @@ class Daemon:
 
     # -- requests --------------------------------------------------------------------------
     def on_request(self, request: Request) -> None:
-        task = asyncio.create_task(self._serve_request(request))
+        """Main thread (the link's reader): decode and check the request here; only a valid
+        one goes to the control thread, and only while fewer than MAX_REQUESTS_IN_FLIGHT
+        wait there (else ``busy``). An estop is never refused for that."""
+        params, refusal = self.commands.parse(request.name, request.payload)
+        if refusal is None and request.name != "estop" and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:
+            refusal = error("busy", f"{request.name} refused: {self._in_flight} requests are still being "
+                            f"served; retry later (estop is always accepted)")
+        if refusal is not None:
+            if request.name == "estop":      # a malformed estop still stops (issue 12)
+                self.emergency_stop(f"estop with a bad payload ({refusal['error']['code']})")
+            self.link.reply(request, refusal)
+            return
+        self._in_flight += 1
+        self.control.call_soon(self._start_request, request, params)
+
+    def emergency_stop(self, source: str) -> None:
+        """Any thread, before anything is parsed: quick-stop every drive on the control
+        thread at its next turn (call_soon_threadsafe; it never waits for the request queue)."""
+        self.control.call_soon(self._estop_now, source)
+
+    def _estop_now(self, source: str) -> None:
+        if self.rig is None or self.loop is None:
+            self.state.estop(f"estop during start-up ({source})")
+            return
+        self.estop(source)
+
+    def _start_request(self, request: Request, params: dict) -> None:
+        task = asyncio.create_task(self._serve_request(request, params))
         self._request_tasks.add(task)
         task.add_done_callback(self._request_tasks.discard)
 
-    async def _serve_request(self, request: Request) -> None:
-        if self.rig is None or self.loop is None:
-            if request.name == "estop":
-                self.state.estop("estop during start-up")
-            reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
-                          f"{self.state.state.value}); retry when status says ready")
-        else:
-            reply = await self.commands.handle(request.name, request.payload)
-        log.debug("%s -> %s", request.name, reply)
-        self.link.reply(request, reply)
+    async def _serve_request(self, request: Request, params: dict) -> None:
+        """Control thread: execute, then hand the reply to the main thread to send."""
+        reply = None
+        try:
+            if self.rig is None or self.loop is None:
+                if request.name == "estop":
+                    self.state.estop("estop during start-up")
+                reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
+                              f"{self.state.state.value}); retry when status says ready")
+            else:
+                reply = await self.commands.execute(request.name, params)
+        except asyncio.CancelledError:
+            reply = error("wrong_state", f"{request.name}: the daemon is stopping; nothing more was done")
+            raise
+        finally:
+            self.outbox.post(self._send_reply, request, reply)
+
+    def _send_reply(self, request: Request, reply: dict | None) -> None:
+        """Main thread: the reply goes out (encoded here, by the link)."""
+        self._in_flight -= 1
+        if reply is not None:
+            log.debug("%s -> %s", request.name, reply)
+            self.link.reply(request, reply)
 
     # -- motion ----------------------------------------------------------------------------
     @contextlib.contextmanager
@@ -277,8 +337,15 @@ class Daemon:
         self.status_changed()
 
     async def reset_devices(self) -> list[str]:
-        """fault_reset every faulted drive; what is still faulted after it."""
+        """Configure again and start the nodes that rebooted (node_recovery.py), then
+        fault_reset every faulted drive; what is still faulted after it."""
         still = []
+        if self._sim_watch is not None and not self._sim.alive:
+            return [f"hand-sim: {self._sim_watch.status}; reset again once the daemon's log says it restarted"]
+        redone, failed = await self.reboots.reconfigure_rebooted()
+        still.extend(failed)
+        for name in redone:
+            self._homed.discard(name)        # a table that rebooted lost its home: homed again on enable
         for drv in self.rig.drives:
             if drv.fault is not None:
                 try:
@@ -389,6 +456,10 @@ class Daemon:
 
     # -- telemetry and events ----------------------------------------------------------------
     def _emit_telemetry(self, device: str, message: dict) -> None:
+        """Control thread (the sampler, each tick): encoding and recording are the main thread's."""
+        self.outbox.post(self._telemetry_out, device, message)
+
+    def _telemetry_out(self, device: str, message: dict) -> None:
         self.link.publish_telemetry(device, message)
         rec = self.recorder
         if rec is not None:
@@ -406,7 +477,7 @@ class Daemon:
                 log.exception("recorder refused telemetry of %s", device)
 
     def _emit_event(self, kind: str, message: dict) -> None:
-        self.link.publish_event(kind, message)
+        self.outbox.post(self.link.publish_event, kind, message)
 
     def _on_fault(self, device: str, reason: str) -> None:
         self._pending_faults.append((device, reason))
@@ -415,217 +486,3 @@ class Daemon:
         if self.events is not None:
             self.events.emit("state", old=old.value, new=new.value, reason=reason)
         self.status_changed()
-
-    # -- supervisor ------------------------------------------------------------------------
-    async def _supervise(self) -> None:
-        """Every 10 ms: faults -> fault state, expired jogs out of the loop, activity; every
-        second: overruns, sensor faults, recorder health, the systemd watchdog."""
-        next_poll = time.monotonic()
-        while True:
-            await asyncio.sleep(0.01)
-            if self._pending_faults and self.state.state not in (RigState.OFFLINE,):
-                faults, self._pending_faults = self._pending_faults, []
-                if self.state.state not in (RigState.FAULT, RigState.ESTOP):
-                    self.state.fault("; ".join(f"{d}: {r}" for d, r in faults))
-                    self.stop_motion("device fault", quick=True)
-            for axis, jog in list(self._jogs.items()):
-                if jog.name not in self.loop.active:
-                    del self._jogs[axis]
-                elif jog.remaining_s < -2 * self.rig.period_s:   # it has commanded 0 for 2 periods
-                    self.loop.deactivate(jog)
-                    del self._jogs[axis]
-            self._update_activity()
-            now = time.monotonic()
-            if now >= next_poll:
-                next_poll = now + 1.0
-                self.events.poll(self.loop.stats)
-                if self.recorder is not None:
-                    stats = self.recorder.stats()
-                    if getattr(stats, "behind", False) and getattr(self.recorder, "on_behind", None) is None:
-                        self.events.recorder_behind(stats)
-
-    async def _watchdog(self, interval: float) -> None:
-        while True:
-            systemd.notify("WATCHDOG=1")
-            await asyncio.sleep(interval)
-
-    async def _run_loop(self) -> None:
-        while True:
-            try:
-                await self.loop.run()
-                return
-            except asyncio.CancelledError:
-                raise
-            except Exception:
-                log.exception("control loop ended by an error; restarting it")
-                await asyncio.sleep(self.rig.period_s)
-
-    # -- life cycle ------------------------------------------------------------------------
-    def request_stop(self) -> None:
-        self._stop.set()
-
-    async def run(self) -> int:
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, self.request_stop)
-        self.state.add_listener(self._on_state)
-        try:
-            starting = asyncio.create_task(self._start())
-            stop_early = asyncio.create_task(self._stop.wait())
-            await asyncio.wait({starting, stop_early}, return_when=asyncio.FIRST_COMPLETED)
-            stop_early.cancel()
-            if not starting.done():          # SIGTERM during bring-up: stop there
-                starting.cancel()
-                await asyncio.gather(starting, return_exceptions=True)
-                return self.exit_code
-            starting.result()
-            log.info("hand-daemon: rig '%s' ready as '%s' on %s", self.spec.name, self.rig_id, self.link.url.redacted())
-            systemd.notify("READY=1")
-            interval = systemd.watchdog_interval_s()
-            if interval:
-                self._tasks.append(asyncio.create_task(self._watchdog(interval)))
-            stop = asyncio.create_task(self._stop.wait())
-            loop_task = self._tasks[0]
-            await asyncio.wait({stop, loop_task}, return_when=asyncio.FIRST_COMPLETED)
-            stop.cancel()
-        finally:
-            systemd.notify("STOPPING=1")
-            await self._shutdown()
-        return self.exit_code
-
-    async def _start(self) -> None:
-        url = await self._broker_url()
-        self.link = MqttLink(url, self.rig_id, on_request=self.on_request, status=self.status, tls=self.opts.tls,
-                             max_backoff_s=self.opts.max_backoff_s)
-        self.link.start()
-        self._load_recorder()        # before the rig: importing it (pyarrow) blocks the event loop
-        spec = self.spec
-        if self.opts.sim:
-            self._sim = SimChild(self.opts.rig_path, port=self.opts.sim_port)
-            await self._sim.start()
-            spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock("free-running"))
-        cfg = BusConfig.resolve(spec.bus, source=str(spec.source))
-        self._lock = BusLock(bus_key(cfg.interface, cfg.channel, cfg.options), f"hand-daemon --rig {self.rig_id}")
-        self._lock.acquire()
-        self.rig = await Rig.open(spec, bus_config=cfg)
-        await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
-        devices = dict(self.rig.drivers)
-        self.ticker = DaemonTicker(self.rig, self.opts.spin_s)
-        self.loop = ControlLoop(devices, self.ticker, self.rig.period_s, bus_budget=rig_bus_budget(spec))
-        rates = parse_rates(self.opts.telemetry_rates, {n.name: n.kind for n in spec.nodes})
-        self.sampler = TelemetrySampler(self.rig, lambda: self.loop.stats, self.ticker, rates, self._emit_telemetry)
-        self.events = EventSource(self.rig, self._emit_event, lambda: self.sampler.rig_time, self._on_fault)
-        self.ticker.on_period = self.sampler.on_period
-        self._tasks.append(asyncio.create_task(self._run_loop(), name="control-loop"))
-        if self.opts.tare_at_start:
-            await self._tare_all()
-        self._tasks.append(asyncio.create_task(self._supervise(), name="supervisor"))
-        if self.opts.record_dir is not None:
-            await self.start_recording(Path(self.opts.record_dir))
-        self.state.rig_up()
-        self.status_changed()
-
-    def _load_recorder(self) -> None:
-        try:
-            from hand_daemon.recording import Recorder
-        except ImportError as exc:
-            self._recorder_class, self._recorder_error = None, str(exc)
-        else:
-            self._recorder_class, self._recorder_error = Recorder, None
-
-    async def _tare_all(self) -> None:
-        """Fingers open, nothing touching: zero the F/T boards and the tactile baselines. A
-        sensor that cannot be zeroed now is logged and listed in ``info.untared`` but does
-        not stop the daemon: the ``tare`` command can redo it later."""
-        idle_s = self.sensor_idle_timeout_s
-        names, jobs = [], []
-        for name, drv in self.rig.drivers.items():
-            if isinstance(drv, FtBoard):
-                names.append(name)
-                jobs.append(drv.tare(TARE_SAMPLES, progress=False, timeout_s=idle_s))
-            elif isinstance(drv, TactileArray):
-                names.append(name)
-                jobs.append(drv.capture_baseline(BASELINE_IMAGES, progress=False, timeout_s=idle_s))
-        for name, result in zip(names, await asyncio.gather(*jobs, return_exceptions=True)):
-            if isinstance(result, Exception):
-                log.warning("%s not zeroed at start (send tare {\"device\": \"%s\"}): %s", name, name, result)
-                self.untared.append(name)
-
-    async def _broker_url(self) -> BrokerUrl:
-        url = self.opts.mqtt_url or os.environ.get("HANDBUS_MQTT_URL")
-        if url:
-            return parse_broker_url(url)
-        from hand_daemon.broker import EmbeddedBroker   # imported only when needed
-        self._broker = EmbeddedBroker("127.0.0.1", self.opts.broker_port, password_file=self.opts.broker_password_file,
-                                      acl_file=self.opts.broker_acl_file)
-        try:
-            await self._broker.start()
-        except OSError as exc:
-            self._broker = None
-            raise RuntimeError(f"embedded broker: {exc}; or use the broker already there with "
-                               f"--mqtt mqtt://127.0.0.1:{self.opts.broker_port}") from None
-        log.info("embedded broker on 127.0.0.1:%d", self._broker.port)
-        return BrokerUrl("mqtt", "127.0.0.1", self._broker.port)
-
-    async def _safe_stop(self) -> None:
-        """Quick stop everything, then disable the drives while SYNC still flows."""
-        if self.loop is None or self.rig is None:
-            return
-        self.stop_motion("daemon stopping", quick=True)
-        await asyncio.sleep(0.1)
-        for drv in self.rig.drives:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(drv.disable(), 2.0)
-
-    async def _shutdown(self) -> None:
-        steps = (self._safe_stop, self._stop_request_tasks, self._stop_recording_quietly, self._stop_loop,
-                 self._close_rig, self._close_link, self._stop_children)
-        for step in steps:
-            try:
-                await step()
-            except Exception:
-                log.exception("shutdown step %s failed", step.__name__)
-                self.exit_code = self.exit_code or 0
-
-    async def _stop_request_tasks(self) -> None:
-        for task in list(self._request_tasks):
-            task.cancel()
-        await asyncio.gather(*self._request_tasks, return_exceptions=True)
-
-    async def _stop_recording_quietly(self) -> None:
-        if self.recorder is not None:
-            summary = await self.stop_recording()
-            log.info("recording closed: %s", summary)
-
-    async def _stop_loop(self) -> None:
-        if self.loop is not None:
-            self.loop.stop()
-        for task in self._tasks[1:]:
-            task.cancel()
-        if self._tasks:
-            with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
-                await asyncio.wait_for(self._tasks[0], 2.0)
-            await asyncio.gather(*self._tasks, return_exceptions=True)
-        if self.loop is not None:
-            self.loop.close()
-
-    async def _close_rig(self) -> None:
-        self.state.offline("daemon stopped")
-        if self.sampler is not None:
-            self.sampler.close()
-        if self.events is not None:
-            self.events.close()
-        if self.rig is not None:
-            await self.rig.close()
-        if self._lock is not None:
-            self._lock.release()
-
-    async def _close_link(self) -> None:
-        if self.link is not None:
-            await self.link.close()
-
-    async def _stop_children(self) -> None:
-        if self._sim is not None:
-            await self._sim.stop()
-        if self._broker is not None:
-            await self._broker.stop()
