@@ -1,0 +1,488 @@
+"""hand-daemon's API-facing half: the rig's state, status and info, requests, motion,
+recording, telemetry and events. Its life cycle (start-up, supervisor, recovery, the safe
+stop) is lifecycle.py, mixed in.
+
+Two threads (control_thread.py): the rig, the control loop, telemetry sampling and every
+command's handler run on the control thread's event loop; the MQTT link (requests decoded,
+replies/telemetry/events encoded), the recorder's telemetry rows, the emulator child and
+the embedded broker's process are the main thread's. A request is decoded and checked
+against the schema on the main thread (``CommandHandlers.parse``), handed to the control
+thread (``ControlThread.call_soon``), executed there, and its reply handed back through the
+``Outbox``. So the control loop never waits on the network: a flood of MQTT traffic costs
+it at most the GIL's switch interval, and the embedded broker runs in a process of its own.
+
+Threading rules for code here: methods called by the link (``on_request``,
+``emergency_stop``, ``_status_for_link``) run on the main thread and only post to the
+control thread; everything else runs on the control thread and reaches the link only
+through ``self.outbox.post``. The jog is a dead-man inside the loop (controllers.py).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from handbus.controllers.runtime import ControlLoop, PacedTicker, declaration_of
+from handbus.devices.cia402.ball_screw_table import BallScrewTable
+from handbus.devices.cia402.servo_amp import ServoAmp
+from handbus.devices.network.errors import DeviceTimeout
+from handbus.devices.rig import Rig
+from handbus.bus.bus_lock import BusLock
+from handbus.errors import HandbusError
+from handbus.protocol.cia402 import Mode
+from handbus.rig_file import load_rig
+from handbus.daemon.api import topics
+from handbus.daemon import controllers as ctl
+from handbus.daemon.commands import CommandError, CommandHandlers, error
+from handbus.daemon.control_thread import ControlThread, Outbox
+from handbus.daemon.events import EventSource
+# lifecycle imports the experiments' runner (MuJoCo, a second to import): at import time,
+# never inside a running event loop, where that would trip the heartbeat monitors.
+from handbus.daemon.lifecycle import DaemonLifecycle
+from handbus.daemon.mqtt_link import MqttLink, Request, TlsOptions
+from handbus.daemon.node_recovery import RebootTracker
+from handbus.daemon.sim_child import SimChild
+from handbus.daemon.sim_recovery import SimWatch
+from handbus.daemon.state_machine import RigState, StateMachine
+from handbus.daemon.telemetry import TelemetrySampler
+
+log = logging.getLogger(__name__)
+
+#: Requests handed to the control thread and not answered yet, beyond which a new one is
+#: answered ``busy`` on the main thread: a flood queues here, never in the control loop.
+MAX_REQUESTS_IN_FLIGHT = 256
+
+
+@dataclass
+class DaemonOptions:
+    rig_path: Path
+    mqtt_url: str | None = None
+    sim: bool = False
+    rig_id: str | None = None
+    record_dir: Path | None = None
+    telemetry_rates: list[str] = field(default_factory=list)
+    broker_port: int = 1883
+    broker_password_file: Path | None = None
+    broker_acl_file: Path | None = None
+    tls: TlsOptions | None = None
+    presence_timeout_s: float = 15.0
+    tare_at_start: bool = True
+    spin_s: float = 0.0005
+    max_backoff_s: float = 5.0
+    sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
+
+
+class DaemonTicker:
+    """The loop's tick: paced to wall time at the rig period; free-running sends SYNC at
+    each deadline, lock-step steps the rig after it. Then telemetry samples (on_period)."""
+
+    def __init__(self, rig: Rig, spin_s: float):
+        self.rig = rig
+        self.period_s = rig.period_s
+        on_deadline = None if rig.lock_step else rig.send_sync
+        self._paced = PacedTicker(rig.period_s, spin_s=spin_s, on_deadline=on_deadline)
+        self.stats = self._paced.stats
+        self.on_period = None
+
+    async def tick(self) -> int:
+        periods = await self._paced.tick()
+        if self.rig.lock_step:
+            try:
+                await self.rig.step()
+            except DeviceTimeout as exc:
+                log.warning("%s", exc)
+        if self.on_period is not None:
+            try:
+                self.on_period(periods)
+            except Exception:
+                log.exception("telemetry sampling failed")
+        return periods
+
+
+class Daemon(DaemonLifecycle):
+    def __init__(self, options: DaemonOptions):
+        self.opts = options
+        self.spec = load_rig(options.rig_path)
+        self.rig_id = topics.check_rig_id(options.rig_id or self.spec.name)
+        self.state = StateMachine()
+        self.params = {name: p.default for name, p in ctl.PARAMS.items()}
+        self.selected = "force_servo"
+        self.commands = CommandHandlers(self)
+        self.rig: Rig | None = None
+        self.loop: ControlLoop | None = None
+        self.ticker: DaemonTicker | None = None
+        self.sampler: TelemetrySampler | None = None
+        self.events: EventSource | None = None
+        self.link: MqttLink | None = None
+        self.control = ControlThread()
+        self.outbox: Outbox | None = None          # set by run(): control thread -> main thread
+        self._main_loop: asyncio.AbstractEventLoop | None = None
+        self._main_tasks: list[asyncio.Task] = []
+        self._status_snapshot: dict | None = None
+        self._in_flight = 0                        # requests handed to the control thread, unanswered
+        self.reboots: RebootTracker | None = None
+        self._sim_watch: SimWatch | None = None
+        self.recorder = None
+        self.recording_dir: Path | None = None
+        self._broker = None
+        self._recorder_class = None
+        self._recorder_error: str | None = "not loaded"
+        self._sim: SimChild | None = None
+        self._lock: BusLock | None = None
+        self._stop = asyncio.Event()
+        self._tasks: list[asyncio.Task] = []
+        self._request_tasks: set[asyncio.Task] = set()
+        self._pending_faults: list[tuple[str, str]] = []
+        self._jogs: dict[str, ctl.JogVelocity] = {}
+        self.untared: list[str] = []
+        self._controllers: dict[str, object] = {}     # what runs in the loop, by name
+        self._homed: set[str] = set()
+        # How long a sensor stream may pause before a tare gives up: the emulator on a busy
+        # machine pauses far longer than hardware does.
+        self.sensor_idle_timeout_s = 10.0 if options.sim else 1.0
+        self._activities: dict[str, int] = {}
+        self.started = time.time()
+        self.exit_code = 0
+
+    # -- status -----------------------------------------------------------------------------
+    def status(self) -> dict:
+        active = list(self.loop.active) if self.loop is not None else []
+        grasp = next((a for a in active if a in ctl.CONTROLLERS), None)
+        return {"api": topics.API_VERSION, "rig": self.rig_id, "state": self.state.state.value,
+                "reason": self.state.reason, "pid": os.getpid(), "time": round(time.time(), 3),
+                "controller": grasp, "selected_controller": self.selected, "active": active,
+                "recording": self.recorder is not None}
+
+    def status_changed(self) -> None:
+        """Control thread: snapshot the status here, where it changes, and publish it there."""
+        snapshot = self.status()
+        self._status_snapshot = snapshot
+        if self.outbox is not None:
+            self.outbox.post(self._publish_status)
+
+    def _publish_status(self) -> None:
+        if self.link is not None:
+            self.link.status_changed()
+
+    def _status_for_link(self) -> dict:
+        """Main thread (the link, on every (re)connect and change): the latest snapshot."""
+        snapshot = self._status_snapshot or self.status()
+        return {**snapshot, "time": round(time.time(), 3)}
+
+    @property
+    def sim_child(self) -> SimChild | None:
+        """The hand-sim child under --sim (its control socket loads the emulated sensors), else None."""
+        return self._sim
+
+    def info(self) -> dict:
+        nodes = []
+        for node in self.spec.nodes:
+            drv = self.rig.drivers[node.name]
+            hb = self.rig.presence.get(node.name)
+            identity = {}
+            if getattr(drv, "identity", None) is not None:
+                i = drv.identity
+                identity = {"vendor_id": i.vendor_id, "product_code": i.product_code, "revision": i.revision,
+                            "serial": i.serial}
+            elif getattr(drv, "serial", None) is not None:
+                identity = {"serial": drv.serial}
+            nodes.append({"name": node.name, "kind": node.kind, "node_id": node.node_id,
+                          "nmt_state": hb.state.name if hb is not None and hb.state is not None else None,
+                          "identity": identity, "fault": getattr(drv, "fault", None)})
+        return {"api": topics.API_VERSION, "rig": self.rig_id, "rig_name": self.spec.name,
+                "state": self.state.state.value, "reason": self.state.reason, "nodes": nodes,
+                "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()],
+                "selected_controller": self.selected, "active": list(self.loop.active),
+                "params": dict(self.params), "param_specs": [p.describe() for p in ctl.PARAMS.values()],
+                "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,
+                "telemetry_rates": self.sampler.effective_rates(), "mqtt": dict(self.link.stats),
+                "recording": self.recording_dir is not None and self.recorder is not None,
+                "untared": list(self.untared),
+                "pid": os.getpid(), "uptime_s": round(time.time() - self.started, 1)}
+
+    # -- requests --------------------------------------------------------------------------
+    def on_request(self, request: Request) -> None:
+        """Main thread (the link's reader): decode and check the request here; only a valid
+        one goes to the control thread, and only while fewer than MAX_REQUESTS_IN_FLIGHT
+        wait there (else ``busy``). An estop is never refused for that."""
+        params, refusal = self.commands.parse(request.name, request.payload)
+        if refusal is None and request.name != "estop" and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:
+            refusal = error("busy", f"{request.name} refused: {self._in_flight} requests are still being "
+                            f"served; retry later (estop is always accepted)")
+        if refusal is not None:
+            if request.name == "estop":      # a malformed estop still stops (issue 12)
+                self.emergency_stop(f"estop with a bad payload ({refusal['error']['code']})")
+            self.link.reply(request, refusal)
+            return
+        self._in_flight += 1
+        self.control.call_soon(self._start_request, request, params)
+
+    def emergency_stop(self, source: str) -> None:
+        """Any thread, before anything is parsed: quick-stop every drive on the control
+        thread at its next turn (call_soon_threadsafe; it never waits for the request queue)."""
+        self.control.call_soon(self._estop_now, source)
+
+    def _estop_now(self, source: str) -> None:
+        if self.rig is None or self.loop is None:
+            self.state.estop(f"estop during start-up ({source})")
+            return
+        self.estop(source)
+
+    def _start_request(self, request: Request, params: dict) -> None:
+        task = asyncio.create_task(self._serve_request(request, params))
+        self._request_tasks.add(task)
+        task.add_done_callback(self._request_tasks.discard)
+
+    async def _serve_request(self, request: Request, params: dict) -> None:
+        """Control thread: execute, then hand the reply to the main thread to send."""
+        reply = None
+        try:
+            if self.rig is None or self.loop is None:
+                if request.name == "estop":
+                    self.state.estop("estop during start-up")
+                reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
+                              f"{self.state.state.value}); retry when status says ready")
+            else:
+                reply = await self.commands.execute(request.name, params)
+        except asyncio.CancelledError:
+            reply = error("wrong_state", f"{request.name}: the daemon is stopping; nothing more was done")
+            raise
+        finally:
+            self.outbox.post(self._send_reply, request, reply)
+
+    def _send_reply(self, request: Request, reply: dict | None) -> None:
+        """Main thread: the reply goes out (encoded here, by the link)."""
+        self._in_flight -= 1
+        if reply is not None:
+            log.debug("%s -> %s", request.name, reply)
+            self.link.reply(request, reply)
+
+    # -- motion ----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def activity(self, what: str):
+        """Something moving outside the loop's controllers (a table move): running."""
+        self._activities[what] = self._activities.get(what, 0) + 1
+        self._update_activity()
+        try:
+            yield
+        finally:
+            self._activities[what] -= 1
+            if not self._activities[what]:
+                del self._activities[what]
+            self._update_activity()
+
+    def _update_activity(self) -> None:
+        busy = bool(self.loop.active) or bool(self._activities)
+        before = self.state.state
+        self.state.activity(busy, ", ".join(list(self.loop.active) + list(self._activities)) or "idle")
+        if self.state.state != before:
+            self.status_changed()
+
+    def start_jog(self, axis: str, velocity: float, hold_s: float) -> bool:
+        jog = self._jogs.get(axis)
+        if jog is not None and jog.name in self.loop.active:
+            jog.renew(velocity, hold_s)
+            return True
+        jog = ctl.JogVelocity(axis, velocity, hold_s)
+        self._activate(jog)
+        self._jogs[axis] = jog
+        self._update_activity()
+        return False
+
+    def controllers_using(self, device: str) -> list[str]:
+        return [name for name in self.loop.active if device in self._declared_devices(name)]
+
+    def _declared_devices(self, name: str) -> set[str]:
+        controller = self._controllers.get(name)
+        return set(declaration_of(controller).devices) if controller is not None and name in self.loop.active else set()
+
+    def _activate(self, controller) -> None:
+        """Start ``controller`` in the loop, remembering the object by its name."""
+        self.loop.activate(controller)
+        self._controllers[declaration_of(controller).name] = controller
+
+    def _switch(self, old, new) -> None:
+        self.loop.switch(old, new)
+        self._controllers[declaration_of(new).name] = new
+
+    def stop_controllers_on(self, device: str) -> list[str]:
+        """Deactivate (zero command) every controller that reads or writes ``device``."""
+        stopped = []
+        for name in list(self.loop.active):
+            if self.loop.owner_of(device) == name or device in self._declared_devices(name):
+                self.loop.deactivate(name)
+                stopped.append(name)
+        self._update_activity()
+        return stopped
+
+    def stop_motion(self, reason: str, *, quick: bool) -> None:
+        """Stop every controller (quick: the drives' quick stop) and every drive's target."""
+        self.loop.stop_all(reason=reason, quick=quick)
+        moving = {what.partition(":")[2] for what in self._activities}    # table moves: "jog:<table>"
+        for drv in self.rig.drives:
+            if quick or drv.name in moving:
+                with contextlib.suppress(Exception):
+                    drv.quick_stop()
+        self._update_activity()
+
+    def estop(self, reason: str) -> None:
+        self.state.estop(reason)      # first, so the stop below reads as part of the e-stop
+        self.stop_motion(f"e-stop: {reason}", quick=True)
+        self.status_changed()
+
+    async def reset_devices(self) -> list[str]:
+        """Configure again and start the nodes that rebooted (node_recovery.py), then
+        fault_reset every faulted drive; what is still faulted after it."""
+        still = []
+        if self._sim_watch is not None and not self._sim.alive:
+            return [f"hand-sim: {self._sim_watch.status}; reset again once the daemon's log says it restarted"]
+        redone, failed = await self.reboots.reconfigure_rebooted()
+        still.extend(failed)
+        for name in redone:
+            self._homed.discard(name)        # a table that rebooted lost its home: homed again on enable
+        for drv in self.rig.drives:
+            if drv.fault is not None:
+                try:
+                    await drv.fault_reset()
+                except (HandbusError, asyncio.TimeoutError) as exc:
+                    still.append(f"{drv.name}: {exc}")
+        for name, drv in self.rig.drivers.items():
+            hb = self.rig.presence.get(name)
+            if drv not in self.rig.drives and drv.fault is not None:
+                still.append(f"{name}: {drv.fault}")
+            elif drv not in self.rig.drives and hb is not None and hb.timeouts and not hb.alive:
+                still.append(f"{name}: heartbeat still lost")
+        self._pending_faults.clear()
+        return still
+
+    async def enable_table(self, table: BallScrewTable) -> None:
+        if table.name not in self._homed:       # home once per daemon run: where the table stood
+            await self.rig.enable(table, Mode.HOMING)
+            await table.home(method=35)
+            self._homed.add(table.name)
+        await self.rig.enable(table, Mode.PROFILE_POSITION)
+
+    def select_controller(self, name: str) -> bool:
+        self.selected = name
+        current = next((a for a in self.loop.active if a in ctl.CONTROLLERS), None)
+        if current is None or current == name:
+            self.status_changed()
+            return False
+        new = ctl.build(name, self.commands._gripper().name, self.commands._boards(), self.params, self.rig.period_s)
+        self._switch(current, new)
+        self.status_changed()
+        return True
+
+    def apply_params_live(self, changed: dict) -> list[str]:
+        live = []
+        for name in self.loop.active:
+            c = self._controllers.get(name)
+            if isinstance(c, ctl.ForceHold) and "force" in changed:
+                c.reference = changed["force"]
+                live.append(f"{name}.force")
+            if isinstance(c, ctl.SlipGrasp):
+                for key, attr in (("mu", "mu"), ("contact_force", "contact_force"), ("slip_gain", "slip_gain")):
+                    if key in changed:
+                        setattr(c.law, attr, changed[key])
+                        live.append(f"{name}.{key}")
+        return live
+
+    async def grasp(self, gripper: ServoAmp, boards: tuple[str, ...], params: dict) -> dict:
+        """Close on the object, then hand over (bumpless) to the selected controller."""
+        for name in self.stop_controllers_on(gripper.name):
+            log.info("grasp: stopped %s first", name)
+        # Refuse unstable gains before anything moves.
+        controller = ctl.build(self.selected, gripper.name, boards, params, self.rig.period_s)
+        controller.check_stability(self.rig.period_s)
+        close = ctl.CloseOnObject(gripper.name, boards, params["approach_speed"], params["touch_force"])
+        self._activate(close)
+        self._update_activity()
+        # In rig time: an emulator on a loaded machine runs slower than the wall clock.
+        deadline = self.sampler.rig_time + params["close_timeout"]
+        while not close.touched:
+            if close.name not in self.loop.active:
+                raise CommandError("wrong_state", "grasp interrupted while closing (estop, fault or "
+                                   "another command stopped it); the gripper is stopped")
+            if self.sampler.rig_time > deadline:
+                self.loop.deactivate(close)
+                self._update_activity()
+                raise asyncio.TimeoutError(f"the fingers did not touch anything within "
+                                           f"{params['close_timeout']:g} s (touch = Fz > {params['touch_force']:g} N "
+                                           f"on {', '.join(boards)}); gripper stopped")
+            await asyncio.sleep(0.005)
+        self._switch(close, controller)
+        self._update_activity()
+        self.status_changed()
+        return {"controller": controller.name, "touched_at_position": round(gripper.position, 4),
+                "force_target": params["force"] if controller.name == "force_servo" else None}
+
+    # -- recording -------------------------------------------------------------------------
+    async def start_recording(self, directory: Path | None) -> dict:
+        if self.recorder is not None:
+            raise CommandError("wrong_state", f"already recording into {self.recording_dir}; send record_stop first")
+        Recorder = self._recorder_class
+        if Recorder is None:
+            raise CommandError("internal", f"recording is not available in this installation ({self._recorder_error})")
+        base = directory or self.opts.record_dir or Path("recordings")
+        if directory is None:
+            base = Path(base) / time.strftime(f"{self.rig_id}-%Y%m%d-%H%M%S")
+        base = Path(base)
+        try:
+            base.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CommandError("bad_params", f"record_start: cannot create {base}: {exc}") from None
+        rec = Recorder(base, rig_name=self.rig_id)
+        rec.on_behind = self.events.recorder_behind
+        rec.start(self.rig.pump)
+        self.recorder, self.recording_dir = rec, base
+        self.status_changed()
+        return {"dir": str(base), "recording": True}
+
+    async def stop_recording(self) -> dict:
+        rec = self.recorder
+        if rec is None:
+            raise CommandError("wrong_state", "not recording; send record_start first")
+        self.recorder = None
+        summary = await rec.stop()
+        self.status_changed()
+        return {"dir": str(self.recording_dir), "files": [str(f) for f in summary.files], "frames": summary.frames,
+                "telemetry_rows": summary.telemetry_rows, "dropped": summary.dropped}
+
+    # -- telemetry and events ----------------------------------------------------------------
+    def _emit_telemetry(self, device: str, message: dict) -> None:
+        """Control thread (the sampler, each tick): encoding and recording are the main thread's."""
+        self.outbox.post(self._telemetry_out, device, message)
+
+    def _telemetry_out(self, device: str, message: dict) -> None:
+        self.link.publish_telemetry(device, message)
+        rec = self.recorder
+        if rec is not None:
+            values = {}
+            for k, v in message.items():
+                if k in ("seq", "t"):
+                    continue
+                if isinstance(v, (bool, int, float)):
+                    values[k] = v
+                elif v is None:
+                    values[k] = math.nan
+            try:
+                rec.telemetry(device, message["seq"], message["t"], values)
+            except Exception:
+                log.exception("recorder refused telemetry of %s", device)
+
+    def _emit_event(self, kind: str, message: dict) -> None:
+        self.outbox.post(self.link.publish_event, kind, message)
+
+    def _on_fault(self, device: str, reason: str) -> None:
+        self._pending_faults.append((device, reason))
+
+    def _on_state(self, old: RigState, new: RigState, reason: str) -> None:
+        if self.events is not None:
+            self.events.emit("state", old=old.value, new=new.value, reason=reason)
+        self.status_changed()
