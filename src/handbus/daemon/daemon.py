@@ -42,8 +42,6 @@ from handbus.daemon import controllers as ctl
 from handbus.daemon.commands import CommandError, CommandHandlers, error
 from handbus.daemon.control_thread import ControlThread, Outbox
 from handbus.daemon.events import EventSource
-# lifecycle imports the experiments' runner (MuJoCo, a second to import): at import time,
-# never inside a running event loop, where that would trip the heartbeat monitors.
 from handbus.daemon.lifecycle import DaemonLifecycle
 from handbus.daemon.mqtt_link import MqttLink, Request, TlsOptions
 from handbus.daemon.node_recovery import RebootTracker

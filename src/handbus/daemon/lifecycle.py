@@ -169,7 +169,7 @@ class DaemonLifecycle:
         self._load_recorder()        # before the rig: importing it (pyarrow) takes a while
         spec = self.spec
         if self.opts.sim:
-            self._sim = SimChild(self.opts.rig_path, port=self.opts.sim_port)
+            self._sim = SimChild(self.spec.source, port=self.opts.sim_port)
             await self._sim.start()
             spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock("free-running"))
             self._sim_watch = SimWatch(self._sim, on_exit=self._on_sim_exit, on_restarted=self._on_sim_restarted,
