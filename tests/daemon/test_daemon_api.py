@@ -35,7 +35,7 @@ def test_status_retained_and_info_from_the_command_line_tools(broker, daemon):
 def test_bad_input_gets_an_error_reply_nothing_moves_and_the_daemon_keeps_running(broker, daemon):
     cases = [
         ("jog", '{"axis": "gripper", "velocity": ', "bad_json"),
-        ("jog", "[1, 2]", "bad_params"),
+        ("jog", "[1, 2]", "bad_json"),           # not an object (docs/mqtt_api.md)
         ("wiggle", "{}", "unknown_command"),
         ("jog", '{"axis": "gripper", "velocity": 5.0}', "not_armed"),
     ]

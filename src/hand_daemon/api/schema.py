@@ -20,6 +20,8 @@ from hand_daemon.api.topics import API_VERSION, COMMANDS
 
 _NUMBER = {"type": "number"}
 _NAME = {"type": "string", "minLength": 1, "maxLength": 64}
+#: A test load's component (N or N m): far beyond any sensor's range, short of overflowing the emulator.
+_LOAD = {"type": "number", "minimum": -1e4, "maximum": 1e4}
 
 
 def _object(properties: dict | None = None, required: tuple[str, ...] = (), *, extra: bool = False) -> dict:
@@ -71,13 +73,13 @@ COMMAND_PARAMS: dict[str, dict] = {
                         ("device", "registers")),
     "ft_calibration": _object({"device": _NAME, "calibration": {"type": "string", "minLength": 1, "maxLength": 20000}},
                               ("device", "calibration")),
-    "sim_load": _object({"device": _NAME, "wrench": {**_six(_NUMBER), "type": ["array", "null"]}},
+    "sim_load": _object({"device": _NAME, "wrench": {**_six(_LOAD), "type": ["array", "null"]}},
                         ("device", "wrench")),
 }
 assert set(COMMAND_PARAMS) == set(COMMANDS), "every command of api/topics.py needs a schema"
 
 ERROR_CODES = ("bad_json", "unknown_command", "bad_params", "not_armed", "wrong_state", "device_fault",
-               "unknown_device", "busy", "timeout", "not_sim", "internal")
+               "unknown_device", "busy", "timeout", "not_sim", "retained", "internal")
 STATES = ("offline", "ready", "armed", "running", "fault", "estop")
 
 REPLY = {
@@ -116,7 +118,16 @@ _TYPES = {
 
 
 def _where(path: str) -> str:
-    return f"'{path}'" if path else "the message"
+    return f"'{_cut(path, 80)}'" if path else "the message"
+
+
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _show(value: Any) -> str:
+    """``repr(value)`` cut short: an error message quotes a value, never a whole payload."""
+    return _cut(repr(value), 80)
 
 
 def validate(value: Any, schema: dict, path: str = "") -> None:
@@ -134,20 +145,20 @@ def validate(value: Any, schema: dict, path: str = "") -> None:
     if kinds is not None:
         kinds = [kinds] if isinstance(kinds, str) else kinds
         if not any(_TYPES[k](value) for k in kinds):
-            raise SchemaError(f"{_where(path)} must be {' or '.join(kinds)}, got {json_type(value)} {value!r}"[:300])
+            raise SchemaError(f"{_where(path)} must be {' or '.join(kinds)}, got {json_type(value)} {_show(value)}")
     if "const" in schema and value != schema["const"]:
-        raise SchemaError(f"{_where(path)} must be {schema['const']!r}, got {value!r}")
+        raise SchemaError(f"{_where(path)} must be {schema['const']!r}, got {_show(value)}")
     if "enum" in schema and value not in schema["enum"]:
-        raise SchemaError(f"{_where(path)} must be one of {', '.join(map(str, schema['enum']))}; got {value!r}")
+        raise SchemaError(f"{_where(path)} must be one of {', '.join(map(str, schema['enum']))}; got {_show(value)}")
     if _TYPES["number"](value):
         if isinstance(value, float) and not math.isfinite(value):
-            raise SchemaError(f"{_where(path)} must be a finite number, got {value!r}")
+            raise SchemaError(f"{_where(path)} must be a finite number, got {_show(value)}")
         if "minimum" in schema and value < schema["minimum"]:
-            raise SchemaError(f"{_where(path)} = {value!r} is below the minimum {schema['minimum']!r}")
+            raise SchemaError(f"{_where(path)} = {_show(value)} is below the minimum {schema['minimum']!r}")
         if "maximum" in schema and value > schema["maximum"]:
-            raise SchemaError(f"{_where(path)} = {value!r} is above the maximum {schema['maximum']!r}")
+            raise SchemaError(f"{_where(path)} = {_show(value)} is above the maximum {schema['maximum']!r}")
         if "exclusiveMinimum" in schema and value <= schema["exclusiveMinimum"]:
-            raise SchemaError(f"{_where(path)} = {value!r} must be greater than {schema['exclusiveMinimum']!r}")
+            raise SchemaError(f"{_where(path)} = {_show(value)} must be greater than {schema['exclusiveMinimum']!r}")
     if isinstance(value, str):
         if len(value) < schema.get("minLength", 0):
             raise SchemaError(f"{_where(path)} must not be empty")
@@ -175,7 +186,7 @@ def validate(value: Any, schema: dict, path: str = "") -> None:
                 validate(item, props[key], sub)
             elif extra is False:
                 allowed = ", ".join(props) or "none"
-                raise SchemaError(f"unknown parameter '{sub}' (allowed: {allowed})")
+                raise SchemaError(f"unknown parameter '{_cut(sub, 80)}' (allowed: {allowed})")
             elif isinstance(extra, dict):
                 validate(item, extra, sub)
 

@@ -5,7 +5,7 @@ other's commands; the broker's ACL grants by the same prefix (config/mosquitto/)
 
     handbus/v1/<rig>/status               retained; the last will sets it to offline
     handbus/v1/<rig>/telemetry/<device>   decimated samples, each with seq and sample time
-    handbus/v1/<rig>/events/<kind>        fault, emcy, bus_error, overrun, state, recorder
+    handbus/v1/<rig>/events/<kind>        fault, emcy, bus_error, overrun, state, recorder, refused
     handbus/v1/<rig>/cmd/<command>        requests (MQTT v5: response topic + correlation data)
     handbus/v1/<rig>/reply/<client>       where clients ask their responses to go
 
@@ -29,7 +29,7 @@ COMMANDS = (
 #: accounts the broker's ACL lets publish them (the viewer account cannot).
 MOTION_COMMANDS = frozenset({"enable", "grasp", "release", "jog"})
 
-EVENT_KINDS = ("fault", "emcy", "bus_error", "overrun", "state", "recorder")
+EVENT_KINDS = ("fault", "emcy", "bus_error", "overrun", "state", "recorder", "refused")
 #: Commands answered when the work is done, not when it starts (a grasp settles on the
 #: object, an enable walks the drive's power states...): one at a time per daemon, and a
 #: client waits up to LONG_COMMAND_TIMEOUT_S for their answer, not the few seconds that show
@@ -70,6 +70,21 @@ def command(rig: str, name: str = "+") -> str:
 
 def reply(rig: str, client: str) -> str:
     return f"{rig_root(rig)}/reply/{client}"
+
+
+def is_reply_topic(rig: str, topic: object) -> bool:
+    """Whether the daemon may publish a reply on ``topic`` (a request's Response Topic): a
+    topic name (no wildcards, no NUL, at most 65535 bytes) under ``rig``'s ``reply/``, so a
+    request can never make the daemon write its status, events, telemetry or a command."""
+    prefix = f"{rig_root(rig)}/reply/"
+    if not isinstance(topic, str) or not topic.startswith(prefix) or len(topic) == len(prefix):
+        return False
+    if "+" in topic or "#" in topic or "\0" in topic:
+        return False
+    try:
+        return len(topic.encode("utf-8")) <= 65535
+    except UnicodeEncodeError:
+        return False
 
 
 def command_name(rig: str, topic: str) -> str | None:

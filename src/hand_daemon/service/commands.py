@@ -1,7 +1,8 @@
 """One handler per command of the API (docs/mqtt_api.md), each checking its parameters
 before anything moves.
 
-Order of checks for every request: JSON (``bad_json``), command name (``unknown_command``),
+Order of checks for every request: the payload (``bad_json``: not one JSON object within the
+limits of api/payload.py), command name (``unknown_command``),
 parameters against the schema (``bad_params``, api/schema.py), the state machine
 (``not_armed``, ``wrong_state``), then the rig-specific checks in the handler (device names:
 ``unknown_device``; limits from the rig file: ``bad_params``), and only then an action.
@@ -9,7 +10,11 @@ parameters against the schema (``bad_params``, api/schema.py), the state machine
 Concurrency: quick commands run at once. Commands that take a while (enable, disable,
 grasp, tare, ft_gains, table jogs, recording) hold the daemon's "long command" slot; a
 second one meanwhile is refused with ``busy`` (naming the one in progress) rather than
-queued behind it. ``estop`` never waits for anything.
+queued behind it. ``estop`` never waits for anything: the daemon stops the rig when the MQTT
+link receives it, before its payload is looked at, and ``estop_reply`` only answers.
+
+Every request gets exactly one reply with a code of api/schema.py's ERROR_CODES: an
+exception nobody expected is answered ``internal`` (and logged), never left unanswered.
 
 The F/T calibration through the daemon (handctl calibrate ft; the procedure is
 hand_daemon.calibration.ft_procedure with its DaemonBoard): ``ft_info``, ``ft_capture``
@@ -21,7 +26,6 @@ sensor, through the hand-sim child's control socket).
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import time
 from pathlib import Path
@@ -37,6 +41,7 @@ from devices.tactile import TactileArray
 from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.cia402 import Mode, PowerState
 from hand_daemon.api import schema
+from hand_daemon.api.payload import PayloadError, decode_params
 from hand_daemon.api.topics import COMMANDS, LONG_COMMANDS
 from hand_daemon.calibration.calibration_text import calibration_from_toml, calibration_to_toml
 from hand_daemon.calibration.ft_procedure import CalibrationFailed, collect
@@ -62,22 +67,28 @@ class CommandError(Exception):
         self.message = message
 
 
+#: Longest error message in a reply: it quotes at most a few values, never a payload.
+MAX_MESSAGE = 1000
+
+
 def ok(result: dict | None = None) -> dict:
     return {"ok": True, "result": result or {}}
 
 
 def error(code: str, message: str) -> dict:
+    if len(message) > MAX_MESSAGE:
+        message = message[:MAX_MESSAGE - 3] + "..."
     return {"ok": False, "error": {"code": code, "message": message}}
 
 
 def parse_payload(payload: bytes) -> dict:
-    text = payload.decode("utf-8", errors="strict").strip() if payload else ""
-    if not text:
-        return {}
-    value = json.loads(text)
-    if not isinstance(value, dict):
-        raise schema.SchemaError(f"the parameters must be a JSON object ({{...}}), got {schema.json_type(value)}")
-    return value
+    """The parameters of a request (``PayloadError``: the reply is ``bad_json``)."""
+    return decode_params(payload)
+
+
+def _shown(name: str) -> str:
+    """A command name from the topic, quoted in a message: cut short, as a client sent it."""
+    return name if len(name) <= 64 else name[:64] + "..."
 
 
 class CommandHandlers:
@@ -87,16 +98,21 @@ class CommandHandlers:
 
     # -- dispatch --------------------------------------------------------------------------
     async def handle(self, name: str, payload: bytes) -> dict:
-        """The reply to one request (never raises)."""
+        """The reply to one request: always one, with a documented code (never raises)."""
+        try:
+            return await self._handle(name, payload)
+        except Exception as exc:         # a bug anywhere above: still an answer, and a log line
+            log.exception("command %s failed", _shown(name))
+            return error("internal", f"{_shown(name)}: internal error {type(exc).__name__}: {exc}")
+
+    async def _handle(self, name: str, payload: bytes) -> dict:
         try:
             params = parse_payload(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            return error("bad_json", f"the payload of {name} is not valid JSON ({exc}); send an object "
-                         f"such as {{}} or {{\"axis\": \"gripper\", \"velocity\": 2.0}}")
-        except schema.SchemaError as exc:
-            return error("bad_params", f"{name}: {exc}")
+        except PayloadError as exc:
+            return error("bad_json", f"the payload of {_shown(name)} is refused: {exc}; send a JSON object "
+                         f"such as {{}} or {{\"axis\": \"gripper\", \"velocity\": 2.0}}; nothing done")
         if name not in COMMANDS:
-            return error("unknown_command", f"no command '{name}'; the commands are: {', '.join(COMMANDS)}")
+            return error("unknown_command", f"no command '{_shown(name)}'; the commands are: {', '.join(COMMANDS)}")
         try:
             schema.check_params(name, params)
         except schema.SchemaError as exc:
@@ -117,7 +133,7 @@ class CommandHandlers:
             return error(exc.code, exc.message)
         except StateError as exc:
             return error(exc.code, exc.message)
-        except ValueError as exc:            # a law or a driver refusing a value: nothing sent
+        except (ValueError, OverflowError) as exc:   # a law or a driver refusing a value: nothing sent
             return error("bad_params", f"{name}: {exc}")
         except asyncio.TimeoutError as exc:
             return error("timeout", f"{name}: timed out ({exc or 'no answer in time'})")
@@ -125,9 +141,31 @@ class CommandHandlers:
             return error("device_fault", f"{name}: {exc}")
         except ControlLoopError as exc:
             return error("wrong_state", f"{name}: {exc}")
-        except Exception as exc:
-            log.exception("command %s failed", name)
-            return error("internal", f"{name}: internal error {type(exc).__name__}: {exc}")
+
+    def estop_reply(self, payload: bytes, *, retained: bool) -> dict:
+        """The reply to ``cmd/estop``, made after the stop (Daemon.emergency_stop, called by
+        the MQTT link before anything was parsed): always ``ok`` with the state, plus a
+        ``warning`` saying what was wrong with the payload (it was not needed to stop). A
+        valid ``reason`` becomes the estop's reason in the status."""
+        warnings = []
+        try:
+            params = parse_payload(payload)
+            schema.check_params("estop", params)
+        except (PayloadError, schema.SchemaError) as exc:
+            warnings.append(f"the payload was not used ({exc}); the stop does not depend on it")
+        else:
+            if "reason" in params and self.d.state.state == RigState.ESTOP:
+                self.d.state.reason = params["reason"]
+                self.d.status_changed()
+        if retained:
+            warnings.append("the estop was published retained: it stopped the rig, but the broker keeps it; "
+                            "clear it with an empty retained message (mosquitto_pub -r -n -t <topic>)")
+        if self.d.rig is None or self.d.loop is None:
+            warnings.append("the rig is still coming up: it comes up in estop; send reset once the status says estop")
+        result = {"state": self.d.state.state.value}
+        if warnings:
+            result["warning"] = "; ".join(warnings)
+        return ok(result)
 
     # -- helpers ---------------------------------------------------------------------------
     def _is_table(self, axis) -> bool:
@@ -342,7 +380,11 @@ class CommandHandlers:
         return await self.d.stop_recording()
 
     async def cmd_estop(self, p: dict) -> dict:
-        self.d.estop(p.get("reason", "estop command"))
+        """Only when a request did not come through the link's stop-first path (the daemon
+        serves cmd/estop with ``estop_reply`` after ``emergency_stop``)."""
+        self.d.emergency_stop("estop command")
+        if "reason" in p:
+            self.d.state.reason = p["reason"]
         return {"state": self.d.state.state.value}
 
     async def cmd_tactile_capture(self, p: dict) -> dict:

@@ -193,14 +193,50 @@ class Daemon:
         task.add_done_callback(self._request_tasks.discard)
 
     async def _serve_request(self, request: Request) -> None:
-        if self.rig is None or self.loop is None:
-            if request.name == "estop":
-                self.state.estop("estop during start-up")
-            reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
-                          f"{self.state.state.value}); retry when status says ready")
-        else:
-            reply = await self.commands.handle(request.name, request.payload)
-        log.debug("%s -> %s", request.name, reply)
+        """Exactly one reply per request (to its Response Topic), with a code of
+        docs/mqtt_api.md, whatever the payload: an estop (already stopped by the link) is
+        answered ``ok``; a retained command is refused (``retained``) and never runs, the
+        empty message that clears one included; a Response Topic outside this rig's
+        ``reply/`` is not written to, and the request not run. Refusals are also events."""
+        name = request.name
+
+        def refused(code: str, message: str) -> dict:
+            fields = {"command": name[:64], "code": code, "message": message}
+            if self.events is not None:
+                self.events.emit("refused", **fields)
+            else:          # still starting: no rig clock yet
+                self.link.publish_event("refused", {"kind": "refused", "time": round(time.time(), 3), "t": 0.0,
+                                                    **fields})
+            log.warning("refused %s: %s", name[:64], message)
+            return error(code, message)
+
+        try:
+            if name == "estop":
+                if not request.stopped:       # the link's stop-first path did not stop (or failed)
+                    self.emergency_stop("cmd/estop")
+                reply = self.commands.estop_reply(request.payload, retained=request.retained)
+            elif request.response_topic is not None and not topics.is_reply_topic(self.rig_id, request.response_topic):
+                refused("bad_params", f"{name[:64]} not run: its Response Topic {request.response_topic[:80]!r} is "
+                        f"not under {topics.reply(self.rig_id, '')}; the daemon replies only there")
+                return
+            elif request.retained:
+                what = "an empty retained message (a clear)" if not request.payload else "a retained message"
+                reply = refused("retained", f"{name[:64]} refused: it came as {what}, and retained commands never "
+                                f"run (the broker would replay them to the next daemon that subscribes); publish "
+                                f"commands without the retain flag, and clear this one with "
+                                f"mosquitto_pub -r -n -t {topics.command(self.rig_id, name[:64])}")
+            elif self.rig is None or self.loop is None:
+                reply = error("wrong_state", f"{name[:64]}: the rig is still coming up (state "
+                              f"{self.state.state.value}); retry when status says ready")
+            else:
+                reply = await self.commands.handle(name, request.payload)
+        except asyncio.CancelledError:
+            self.link.reply(request, error("wrong_state", f"{name[:64]}: the daemon is stopping; not completed"))
+            raise
+        except Exception as exc:          # a bug: still one answer
+            log.exception("serving %s failed", name[:64])
+            reply = error("internal", f"{name[:64]}: internal error {type(exc).__name__}: {exc}")
+        log.debug("%s -> %s", name[:64], reply)
         self.link.reply(request, reply)
 
     # -- motion ----------------------------------------------------------------------------
@@ -271,9 +307,30 @@ class Daemon:
                     drv.quick_stop()
         self._update_activity()
 
-    def estop(self, reason: str) -> None:
-        self.state.estop(reason)      # first, so the stop below reads as part of the e-stop
-        self.stop_motion(f"e-stop: {reason}", quick=True)
+    def emergency_stop(self, source: str) -> None:
+        """Quick-stop every drive now and latch the estop state (``reset`` ends it).
+
+        The MQTT link calls this from its receive path for anything on cmd/estop, before the
+        payload is parsed, so it must be safe to call from the link's context: it awaits
+        nothing, touches no network, takes nothing from the payload, and stays small and
+        self-contained (make it thread-safe here if the link and the loop ever run on
+        different threads). The drives' quick stop frames go first; the state, the loop's
+        controllers and the status follow. During start-up (no rig or loop yet) it stops the
+        drives there are and latches the state: the rig comes up in estop."""
+        rig, loop = self.rig, self.loop
+        if rig is not None:
+            for drv in rig.drives:
+                try:
+                    drv.quick_stop()
+                except Exception:
+                    log.exception("estop: the quick stop of %s failed", drv.name)
+        self.state.estop(f"estop from {source}")
+        if loop is not None:
+            try:
+                loop.stop_all(reason=f"e-stop from {source}", quick=True)
+                self._update_activity()
+            except Exception:
+                log.exception("estop: stopping the controllers failed (the drives are quick-stopped)")
         self.status_changed()
 
     async def reset_devices(self) -> list[str]:
@@ -496,7 +553,8 @@ class Daemon:
     async def _start(self) -> None:
         url = await self._broker_url()
         self.link = MqttLink(url, self.rig_id, on_request=self.on_request, status=self.status, tls=self.opts.tls,
-                             max_backoff_s=self.opts.max_backoff_s)
+                             max_backoff_s=self.opts.max_backoff_s,
+                             on_estop=lambda request: self.emergency_stop("cmd/estop"))
         self.link.start()
         self._load_recorder()        # before the rig: importing it (pyarrow) blocks the event loop
         spec = self.spec

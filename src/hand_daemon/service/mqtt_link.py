@@ -5,6 +5,14 @@
   publishes the same itself before disconnecting.
 - Status is retained and republished on every change and on every (re)connect.
 - It subscribes to its own rig's ``cmd/+`` only: another rig's commands never reach it.
+- Stop first: a message on ``cmd/estop`` calls ``on_estop`` the moment the link receives it
+  (in aiomqtt's incoming queue, ``_StopFirstQueue``), before its payload is decoded and
+  ahead of every request already waiting; ``on_request`` then answers it like any other.
+- Retained commands: the subscription asks for Retain As Published (a retained command
+  arrives with its retain flag, ``Request.retained``, for the daemon to refuse) and retain
+  handling 2 (the broker does not replay stored retained commands at subscribe), and No
+  Local (the daemon never hears its own publishes). The session is clean start with session
+  expiry 0: nothing queued while the daemon was away is delivered late.
 - Reconnects forever with exponential backoff (``min_backoff_s`` doubling to
   ``max_backoff_s``, back to the minimum after a successful connect).
 - Outgoing queues are bounded. Telemetry: drop the oldest when full (a stale sample is worth
@@ -21,6 +29,7 @@ writer task; the broker being away only means the queues fill and the oldest tel
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import os
@@ -34,6 +43,7 @@ from urllib.parse import unquote, urlsplit
 import aiomqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
+from paho.mqtt.subscribeoptions import SubscribeOptions
 
 from hand_daemon.api import topics
 
@@ -98,12 +108,52 @@ class TlsOptions:
 @dataclass
 class Request:
     """One command as it arrived: ``name`` from the topic, the raw payload, and where
-    (and with which correlation data) the reply goes."""
+    (and with which correlation data) the reply goes. ``retained``: it came with the retain
+    flag (published retained, or a broker replaying a stored one); ``stopped``: an estop
+    whose ``on_estop`` already ran on receipt."""
 
     name: str
     payload: bytes
     response_topic: str | None
     correlation_data: bytes | None
+    retained: bool = False
+    stopped: bool = False
+
+
+#: How the daemon subscribes to its commands (MQTT v5 subscription options): QoS 1; Retain
+#: As Published, so a retained command is told from a live one; retain handling 2, so the
+#: broker sends no stored retained command at subscribe; No Local, so nothing the daemon
+#: publishes itself comes back to it as a command.
+COMMAND_SUBSCRIPTION = SubscribeOptions(qos=1, noLocal=True, retainAsPublished=True,
+                                        retainHandling=SubscribeOptions.RETAIN_DO_NOT_SEND)
+
+
+def _clean_session() -> dict:
+    """aiomqtt.Client arguments for a session that starts clean every time and ends with the
+    connection (session expiry 0): the broker keeps nothing for the daemon while it is away,
+    so no command published meanwhile reaches it late."""
+    props = Properties(PacketTypes.CONNECT)
+    props.SessionExpiryInterval = 0
+    return {"clean_start": True, "properties": props}
+
+
+class _StopFirstQueue(asyncio.Queue):
+    """aiomqtt's incoming-message queue, with the e-stop taken out of line: a message on the
+    estop topic runs ``stop(message)`` synchronously as it is put (from paho's receive
+    callback, before anything decodes it) and goes to the front of the queue for its reply;
+    every other message waits its turn."""
+
+    def __init__(self, maxsize: int = 0, *, estop_topic: str, stop: Callable[[aiomqtt.Message], None]):
+        super().__init__(maxsize)
+        self._estop_topic = estop_topic
+        self._stop = stop
+
+    def _put(self, message: aiomqtt.Message) -> None:
+        if str(message.topic) == self._estop_topic:
+            self._stop(message)
+            self._queue.appendleft(message)
+        else:
+            self._queue.append(message)
 
 
 def _json(payload: dict) -> bytes:
@@ -112,12 +162,20 @@ def _json(payload: dict) -> bytes:
 
 class MqttLink:
     def __init__(self, url: BrokerUrl, rig: str, *, on_request: Callable[[Request], None],
-                 status: Callable[[], dict], tls: TlsOptions | None = None,
+                 status: Callable[[], dict], on_estop: Callable[[Request], None] | None = None,
+                 tls: TlsOptions | None = None,
                  telemetry_queue: int = 2000, event_queue: int = 500, keepalive_s: int = 10,
                  min_backoff_s: float = 0.2, max_backoff_s: float = 5.0):
+        """``on_estop(request)`` is called synchronously for every message on ``cmd/estop``
+        as it is received, before its payload is decoded (the request's payload is raw
+        bytes, anything at all); ``on_request(request)`` afterwards for every command,
+        the estop included, to answer it."""
         self.url = url
         self.rig = topics.check_rig_id(rig)
         self._on_request = on_request
+        self._on_estop = on_estop
+        self._estop_topic = topics.command(self.rig, "estop")
+        self._stopped_on_receipt: set[int] = set()      # id() of estop messages on_estop stopped
         self._status = status
         self._tls = tls if (tls is not None or not url.tls) else TlsOptions()
         self._keepalive = keepalive_s
@@ -132,7 +190,8 @@ class MqttLink:
         self._task: asyncio.Task | None = None
         self.connected = asyncio.Event()
         self.stats = {"connects": 0, "disconnects": 0, "published": 0, "requests": 0,
-                      "telemetry_dropped": 0, "events_dropped": 0, "replies_dropped": 0, "ignored": 0}
+                      "telemetry_dropped": 0, "events_dropped": 0, "replies_dropped": 0, "ignored": 0,
+                      "estops": 0, "retained": 0, "unanswerable": 0}
         self.last_error: str | None = None
 
     # -- what the daemon calls (never blocks) ---------------------------------------------
@@ -151,11 +210,22 @@ class MqttLink:
     def reply(self, request: Request, payload: dict) -> None:
         if not request.response_topic:
             return   # the contract asks for a Response Topic; without one nobody listens
+        if not topics.is_reply_topic(self.rig, request.response_topic):
+            self.stats["unanswerable"] += 1     # never publish where a request points outside reply/
+            log.warning("no reply to %s: Response Topic %r is not under %s", request.name[:64],
+                        request.response_topic[:80], topics.reply(self.rig, ""))
+            return
         if len(self._replies) >= REPLY_CAP:
             self.stats["replies_dropped"] += 1
-            log.error("reply queue full (%d): dropping the reply to %s", REPLY_CAP, request.name)
+            log.error("reply queue full (%d): dropping the reply to %s", REPLY_CAP, request.name[:64])
             return
-        self._replies.append((request.response_topic, _json(payload), request.correlation_data))
+        try:
+            body = _json(payload)
+        except (TypeError, ValueError) as exc:      # a result with NaN or a foreign type: still an answer
+            log.error("reply to %s cannot be encoded (%s): %r", request.name[:64], exc, payload)
+            body = _json({"ok": False, "error": {"code": "internal", "message": f"{request.name[:64]}: the reply "
+                                                 f"could not be encoded as JSON ({exc}); this is a bug"}})
+        self._replies.append((request.response_topic, body, request.correlation_data))
         self._wake.set()
 
     def status_changed(self) -> None:
@@ -173,7 +243,7 @@ class MqttLink:
     def _make_client(self) -> aiomqtt.Client:
         offline = _json({"api": topics.API_VERSION, "rig": self.rig, "state": "offline"})
         will = aiomqtt.Will(topics.status(self.rig), offline, qos=1, retain=True)
-        kwargs = {}
+        kwargs = _clean_session()
         if self._tls is not None:
             kwargs["tls_params"] = self._tls.params()
             if self._tls.insecure:
@@ -181,7 +251,9 @@ class MqttLink:
         client = aiomqtt.Client(self.url.host, self.url.port, username=self.url.username,
                                 password=self.url.password, identifier=f"hand-daemon-{self.rig}-{os.getpid()}",
                                 protocol=aiomqtt.ProtocolVersion.V5, will=will, keepalive=self._keepalive,
-                                max_queued_outgoing_messages=1000, timeout=5, socket_options=NO_DELAY, **kwargs)
+                                max_queued_outgoing_messages=1000, timeout=5, socket_options=NO_DELAY,
+                                queue_type=functools.partial(_StopFirstQueue, estop_topic=self._estop_topic,
+                                                             stop=self._stop_on_receipt), **kwargs)
         client.pending_calls_threshold = 2 * BATCH + 10     # a batch in flight is expected, not a warning
         return client
 
@@ -194,7 +266,7 @@ class MqttLink:
                     self._client = client
                     self.stats["connects"] += 1
                     delay = self.min_backoff_s
-                    await client.subscribe(topics.command(self.rig), qos=1)
+                    await client.subscribe(topics.command(self.rig), options=COMMAND_SUBSCRIPTION)
                     self.connected.set()
                     self.last_error = None
                     log.info("connected to %s, serving %s", self.url.redacted(), topics.command(self.rig))
@@ -231,22 +303,43 @@ class MqttLink:
                 task.cancel()
             await asyncio.gather(reader, writer, return_exceptions=True)
 
+    def _request(self, message: aiomqtt.Message, name: str) -> Request:
+        props = message.properties
+        response_topic = getattr(props, "ResponseTopic", None) if props is not None else None
+        correlation = getattr(props, "CorrelationData", None) if props is not None else None
+        payload = message.payload if isinstance(message.payload, bytes) else (
+            str(message.payload).encode() if message.payload is not None else b"")
+        return Request(name, payload, response_topic, correlation, retained=bool(message.retain))
+
+    def _stop_on_receipt(self, message: aiomqtt.Message) -> None:
+        """The estop's stop, inside paho's receive callback: nothing here may raise into it."""
+        self.stats["estops"] += 1
+        if self._on_estop is None:
+            return
+        try:
+            self._on_estop(self._request(message, "estop"))
+        except Exception:
+            log.exception("on_estop failed; the request handler stops the rig instead")
+        else:
+            self._stopped_on_receipt.add(id(message))
+
     async def _reader(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:
             name = topics.command_name(self.rig, str(message.topic))
             if name is None:
                 self.stats["ignored"] += 1
                 continue
-            props = message.properties
-            response_topic = getattr(props, "ResponseTopic", None) if props is not None else None
-            correlation = getattr(props, "CorrelationData", None) if props is not None else None
-            payload = message.payload if isinstance(message.payload, bytes) else (
-                str(message.payload).encode() if message.payload is not None else b"")
+            request = self._request(message, name)
+            if id(message) in self._stopped_on_receipt:
+                self._stopped_on_receipt.discard(id(message))
+                request.stopped = True
             self.stats["requests"] += 1
+            if request.retained:
+                self.stats["retained"] += 1
             try:
-                self._on_request(Request(name, payload, response_topic, correlation))
+                self._on_request(request)
             except Exception:
-                log.exception("request handler failed for %s", name)
+                log.exception("request handler failed for %s", name[:64])
 
     async def _writer(self, client: aiomqtt.Client) -> None:
         """Status first, then replies, events, telemetry, each in batches: a batch is handed
@@ -280,8 +373,16 @@ class MqttLink:
                 props.CorrelationData = item[2]
             calls.append(client.publish(topic, body, qos=qos, properties=props))
         results = await asyncio.gather(*calls, return_exceptions=True)
+        # A message paho refuses by itself (a bad topic, too large) would fail again in every
+        # session: drop it, so one bad message cannot keep the link reconnecting for ever.
+        refused = [(item, r) for item, r in zip(batch, results)
+                   if isinstance(r, Exception) and not isinstance(r, aiomqtt.MqttError)]
+        for item, exc in refused:
+            log.error("dropping a message paho refuses on %r: %s", item[0][:80], exc)
+            self.stats["replies_dropped" if keep_failed else "telemetry_dropped"] += 1
+        results = [None if isinstance(r, Exception) and not isinstance(r, aiomqtt.MqttError) else r for r in results]
         failed = [item for item, r in zip(batch, results) if isinstance(r, BaseException)]
-        self.stats["published"] += len(batch) - len(failed)
+        self.stats["published"] += len(batch) - len(failed) - len(refused)
         if not failed:
             return
         if keep_failed:          # back to the front, in order, for the next session
