@@ -78,8 +78,8 @@ class DirectBus:
 
 def add_bus_arguments(parser, *, direct_flag: bool = True) -> None:
     """--rig and the bus flags (and --direct unless ``direct_flag`` is False)."""
-    parser.add_argument("--rig", type=Path, metavar="RIG.toml",
-                        help="rig file: its [bus] table and its nodes (rigs/reference.toml)")
+    parser.add_argument("--rig", type=Path, metavar="NAME|RIG.toml",
+                        help="a packaged rig's name (handctl rigs) or a rig file: its [bus] table and its nodes")
     if direct_flag:
         parser.add_argument("--direct", action="store_true",
                             help="open the bus in this process instead of asking a running hand-daemon "
