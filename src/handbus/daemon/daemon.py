@@ -15,6 +15,12 @@ Threading rules for code here: methods called by the link (``on_request``,
 ``emergency_stop``, ``_status_for_link``) run on the main thread and only post to the
 control thread; everything else runs on the control thread and reaches the link only
 through ``self.outbox.post``. The jog is a dead-man inside the loop (controllers.py).
+
+The e-stop goes ahead of all that: the link calls ``emergency_stop`` the moment it receives
+anything on cmd/estop, before the payload is decoded; it trips ``stop_signal``
+(stop_signal.py), which the control thread takes first in every entry point (its wake-up,
+each tick just before SYNC, each request about to run), so the quick stop is never queued
+behind a request. The estop's reply (ok, plus a warning about a bad payload) comes after.
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ from handbus.daemon.node_recovery import RebootTracker
 from handbus.daemon.sim_child import SimChild
 from handbus.daemon.sim_recovery import SimWatch
 from handbus.daemon.state_machine import RigState, StateMachine
+from handbus.daemon.stop_signal import StopSignal
 from handbus.daemon.telemetry import TelemetrySampler
 
 log = logging.getLogger(__name__)
@@ -80,17 +87,27 @@ class DaemonTicker:
     """The loop's tick: paced to wall time at the rig period; free-running sends SYNC at
     each deadline, lock-step steps the rig after it. Then telemetry samples (on_period)."""
 
-    def __init__(self, rig: Rig, spin_s: float):
+    def __init__(self, rig: Rig, spin_s: float, before_sync=None):
         self.rig = rig
         self.period_s = rig.period_s
-        on_deadline = None if rig.lock_step else rig.send_sync
+        #: Called at each deadline before the SYNC goes out (the daemon's pending e-stop:
+        #: its quick stop frames then precede the SYNC that applies the period's RPDOs).
+        self.before_sync = before_sync
+        on_deadline = None if rig.lock_step else self._sync
         self._paced = PacedTicker(rig.period_s, spin_s=spin_s, on_deadline=on_deadline)
         self.stats = self._paced.stats
         self.on_period = None
 
+    def _sync(self) -> None:
+        if self.before_sync is not None:
+            self.before_sync()
+        self.rig.send_sync()
+
     async def tick(self) -> int:
         periods = await self._paced.tick()
         if self.rig.lock_step:
+            if self.before_sync is not None:
+                self.before_sync()
             try:
                 await self.rig.step()
             except DeviceTimeout as exc:
@@ -119,6 +136,8 @@ class Daemon(DaemonLifecycle):
         self.events: EventSource | None = None
         self.link: MqttLink | None = None
         self.control = ControlThread()
+        self.stop_signal = StopSignal(self.control.call_soon)   # link -> control thread, first
+        self.stop_signal.on_wake = self._take_stop
         self.outbox: Outbox | None = None          # set by run(): control thread -> main thread
         self._main_loop: asyncio.AbstractEventLoop | None = None
         self._main_tasks: list[asyncio.Task] = []
@@ -206,33 +225,82 @@ class Daemon(DaemonLifecycle):
 
     # -- requests --------------------------------------------------------------------------
     def on_request(self, request: Request) -> None:
-        """Main thread (the link's reader): decode and check the request here; only a valid
+        """Main thread (the link's reader): exactly one reply per request, with a code of
+        docs/mqtt_api.md, whatever the payload. An estop already stopped the rig when the
+        link received it (``emergency_stop``); here it is only answered. A request whose
+        Response Topic is outside this rig's ``reply/`` is not run (nothing is written
+        there); a retained command is refused (``retained``) and never runs, the empty
+        message that clears one included. The rest is decoded and checked here; only a valid
         one goes to the control thread, and only while fewer than MAX_REQUESTS_IN_FLIGHT
-        wait there (else ``busy``). An estop is never refused for that."""
-        params, refusal = self.commands.parse(request.name, request.payload)
-        if refusal is None and request.name != "estop" and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:
-            refusal = error("busy", f"{request.name} refused: {self._in_flight} requests are still being "
+        wait there (else ``busy``; an estop is never refused for that)."""
+        name = request.name
+        if name == "estop":
+            if not request.stopped:       # the link's stop-first path did not run (or failed)
+                self.emergency_stop("cmd/estop")
+            reason, warnings = self.commands.estop_check(request.payload, retained=request.retained)
+            self.control.call_soon(self._answer_estop, request, reason, warnings)
+            return
+        if request.response_topic is not None and not topics.is_reply_topic(self.rig_id, request.response_topic):
+            self._refused(name, "bad_params", f"{name[:64]} not run: its Response Topic "
+                          f"{request.response_topic[:80]!r} is not under {topics.reply(self.rig_id, '')}; the "
+                          f"daemon replies only there")
+            return
+        if request.retained:
+            what = "an empty retained message (a clear)" if not request.payload else "a retained message"
+            self.link.reply(request, self._refused(
+                name, "retained", f"{name[:64]} refused: it came as {what}, and retained commands never run "
+                f"(the broker would replay them to the next daemon that subscribes); publish commands without "
+                f"the retain flag, and clear this one with mosquitto_pub -r -n -t "
+                f"{topics.command(self.rig_id, name[:64])}"))
+            return
+        params, refusal = self.commands.parse(name, request.payload)
+        if refusal is None and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:
+            refusal = error("busy", f"{name} refused: {self._in_flight} requests are still being "
                             f"served; retry later (estop is always accepted)")
         if refusal is not None:
-            if request.name == "estop":      # a malformed estop still stops (issue 12)
-                self.emergency_stop(f"estop with a bad payload ({refusal['error']['code']})")
             self.link.reply(request, refusal)
             return
         self._in_flight += 1
         self.control.call_soon(self._start_request, request, params)
 
-    def emergency_stop(self, source: str) -> None:
-        """Any thread, before anything is parsed: quick-stop every drive on the control
-        thread at its next turn (call_soon_threadsafe; it never waits for the request queue)."""
-        self.control.call_soon(self._estop_now, source)
+    def _refused(self, name: str, code: str, message: str) -> dict:
+        """Main thread: a request refused before it reached the control thread, as an event
+        (``refused``) and a log line; the error reply."""
+        sampler = self.sampler
+        self.link.publish_event("refused", {"kind": "refused", "time": round(time.time(), 3),
+                                            "t": round(sampler.rig_time, 6) if sampler is not None else 0.0,
+                                            "command": name[:64], "code": code, "message": message})
+        log.warning("refused %s: %s", name[:64], message)
+        return error(code, message)
 
-    def _estop_now(self, source: str) -> None:
-        if self.rig is None or self.loop is None:
-            self.state.estop(f"estop during start-up ({source})")
-            return
-        self.estop(source)
+    # -- the e-stop --------------------------------------------------------------------------
+    def emergency_stop(self, source: str) -> None:
+        """Any thread, before anything is parsed (the MQTT link calls it from its receive
+        path for anything on cmd/estop): the e-stop is latched in ``self.stop_signal`` and
+        the control thread woken for it. The first thing the control thread runs after it
+        (that wake-up, a tick of the loop just before its SYNC, or a request about to start)
+        quick-stops every drive: nothing queued there before it runs first (stop_signal.py)."""
+        self.stop_signal.trip(source)
+
+    def _take_stop(self) -> None:
+        """Control thread: act on an e-stop signalled and not acted on yet (cheap when none)."""
+        if self.stop_signal.pending:
+            sources = self.stop_signal.take()
+            if sources:
+                self.estop(", ".join(dict.fromkeys(sources)))
+
+    def _answer_estop(self, request: Request, reason: str | None, warnings: list[str]) -> None:
+        """Control thread, after the stop: the estop's reply (ok, the state, warnings)."""
+        self._take_stop()
+        try:
+            reply = self.commands.estop_result(reason, warnings)
+        except Exception as exc:         # a bug: the rig is stopped all the same, and one reply goes
+            log.exception("answering an estop failed")
+            reply = error("internal", f"estop: the rig is stopped, but the reply failed: {type(exc).__name__}: {exc}")
+        self.outbox.post(self.link.reply, request, reply)
 
     def _start_request(self, request: Request, params: dict) -> None:
+        self._take_stop()            # an estop that arrived meanwhile goes first
         task = asyncio.create_task(self._serve_request(request, params))
         self._request_tasks.add(task)
         task.add_done_callback(self._request_tasks.discard)
@@ -241,9 +309,8 @@ class Daemon(DaemonLifecycle):
         """Control thread: execute, then hand the reply to the main thread to send."""
         reply = None
         try:
+            self._take_stop()
             if self.rig is None or self.loop is None:
-                if request.name == "estop":
-                    self.state.estop("estop during start-up")
                 reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
                               f"{self.state.state.value}); retry when status says ready")
             else:
@@ -251,6 +318,9 @@ class Daemon(DaemonLifecycle):
         except asyncio.CancelledError:
             reply = error("wrong_state", f"{request.name}: the daemon is stopping; nothing more was done")
             raise
+        except Exception as exc:          # a bug: still one answer
+            log.exception("serving %s failed", request.name)
+            reply = error("internal", f"{request.name}: internal error {type(exc).__name__}: {exc}")
         finally:
             self.outbox.post(self._send_reply, request, reply)
 
@@ -330,8 +400,25 @@ class Daemon(DaemonLifecycle):
         self._update_activity()
 
     def estop(self, reason: str) -> None:
-        self.state.estop(reason)      # first, so the stop below reads as part of the e-stop
-        self.stop_motion(f"e-stop: {reason}", quick=True)
+        """Control thread: quick-stop every drive now and latch the estop state (``reset``
+        ends it). Takes nothing from a payload and awaits nothing. The drives' quick stop
+        frames go first; the state, the loop's controllers and the status follow. During
+        start-up (no rig or loop yet) it stops the drives there are and latches the state:
+        the rig comes up in estop."""
+        rig, loop = self.rig, self.loop
+        if rig is not None:
+            for drv in rig.drives:
+                try:
+                    drv.quick_stop()
+                except Exception:
+                    log.exception("estop: the quick stop of %s failed", drv.name)
+        self.state.estop(reason if loop is not None else f"estop during start-up ({reason})")
+        if loop is not None:
+            try:
+                loop.stop_all(reason=f"e-stop: {reason}", quick=True)
+                self._update_activity()
+            except Exception:
+                log.exception("estop: stopping the controllers failed (the drives are quick-stopped)")
         self.status_changed()
 
     async def reset_devices(self) -> list[str]:

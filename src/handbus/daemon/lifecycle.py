@@ -77,6 +77,7 @@ class DaemonLifecycle:
         while True:
             await asyncio.sleep(0.01)
             self.control.beat()
+            self._take_stop()
             if self._pending_faults and self.state.state not in (RigState.OFFLINE,):
                 faults, self._pending_faults = self._pending_faults, []
                 if self.state.state not in (RigState.FAULT, RigState.ESTOP):
@@ -164,7 +165,8 @@ class DaemonLifecycle:
     async def _start(self) -> None:
         url = await self._broker_url()
         self.link = MqttLink(url, self.rig_id, on_request=self.on_request, status=self._status_for_link,
-                             tls=self.opts.tls, max_backoff_s=self.opts.max_backoff_s)
+                             tls=self.opts.tls, max_backoff_s=self.opts.max_backoff_s,
+                             on_estop=lambda request: self.emergency_stop("cmd/estop"))
         self.link.start()
         self._load_recorder()        # before the rig: importing it (pyarrow) takes a while
         spec = self.spec
@@ -195,7 +197,7 @@ class DaemonLifecycle:
         self.reboots.mark_configured()
         self._watch_sensor_reboots()
         from handbus.daemon.daemon import DaemonTicker
-        self.ticker = DaemonTicker(self.rig, self.opts.spin_s)
+        self.ticker = DaemonTicker(self.rig, self.opts.spin_s, before_sync=self._take_stop)
         self.loop = ControlLoop(dict(self.rig.drivers), self.ticker, self.rig.period_s, bus_budget=rig_bus_budget(spec))
         rates = parse_rates(self.opts.telemetry_rates, {n.name: n.kind for n in spec.nodes})
         self.sampler = TelemetrySampler(self.rig, lambda: self.loop.stats, self.ticker, rates, self._emit_telemetry)
