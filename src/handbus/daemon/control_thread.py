@@ -29,6 +29,7 @@ import asyncio
 import collections
 import concurrent.futures
 import logging
+import os
 import sys
 import threading
 import time
@@ -44,8 +45,10 @@ SWITCH_INTERVAL_S = 0.0002
 class ControlThread:
     """An asyncio event loop running in a daemon thread until ``stop()``."""
 
-    def __init__(self, name: str = "control-loop", *, switch_interval_s: float | None = SWITCH_INTERVAL_S):
+    def __init__(self, name: str = "control-loop", *, switch_interval_s: float | None = SWITCH_INTERVAL_S,
+                 rt_priority: int | None = None):
         self.name = name
+        self.rt_priority = rt_priority
         self.switch_interval_s = switch_interval_s
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -75,6 +78,7 @@ class ControlThread:
         return self
 
     def _main(self) -> None:
+        self._realtime()
         loop = asyncio.new_event_loop()
         asyncio.set_event_loop(loop)
         self._loop = loop
@@ -91,6 +95,22 @@ class ControlThread:
                 loop.run_until_complete(loop.shutdown_asyncgens())
             finally:
                 loop.close()
+
+    def _realtime(self) -> None:
+        """This thread (only) under SCHED_FIFO at ``rt_priority``, when one is asked for and
+        the daemon may (root, or CAP_SYS_NICE: deploy/systemd's AmbientCapabilities): on a
+        loaded machine the kernel then runs the loop's tick as soon as it is due instead of
+        after a time slice of every other runnable process. Refused: logged, and the loop
+        runs at normal priority."""
+        if self.rt_priority is None:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (OSError, AttributeError) as exc:
+            log.warning("the control thread stays at normal priority: SCHED_FIFO %d refused (%s); "
+                        "run with CAP_SYS_NICE for it", self.rt_priority, exc)
+        else:
+            log.info("the control thread runs under SCHED_FIFO priority %d", self.rt_priority)
 
     def beat(self) -> None:
         """Called by the control thread's supervisor: it is alive and its loop turns."""

@@ -64,6 +64,20 @@ log = logging.getLogger(__name__)
 MAX_REQUESTS_IN_FLIGHT = 256
 
 
+def _env_priority() -> int | None:
+    """HANDBUS_RT_PRIORITY=N: the control thread under SCHED_FIFO priority N (control_thread.py)."""
+    value = os.environ.get("HANDBUS_RT_PRIORITY", "").strip()
+    if not value:
+        return None
+    try:
+        priority = int(value)
+    except ValueError:
+        raise ValueError(f"HANDBUS_RT_PRIORITY={value!r}: give a SCHED_FIFO priority 1..99") from None
+    if not 1 <= priority <= 99:
+        raise ValueError(f"HANDBUS_RT_PRIORITY={priority}: a SCHED_FIFO priority is 1..99")
+    return priority
+
+
 @dataclass
 class DaemonOptions:
     rig_path: Path
@@ -81,6 +95,7 @@ class DaemonOptions:
     spin_s: float = 0.0005
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
+    rt_priority: int | None = field(default_factory=lambda: _env_priority())   # control thread SCHED_FIFO
 
 
 class DaemonTicker:
@@ -135,7 +150,7 @@ class Daemon(DaemonLifecycle):
         self.sampler: TelemetrySampler | None = None
         self.events: EventSource | None = None
         self.link: MqttLink | None = None
-        self.control = ControlThread()
+        self.control = ControlThread(rt_priority=options.rt_priority)
         self.stop_signal = StopSignal(self.control.call_soon)   # link -> control thread, first
         self.stop_signal.on_wake = self._take_stop
         self.outbox: Outbox | None = None          # set by run(): control thread -> main thread

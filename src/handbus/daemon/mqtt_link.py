@@ -344,23 +344,23 @@ class MqttLink:
     async def _writer(self, client: aiomqtt.Client) -> None:
         """Status first, then replies, events, telemetry, each in batches: a batch is handed
         to paho at once (one socket write for many messages) and awaited together, so the
-        rate is not one event-loop round trip per message."""
+        rate is not one event-loop round trip per message. Each round gives every non-empty
+        queue one batch, in that order: a steady stream of replies (a command flood) delays
+        events and telemetry by a batch, never starves them."""
         while True:
             await self._wake.wait()
             self._wake.clear()
-            while True:
+            while self._status_dirty or self._replies or self._events or self._telemetry:
                 if self._status_dirty:
                     self._status_dirty = False
                     await client.publish(topics.status(self.rig), _json(self._status()), qos=1, retain=True)
                     self.stats["published"] += 1
-                elif self._replies:
+                if self._replies:
                     await self._publish_batch(client, self._replies, qos=1, keep_failed=True)
-                elif self._events:
+                if self._events:
                     await self._publish_batch(client, self._events, qos=1, keep_failed=True)
-                elif self._telemetry:
+                if self._telemetry:
                     await self._publish_batch(client, self._telemetry, qos=0, keep_failed=False)
-                else:
-                    break
 
     async def _publish_batch(self, client: aiomqtt.Client, queue: deque, *, qos: int, keep_failed: bool) -> None:
         batch = [queue.popleft() for _ in range(min(BATCH, len(queue)))]
