@@ -180,7 +180,14 @@ class DaemonLifecycle:
         await self.control.run(self._start_rig(spec))
 
     def _on_sim_exit(self, reason: str) -> None:
-        self.control.call_soon(self._on_fault, "hand-sim", reason + "; the daemon restarts it, then send reset")
+        self.control.call_soon(self._sim_exited, reason + "; the daemon restarts it, then send reset")
+
+    def _sim_exited(self, reason: str) -> None:
+        """Control thread: the emulator's exit is a fault of the rig, and an event naming it
+        (clients hear the cause before the nodes' heartbeats time out)."""
+        if self.events is not None:
+            self.events.emit("fault", device="hand-sim", reason=reason)
+        self._on_fault("hand-sim", reason)
 
     def _on_sim_restarted(self, attempt: int) -> None:
         self.control.call_soon(self.events.emit, "fault", device="hand-sim",
