@@ -413,6 +413,7 @@ class Daemon(DaemonLifecycle):
                 with contextlib.suppress(Exception):
                     drv.quick_stop()
         self._update_activity()
+        self.status_changed()        # the snapshot taken at a fault's state change still listed them
 
     def estop(self, reason: str) -> None:
         """Control thread: quick-stop every drive now and latch the estop state (``reset``
