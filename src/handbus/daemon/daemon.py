@@ -72,9 +72,10 @@ def _env_priority() -> int | None:
     try:
         priority = int(value)
     except ValueError:
-        raise ValueError(f"HANDBUS_RT_PRIORITY={value!r}: give a SCHED_FIFO priority 1..99") from None
-    if not 1 <= priority <= 99:
-        raise ValueError(f"HANDBUS_RT_PRIORITY={priority}: a SCHED_FIFO priority is 1..99")
+        priority = 0
+    if not 1 <= priority <= 99:     # a warning, not a refusal to start: the loop runs, only less on time
+        log.warning("HANDBUS_RT_PRIORITY=%r ignored: give a SCHED_FIFO priority 1..99", value)
+        return None
     return priority
 
 
