@@ -91,6 +91,22 @@ async def test_a_killed_emulator_is_seen_restarted_and_reset_brings_the_rig_back
             await api.wait_for(lambda: any((m["velocity"] or 0) < -10 or m["position"] < start - 1.0
                                            for m in api.telemetry("gripper")[seen:]),
                                timeout_s=40, what="moving again after the emulator's restart and reset")
+            back = [e for e in api.messages["events/fault"] if "was restarted (try 1)" in e.get("reason", "")]
+            assert back and back[0]["device"] == "hand-sim", api.messages["events/fault"]
+            # And again: the watch goes on after a restart (a second kill is seen the same way).
+            second = sim_pid(d)
+            os.kill(second, signal.SIGKILL)
+            await api.wait_for(lambda: len([e for e in api.messages["events/fault"] if e.get("device") == "hand-sim"
+                                            and "killed by SIGKILL" in e["reason"]]) == 2,
+                               what="the second exit seen")
+            await wait_until(lambda: d.log_path.read_text(errors="replace").count("hand-sim restarted (try 1") == 2,
+                             "the emulator restarted again", 60)
+            for _ in range(100):
+                reply = await api.request("reset")
+                if reply["ok"]:
+                    break
+                await asyncio.sleep(0.3)
+            assert reply["ok"] and reply["result"]["state"] == "ready", reply
         assert d.proc.poll() is None          # the same daemon all along
     finally:
         assert d.terminate() == 0, d.log()

@@ -190,8 +190,14 @@ class DaemonLifecycle:
         self._on_fault("hand-sim", reason)
 
     def _on_sim_restarted(self, attempt: int) -> None:
-        self.control.call_soon(self.events.emit, "fault", device="hand-sim",
-                               reason=f"the emulator was restarted (try {attempt}): send reset")
+        # call_soon passes positional arguments only (a keyword here raised TypeError inside
+        # the watcher and ended it: a second kill went unseen).
+        self.control.call_soon(self._sim_back, attempt)
+
+    def _sim_back(self, attempt: int) -> None:
+        if self.events is not None:
+            self.events.emit("fault", device="hand-sim", reason=f"the emulator was restarted (try {attempt}): "
+                             f"send reset")
 
     async def _start_rig(self, spec) -> None:
         """On the control thread: the rig, the loop and everything that reads the drivers."""

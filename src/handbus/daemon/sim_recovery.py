@@ -60,7 +60,10 @@ class SimWatch:
             tail = self.child.stderr_tail()
             reason = f"the hand-sim emulator (pid {self.child.proc.pid}) exited ({how})"
             log.error("%s%s; restarting it", reason, f": {tail.splitlines()[-1]}" if tail else "")
-            self.on_exit(reason)
+            try:
+                self.on_exit(reason)
+            except Exception:
+                log.exception("reporting the emulator's exit failed")
             if not await self._restart(reason):
                 return
 
@@ -83,7 +86,10 @@ class SimWatch:
                 self.restarts += 1
                 log.warning("hand-sim restarted (try %d, pid %d): send reset to bring the rig back to ready",
                             self.attempt, self.child.proc.pid)
-                self.on_restarted(self.attempt)
+                try:
+                    self.on_restarted(self.attempt)
+                except Exception:        # a bug there must not end the watch: the next exit would go unseen
+                    log.exception("reporting the emulator's restart failed")
                 return True
             log.critical("hand-sim could not be restarted in %d tries (last: %s): giving up",
                          len(self.delays_s), last)
