@@ -1,18 +1,26 @@
-"""hand-daemon's wiring: from the rig file to a served API, and back to a safe stop.
+"""hand-daemon's API-facing half: the rig's state, status and info, requests, motion,
+recording, telemetry and events. Its life cycle (start-up, supervisor, recovery, the safe
+stop) is lifecycle.py, mixed in.
 
-Start: (embedded broker if no --mqtt) -> MQTT link (status offline until the rig is up) ->
-(--sim: hand-sim child on a private udp_multicast port, free-running) -> bus lock -> Rig
-open + bring_up -> F/T tare and tactile baseline (fingers open, nothing touching) -> the
-control loop (always running: it sends SYNC and runs whatever controllers are active) ->
-telemetry on the loop's tick, events, supervisor -> state ready, READY=1.
+Two threads (control_thread.py): the rig, the control loop, telemetry sampling and every
+command's handler run on the control thread's event loop; the MQTT link (requests decoded,
+replies/telemetry/events encoded), the recorder's telemetry rows, the emulator child and
+the embedded broker's process are the main thread's. A request is decoded and checked
+against the schema on the main thread (``CommandHandlers.parse``), handed to the control
+thread (``ControlThread.call_soon``), executed there, and its reply handed back through the
+``Outbox``. So the control loop never waits on the network: a flood of MQTT traffic costs
+it at most the GIL's switch interval, and the embedded broker runs in a process of its own.
 
-Stop (SIGTERM/SIGINT, or the loop of the event loop ending): STOPPING=1, every controller
-stopped with a quick stop of its axes, every drive quick-stopped then disabled while the
-loop still sends SYNC, recording flushed and closed, offline published, rig closed,
-child and broker stopped, exit 0.
+Threading rules for code here: methods called by the link (``on_request``,
+``emergency_stop``, ``_status_for_link``) run on the main thread and only post to the
+control thread; everything else runs on the control thread and reaches the link only
+through ``self.outbox.post``. The jog is a dead-man inside the loop (controllers.py).
 
-The control loop never waits for MQTT: the link only queues (bounded), and a broker that
-goes away changes nothing here. The jog is a dead-man inside the loop (controllers.py).
+The e-stop goes ahead of all that: the link calls ``emergency_stop`` the moment it receives
+anything on cmd/estop, before the payload is decoded; it trips ``stop_signal``
+(stop_signal.py), which the control thread takes first in every entry point (its wake-up,
+each tick just before SYNC, each request about to run), so the quick stop is never queued
+behind a request. The estop's reply (ok, plus a warning about a bad payload) comes after.
 """
 
 from __future__ import annotations
@@ -22,7 +30,6 @@ import contextlib
 import logging
 import math
 import os
-import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,31 +37,47 @@ from pathlib import Path
 from handbus.controllers.runtime import ControlLoop, PacedTicker, declaration_of
 from handbus.devices.cia402.ball_screw_table import BallScrewTable
 from handbus.devices.cia402.servo_amp import ServoAmp
-from handbus.devices.ft_board import FtBoard
 from handbus.devices.network.errors import DeviceTimeout
 from handbus.devices.rig import Rig
-from handbus.devices.tactile import TactileArray
-from handbus.bus import BusConfig
-from handbus.bus.bus_lock import BusLock, bus_key
+from handbus.bus.bus_lock import BusLock
 from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
 from handbus.daemon.api import topics
-from handbus.rig_budget import rig_bus_budget
 from handbus.daemon import controllers as ctl
-from handbus.daemon import systemd
 from handbus.daemon.commands import CommandError, CommandHandlers, error
+from handbus.daemon.control_thread import ControlThread, Outbox
 from handbus.daemon.events import EventSource
-from handbus.daemon.mqtt_link import BrokerUrl, MqttLink, Request, TlsOptions, parse_broker_url
+from handbus.daemon.lifecycle import DaemonLifecycle
+from handbus.daemon.mqtt_link import MqttLink, Request, TlsOptions
+from handbus.daemon.node_recovery import RebootTracker
 from handbus.daemon.recording_paths import recording_dir
-from handbus.daemon.sim_child import SimChild, relaxed_timers
+from handbus.daemon.sim_child import SimChild
+from handbus.daemon.sim_recovery import SimWatch
 from handbus.daemon.state_machine import RigState, StateMachine
-from handbus.daemon.telemetry import TelemetrySampler, parse_rates
+from handbus.daemon.stop_signal import StopSignal
+from handbus.daemon.telemetry import TelemetrySampler
 
 log = logging.getLogger(__name__)
 
-TARE_SAMPLES = 100
-BASELINE_IMAGES = 5
+#: Requests handed to the control thread and not answered yet, beyond which a new one is
+#: answered ``busy`` on the main thread: a flood queues here, never in the control loop.
+MAX_REQUESTS_IN_FLIGHT = 256
+
+
+def _env_priority() -> int | None:
+    """HANDBUS_RT_PRIORITY=N: the control thread under SCHED_FIFO priority N (control_thread.py)."""
+    value = os.environ.get("HANDBUS_RT_PRIORITY", "").strip()
+    if not value:
+        return None
+    try:
+        priority = int(value)
+    except ValueError:
+        priority = 0
+    if not 1 <= priority <= 99:     # a warning, not a refusal to start: the loop runs, only less on time
+        log.warning("HANDBUS_RT_PRIORITY=%r ignored: give a SCHED_FIFO priority 1..99", value)
+        return None
+    return priority
 
 
 @dataclass
@@ -76,23 +99,34 @@ class DaemonOptions:
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
     recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
+    rt_priority: int | None = field(default_factory=lambda: _env_priority())   # control thread SCHED_FIFO
 
 
 class DaemonTicker:
     """The loop's tick: paced to wall time at the rig period; free-running sends SYNC at
     each deadline, lock-step steps the rig after it. Then telemetry samples (on_period)."""
 
-    def __init__(self, rig: Rig, spin_s: float):
+    def __init__(self, rig: Rig, spin_s: float, before_sync=None):
         self.rig = rig
         self.period_s = rig.period_s
-        on_deadline = None if rig.lock_step else rig.send_sync
+        #: Called at each deadline before the SYNC goes out (the daemon's pending e-stop:
+        #: its quick stop frames then precede the SYNC that applies the period's RPDOs).
+        self.before_sync = before_sync
+        on_deadline = None if rig.lock_step else self._sync
         self._paced = PacedTicker(rig.period_s, spin_s=spin_s, on_deadline=on_deadline)
         self.stats = self._paced.stats
         self.on_period = None
 
+    def _sync(self) -> None:
+        if self.before_sync is not None:
+            self.before_sync()
+        self.rig.send_sync()
+
     async def tick(self) -> int:
         periods = await self._paced.tick()
         if self.rig.lock_step:
+            if self.before_sync is not None:
+                self.before_sync()
             try:
                 await self.rig.step()
             except DeviceTimeout as exc:
@@ -105,7 +139,7 @@ class DaemonTicker:
         return periods
 
 
-class Daemon:
+class Daemon(DaemonLifecycle):
     def __init__(self, options: DaemonOptions):
         self.opts = options
         self.spec = load_rig(options.rig_path)
@@ -120,6 +154,16 @@ class Daemon:
         self.sampler: TelemetrySampler | None = None
         self.events: EventSource | None = None
         self.link: MqttLink | None = None
+        self.control = ControlThread(rt_priority=options.rt_priority)
+        self.stop_signal = StopSignal(self.control.call_soon)   # link -> control thread, first
+        self.stop_signal.on_wake = self._take_stop
+        self.outbox: Outbox | None = None          # set by run(): control thread -> main thread
+        self._main_loop: asyncio.AbstractEventLoop | None = None
+        self._main_tasks: list[asyncio.Task] = []
+        self._status_snapshot: dict | None = None
+        self._in_flight = 0                        # requests handed to the control thread, unanswered
+        self.reboots: RebootTracker | None = None
+        self._sim_watch: SimWatch | None = None
         self.recorder = None
         self.recording_dir: Path | None = None
         self.live_view = None              # daemon/live_view.py, with --foxglove
@@ -153,8 +197,20 @@ class Daemon:
                 "recording": self.recorder is not None}
 
     def status_changed(self) -> None:
+        """Control thread: snapshot the status here, where it changes, and publish it there."""
+        snapshot = self.status()
+        self._status_snapshot = snapshot
+        if self.outbox is not None:
+            self.outbox.post(self._publish_status)
+
+    def _publish_status(self) -> None:
         if self.link is not None:
             self.link.status_changed()
+
+    def _status_for_link(self) -> dict:
+        """Main thread (the link, on every (re)connect and change): the latest snapshot."""
+        snapshot = self._status_snapshot or self.status()
+        return {**snapshot, "time": round(time.time(), 3)}
 
     @property
     def sim_child(self) -> SimChild | None:
@@ -189,20 +245,111 @@ class Daemon:
 
     # -- requests --------------------------------------------------------------------------
     def on_request(self, request: Request) -> None:
-        task = asyncio.create_task(self._serve_request(request))
+        """Main thread (the link's reader): exactly one reply per request, with a code of
+        docs/mqtt_api.md, whatever the payload. An estop already stopped the rig when the
+        link received it (``emergency_stop``); here it is only answered. A request whose
+        Response Topic is outside this rig's ``reply/`` is not run (nothing is written
+        there); a retained command is refused (``retained``) and never runs, the empty
+        message that clears one included. The rest is decoded and checked here; only a valid
+        one goes to the control thread, and only while fewer than MAX_REQUESTS_IN_FLIGHT
+        wait there (else ``busy``; an estop is never refused for that)."""
+        name = request.name
+        if name == "estop":
+            if not request.stopped:       # the link's stop-first path did not run (or failed)
+                self.emergency_stop("cmd/estop")
+            reason, warnings = self.commands.estop_check(request.payload, retained=request.retained)
+            self.control.call_soon(self._answer_estop, request, reason, warnings)
+            return
+        if request.response_topic is not None and not topics.is_reply_topic(self.rig_id, request.response_topic):
+            self._refused(name, "bad_params", f"{name[:64]} not run: its Response Topic "
+                          f"{request.response_topic[:80]!r} is not under {topics.reply(self.rig_id, '')}; the "
+                          f"daemon replies only there")
+            return
+        if request.retained:
+            what = "an empty retained message (a clear)" if not request.payload else "a retained message"
+            self.link.reply(request, self._refused(
+                name, "retained", f"{name[:64]} refused: it came as {what}, and retained commands never run "
+                f"(the broker would replay them to the next daemon that subscribes); publish commands without "
+                f"the retain flag, and clear this one with mosquitto_pub -r -n -t "
+                f"{topics.command(self.rig_id, name[:64])}"))
+            return
+        params, refusal = self.commands.parse(name, request.payload)
+        if refusal is None and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:
+            refusal = error("busy", f"{name} refused: {self._in_flight} requests are still being "
+                            f"served; retry later (estop is always accepted)")
+        if refusal is not None:
+            self.link.reply(request, refusal)
+            return
+        self._in_flight += 1
+        self.control.call_soon(self._start_request, request, params)
+
+    def _refused(self, name: str, code: str, message: str) -> dict:
+        """Main thread: a request refused before it reached the control thread, as an event
+        (``refused``) and a log line; the error reply."""
+        sampler = self.sampler
+        self.link.publish_event("refused", {"kind": "refused", "time": round(time.time(), 3),
+                                            "t": round(sampler.rig_time, 6) if sampler is not None else 0.0,
+                                            "command": name[:64], "code": code, "message": message})
+        log.warning("refused %s: %s", name[:64], message)
+        return error(code, message)
+
+    # -- the e-stop --------------------------------------------------------------------------
+    def emergency_stop(self, source: str) -> None:
+        """Any thread, before anything is parsed (the MQTT link calls it from its receive
+        path for anything on cmd/estop): the e-stop is latched in ``self.stop_signal`` and
+        the control thread woken for it. The first thing the control thread runs after it
+        (that wake-up, a tick of the loop just before its SYNC, or a request about to start)
+        quick-stops every drive: nothing queued there before it runs first (stop_signal.py)."""
+        self.stop_signal.trip(source)
+
+    def _take_stop(self) -> None:
+        """Control thread: act on an e-stop signalled and not acted on yet (cheap when none)."""
+        if self.stop_signal.pending:
+            sources = self.stop_signal.take()
+            if sources:
+                self.estop(", ".join(dict.fromkeys(sources)))
+
+    def _answer_estop(self, request: Request, reason: str | None, warnings: list[str]) -> None:
+        """Control thread, after the stop: the estop's reply (ok, the state, warnings)."""
+        self._take_stop()
+        try:
+            reply = self.commands.estop_result(reason, warnings)
+        except Exception as exc:         # a bug: the rig is stopped all the same, and one reply goes
+            log.exception("answering an estop failed")
+            reply = error("internal", f"estop: the rig is stopped, but the reply failed: {type(exc).__name__}: {exc}")
+        self.outbox.post(self.link.reply, request, reply)
+
+    def _start_request(self, request: Request, params: dict) -> None:
+        self._take_stop()            # an estop that arrived meanwhile goes first
+        task = asyncio.create_task(self._serve_request(request, params))
         self._request_tasks.add(task)
         task.add_done_callback(self._request_tasks.discard)
 
-    async def _serve_request(self, request: Request) -> None:
-        if self.rig is None or self.loop is None:
-            if request.name == "estop":
-                self.state.estop("estop during start-up")
-            reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
-                          f"{self.state.state.value}); retry when status says ready")
-        else:
-            reply = await self.commands.handle(request.name, request.payload)
-        log.debug("%s -> %s", request.name, reply)
-        self.link.reply(request, reply)
+    async def _serve_request(self, request: Request, params: dict) -> None:
+        """Control thread: execute, then hand the reply to the main thread to send."""
+        reply = None
+        try:
+            self._take_stop()
+            if self.rig is None or self.loop is None:
+                reply = error("wrong_state", f"{request.name}: the rig is still coming up (state "
+                              f"{self.state.state.value}); retry when status says ready")
+            else:
+                reply = await self.commands.execute(request.name, params)
+        except asyncio.CancelledError:
+            reply = error("wrong_state", f"{request.name}: the daemon is stopping; nothing more was done")
+            raise
+        except Exception as exc:          # a bug: still one answer
+            log.exception("serving %s failed", request.name)
+            reply = error("internal", f"{request.name}: internal error {type(exc).__name__}: {exc}")
+        finally:
+            self.outbox.post(self._send_reply, request, reply)
+
+    def _send_reply(self, request: Request, reply: dict | None) -> None:
+        """Main thread: the reply goes out (encoded here, by the link)."""
+        self._in_flight -= 1
+        if reply is not None:
+            log.debug("%s -> %s", request.name, reply)
+            self.link.reply(request, reply)
 
     # -- motion ----------------------------------------------------------------------------
     @contextlib.contextmanager
@@ -271,15 +418,40 @@ class Daemon:
                 with contextlib.suppress(Exception):
                     drv.quick_stop()
         self._update_activity()
+        self.status_changed()        # the snapshot taken at a fault's state change still listed them
 
     def estop(self, reason: str) -> None:
-        self.state.estop(reason)      # first, so the stop below reads as part of the e-stop
-        self.stop_motion(f"e-stop: {reason}", quick=True)
+        """Control thread: quick-stop every drive now and latch the estop state (``reset``
+        ends it). Takes nothing from a payload and awaits nothing. The drives' quick stop
+        frames go first; the state, the loop's controllers and the status follow. During
+        start-up (no rig or loop yet) it stops the drives there are and latches the state:
+        the rig comes up in estop."""
+        rig, loop = self.rig, self.loop
+        if rig is not None:
+            for drv in rig.drives:
+                try:
+                    drv.quick_stop()
+                except Exception:
+                    log.exception("estop: the quick stop of %s failed", drv.name)
+        self.state.estop(reason if loop is not None else f"estop during start-up ({reason})")
+        if loop is not None:
+            try:
+                loop.stop_all(reason=f"e-stop: {reason}", quick=True)
+                self._update_activity()
+            except Exception:
+                log.exception("estop: stopping the controllers failed (the drives are quick-stopped)")
         self.status_changed()
 
     async def reset_devices(self) -> list[str]:
-        """fault_reset every faulted drive; what is still faulted after it."""
+        """Configure again and start the nodes that rebooted (node_recovery.py), then
+        fault_reset every faulted drive; what is still faulted after it."""
         still = []
+        if self._sim_watch is not None and not self._sim.alive:
+            return [f"hand-sim: {self._sim_watch.status}; reset again once the daemon's log says it restarted"]
+        redone, failed = await self.reboots.reconfigure_rebooted()
+        still.extend(failed)
+        for name in redone:
+            self._homed.discard(name)        # a table that rebooted lost its home: homed again on enable
         for drv in self.rig.drives:
             if drv.fault is not None:
                 try:
@@ -398,6 +570,10 @@ class Daemon:
 
     # -- telemetry and events ----------------------------------------------------------------
     def _emit_telemetry(self, device: str, message: dict) -> None:
+        """Control thread (the sampler, each tick): encoding and recording are the main thread's."""
+        self.outbox.post(self._telemetry_out, device, message)
+
+    def _telemetry_out(self, device: str, message: dict) -> None:
         self.link.publish_telemetry(device, message)
         if self.live_view is not None:
             self.live_view.offer(device, message)
@@ -418,7 +594,7 @@ class Daemon:
                 log.exception("recorder refused telemetry of %s", device)
 
     def _emit_event(self, kind: str, message: dict) -> None:
-        self.link.publish_event(kind, message)
+        self.outbox.post(self.link.publish_event, kind, message)
 
     def _on_fault(self, device: str, reason: str) -> None:
         self._pending_faults.append((device, reason))
@@ -427,217 +603,3 @@ class Daemon:
         if self.events is not None:
             self.events.emit("state", old=old.value, new=new.value, reason=reason)
         self.status_changed()
-
-    # -- supervisor ------------------------------------------------------------------------
-    async def _supervise(self) -> None:
-        """Every 10 ms: faults -> fault state, expired jogs out of the loop, activity; every
-        second: overruns, sensor faults, recorder health, the systemd watchdog."""
-        next_poll = time.monotonic()
-        while True:
-            await asyncio.sleep(0.01)
-            if self._pending_faults and self.state.state not in (RigState.OFFLINE,):
-                faults, self._pending_faults = self._pending_faults, []
-                if self.state.state not in (RigState.FAULT, RigState.ESTOP):
-                    self.state.fault("; ".join(f"{d}: {r}" for d, r in faults))
-                    self.stop_motion("device fault", quick=True)
-            for axis, jog in list(self._jogs.items()):
-                if jog.name not in self.loop.active:
-                    del self._jogs[axis]
-                elif jog.remaining_s < -2 * self.rig.period_s:   # it has commanded 0 for 2 periods
-                    self.loop.deactivate(jog)
-                    del self._jogs[axis]
-            self._update_activity()
-            now = time.monotonic()
-            if now >= next_poll:
-                next_poll = now + 1.0
-                self.events.poll(self.loop.stats)
-                if self.recorder is not None:
-                    stats = self.recorder.stats()
-                    if getattr(stats, "behind", False) and getattr(self.recorder, "on_behind", None) is None:
-                        self.events.recorder_behind(stats)
-
-    async def _watchdog(self, interval: float) -> None:
-        while True:
-            systemd.notify("WATCHDOG=1")
-            await asyncio.sleep(interval)
-
-    async def _run_loop(self) -> None:
-        while True:
-            try:
-                await self.loop.run()
-                return
-            except asyncio.CancelledError:
-                raise
-            except Exception:
-                log.exception("control loop ended by an error; restarting it")
-                await asyncio.sleep(self.rig.period_s)
-
-    # -- life cycle ------------------------------------------------------------------------
-    def request_stop(self) -> None:
-        self._stop.set()
-
-    async def run(self) -> int:
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, self.request_stop)
-        self.state.add_listener(self._on_state)
-        try:
-            starting = asyncio.create_task(self._start())
-            stop_early = asyncio.create_task(self._stop.wait())
-            await asyncio.wait({starting, stop_early}, return_when=asyncio.FIRST_COMPLETED)
-            stop_early.cancel()
-            if not starting.done():          # SIGTERM during bring-up: stop there
-                starting.cancel()
-                await asyncio.gather(starting, return_exceptions=True)
-                return self.exit_code
-            starting.result()
-            log.info("hand-daemon: rig '%s' ready as '%s' on %s", self.spec.name, self.rig_id, self.link.url.redacted())
-            systemd.notify("READY=1")
-            interval = systemd.watchdog_interval_s()
-            if interval:
-                self._tasks.append(asyncio.create_task(self._watchdog(interval)))
-            stop = asyncio.create_task(self._stop.wait())
-            loop_task = self._tasks[0]
-            await asyncio.wait({stop, loop_task}, return_when=asyncio.FIRST_COMPLETED)
-            stop.cancel()
-        finally:
-            systemd.notify("STOPPING=1")
-            await self._shutdown()
-        return self.exit_code
-
-    async def _start(self) -> None:
-        url = await self._broker_url()
-        self.link = MqttLink(url, self.rig_id, on_request=self.on_request, status=self.status, tls=self.opts.tls,
-                             max_backoff_s=self.opts.max_backoff_s)
-        self.link.start()
-        self._load_recorder()        # before the rig: importing it (pyarrow) blocks the event loop
-        spec = self.spec
-        if self.opts.sim:
-            self._sim = SimChild(self.spec.source, port=self.opts.sim_port)
-            await self._sim.start()
-            spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock("free-running"))
-        cfg = BusConfig.resolve(spec.bus, source=str(spec.source))
-        self._lock = BusLock(bus_key(cfg.interface, cfg.channel, cfg.options), f"hand-daemon --rig {self.rig_id}")
-        self._lock.acquire()
-        self.rig = await Rig.open(spec, bus_config=cfg)
-        await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
-        devices = dict(self.rig.drivers)
-        self.ticker = DaemonTicker(self.rig, self.opts.spin_s)
-        self.loop = ControlLoop(devices, self.ticker, self.rig.period_s, bus_budget=rig_bus_budget(spec))
-        rates = parse_rates(self.opts.telemetry_rates, {n.name: n.kind for n in spec.nodes})
-        self.sampler = TelemetrySampler(self.rig, lambda: self.loop.stats, self.ticker, rates, self._emit_telemetry)
-        self.events = EventSource(self.rig, self._emit_event, lambda: self.sampler.rig_time, self._on_fault)
-        self.ticker.on_period = self.sampler.on_period
-        if self.opts.foxglove is not None:
-            from handbus.daemon.live_view import LiveView
-            self.live_view = LiveView(self, self.opts.foxglove)
-            self.live_view.start()
-        self._tasks.append(asyncio.create_task(self._run_loop(), name="control-loop"))
-        if self.opts.tare_at_start:
-            await self._tare_all()
-        self._tasks.append(asyncio.create_task(self._supervise(), name="supervisor"))
-        if self.opts.record_dir is not None:
-            await self.start_recording(Path(self.opts.record_dir))
-        self.state.rig_up()
-        self.status_changed()
-
-    def _load_recorder(self) -> None:
-        try:
-            from handbus.recording import Recorder
-        except ImportError as exc:
-            self._recorder_class, self._recorder_error = None, str(exc)
-        else:
-            self._recorder_class, self._recorder_error = Recorder, None
-
-    async def _tare_all(self) -> None:
-        """Fingers open, nothing touching: zero the F/T boards and the tactile baselines. A
-        sensor that cannot be zeroed now is logged and listed in ``info.untared`` but does
-        not stop the daemon: the ``tare`` command can redo it later."""
-        idle_s = self.sensor_idle_timeout_s
-        names, jobs = [], []
-        for name, drv in self.rig.drivers.items():
-            if isinstance(drv, FtBoard):
-                names.append(name)
-                jobs.append(drv.tare(TARE_SAMPLES, progress=False, timeout_s=idle_s))
-            elif isinstance(drv, TactileArray):
-                names.append(name)
-                jobs.append(drv.capture_baseline(BASELINE_IMAGES, progress=False, timeout_s=idle_s))
-        for name, result in zip(names, await asyncio.gather(*jobs, return_exceptions=True)):
-            if isinstance(result, Exception):
-                log.warning("%s not zeroed at start (send tare {\"device\": \"%s\"}): %s", name, name, result)
-                self.untared.append(name)
-
-    async def _broker_url(self) -> BrokerUrl:
-        url = self.opts.mqtt_url or os.environ.get("HANDBUS_MQTT_URL")
-        if url:
-            return parse_broker_url(url)
-        # imported only when needed; the daemon logs in to it with credentials of its own
-        from handbus.daemon.embedded_setup import start_embedded_broker
-        self._broker, url = await start_embedded_broker(self.opts.broker_port, self.opts.broker_password_file,
-                                                        self.opts.broker_acl_file)
-        return url
-
-    async def _safe_stop(self) -> None:
-        """Quick stop everything, then disable the drives while SYNC still flows."""
-        if self.loop is None or self.rig is None:
-            return
-        self.stop_motion("daemon stopping", quick=True)
-        await asyncio.sleep(0.1)
-        for drv in self.rig.drives:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(drv.disable(), 2.0)
-
-    async def _shutdown(self) -> None:
-        steps = (self._safe_stop, self._stop_request_tasks, self._stop_recording_quietly, self._stop_loop,
-                 self._close_rig, self._close_link, self._stop_children)
-        for step in steps:
-            try:
-                await step()
-            except Exception:
-                log.exception("shutdown step %s failed", step.__name__)
-                self.exit_code = self.exit_code or 0
-
-    async def _stop_request_tasks(self) -> None:
-        for task in list(self._request_tasks):
-            task.cancel()
-        await asyncio.gather(*self._request_tasks, return_exceptions=True)
-
-    async def _stop_recording_quietly(self) -> None:
-        if self.recorder is not None:
-            summary = await self.stop_recording()
-            log.info("recording closed: %s", summary)
-
-    async def _stop_loop(self) -> None:
-        if self.loop is not None:
-            self.loop.stop()
-        for task in self._tasks[1:]:
-            task.cancel()
-        if self._tasks:
-            with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
-                await asyncio.wait_for(self._tasks[0], 2.0)
-            await asyncio.gather(*self._tasks, return_exceptions=True)
-        if self.loop is not None:
-            self.loop.close()
-
-    async def _close_rig(self) -> None:
-        self.state.offline("daemon stopped")
-        if self.live_view is not None:
-            self.live_view.close()
-        if self.sampler is not None:
-            self.sampler.close()
-        if self.events is not None:
-            self.events.close()
-        if self.rig is not None:
-            await self.rig.close()
-        if self._lock is not None:
-            self._lock.release()
-
-    async def _close_link(self) -> None:
-        if self.link is not None:
-            await self.link.close()
-
-    async def _stop_children(self) -> None:
-        if self._sim is not None:
-            await self._sim.stop()
-        if self._broker is not None:
-            await self._broker.stop()

@@ -80,18 +80,25 @@ def embedded_security(password_file: Path | None, acl_file: Path | None,
     return passwords, acl, anonymous, f"{who}; {rules}"
 
 
-async def start_embedded_broker(port: int, password_file: Path | None = None,
-                                acl_file: Path | None = None) -> tuple[EmbeddedBroker, BrokerUrl]:
-    """The started broker and the URL (with the daemon's own credentials) to reach it.
-    RuntimeError saying what to do if it cannot listen or the credential file cannot be made."""
-    daemon = cr.daemon_credential()
+def make_embedded_broker(port: int, password_file: Path | None, acl_file: Path | None,
+                         daemon: cr.Credential) -> tuple[EmbeddedBroker, str]:
+    """The broker of one set-up, not started, and a line for the log. RuntimeError saying what
+    to do when the local operator credential file cannot be made."""
     try:
         passwords, acl, anonymous, summary = embedded_security(password_file, acl_file, daemon)
     except OSError as exc:
         raise RuntimeError(f"embedded broker: cannot make the local operator credential in "
                            f"{cr.credential_path().parent}: {exc}; set $XDG_STATE_HOME to a "
                            f"writable directory") from None
-    broker = EmbeddedBroker(HOST, port, password_file=passwords, acl_file=acl, allow_anonymous=anonymous)
+    return EmbeddedBroker(HOST, port, password_file=passwords, acl_file=acl, allow_anonymous=anonymous), summary
+
+
+async def start_embedded_broker(port: int, password_file: Path | None = None,
+                                acl_file: Path | None = None) -> tuple[EmbeddedBroker, BrokerUrl]:
+    """In this process: the started broker and the URL (with the daemon's own credentials) to
+    reach it. hand-daemon runs the same set-up in a process of its own (broker_child.py)."""
+    daemon = cr.daemon_credential()
+    broker, summary = make_embedded_broker(port, password_file, acl_file, daemon)
     try:
         await broker.start()
     except OSError as exc:
