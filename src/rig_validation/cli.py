@@ -20,9 +20,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from tqdm import tqdm
-
 from handbus.errors import HandbusError
+from handbus.progress import Progress
 from handbus.rig_file import load_rig
 from rig_validation import plant_response, slip_threshold, weight_quantisation
 from rig_validation.results import ExperimentResult
@@ -51,18 +50,18 @@ def check_table(results: list[ExperimentResult]) -> str:
 
 def run_all(names: list[str], out: Path, *, rig_path: Path, period_s: float | None) -> list[ExperimentResult]:
     results = []
-    progress = tqdm(names, desc="hand-validate", unit="experiment", file=sys.stderr,
-                    disable=None)  # None: a bar on a terminal, nothing in a log
-    for name in progress:
-        progress.set_postfix_str(name)
-        started = time.monotonic()
-        result = EXPERIMENTS[name](out, rig_path=rig_path, period_s=period_s)
-        result.numbers["wall_time_s"] = round(time.monotonic() - started, 2)
-        results.append(result)
-        tqdm.write(f"{name}: {'PASS' if result.passed else 'FAIL'} "
-                   f"({len(result.checks) - len(result.failures)}/{len(result.checks)} checks, "
-                   f"{result.numbers['wall_time_s']:g} s) -> {', '.join(str(f) for f in result.figures)}",
-                   file=sys.stderr)
+    # a bar on a terminal, a line per experiment in a log (handbus.progress)
+    with Progress("hand-validate", total=len(names), unit="experiment") as progress:
+        for name in names:
+            progress.set_phase(name)
+            started = time.monotonic()
+            result = EXPERIMENTS[name](out, rig_path=rig_path, period_s=period_s)
+            result.numbers["wall_time_s"] = round(time.monotonic() - started, 2)
+            results.append(result)
+            progress.update()
+            progress.write(f"{name}: {'PASS' if result.passed else 'FAIL'} "
+                           f"({len(result.checks) - len(result.failures)}/{len(result.checks)} checks, "
+                           f"{result.numbers['wall_time_s']:g} s) -> {', '.join(str(f) for f in result.figures)}")
     return results
 
 

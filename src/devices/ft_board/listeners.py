@@ -121,13 +121,15 @@ class Collector(Generic[T]):
 
 
 def progress_bar(enabled: bool | None, total: int, description: str):
-    """A tqdm bar on stderr when ``enabled`` (None: only when stderr is a terminal), else None."""
+    """Progress on stderr (handbus.progress: a bar on a terminal, plain lines elsewhere) when
+    ``enabled``; None: a bar on a terminal and nothing elsewhere (a capture is one step of a
+    larger procedure, which reports its own phases). Returns None when nothing is shown."""
     import sys
 
+    from handbus.progress import Progress, is_terminal
+
     if enabled is None:
-        enabled = sys.stderr.isatty()
+        enabled = is_terminal(sys.stderr)
     if not enabled:
         return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=description, file=sys.stderr, leave=False)
+    return Progress(description, total=total, unit="sample", leave=False)

@@ -27,7 +27,6 @@ discard=)``, ``await write_gains(registers)``, ``await tare(n, progress=)``.
 from __future__ import annotations
 
 import asyncio
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -201,9 +200,8 @@ class FtCalibrator:
 
     # -- small steps ------------------------------------------------------------------------
     def _bar(self, total: int, what: str):
-        from tqdm import tqdm
-        return tqdm(total=total, desc=f"{self.board.name} {what}", file=sys.stderr, disable=not self.progress,
-                    leave=False, dynamic_ncols=True)
+        from handbus.progress import Progress
+        return Progress(f"{self.board.name} {what}", total=total, unit="load", enabled=self.progress, leave=False)
 
     async def _measure(self, load: KnownLoad | None) -> Measurement:
         if load is None or not any(load.wrench):
@@ -220,7 +218,7 @@ class FtCalibrator:
             bar.update()
             out = []
             for load in loads:
-                bar.set_postfix_str(load.name, refresh=False)
+                bar.set_phase(load.name)
                 out.append(await self._measure(load))
                 bar.update()
         finally:

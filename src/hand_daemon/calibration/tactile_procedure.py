@@ -18,11 +18,10 @@ the same classification run in every mode of the tool.
 from __future__ import annotations
 
 import asyncio
-import sys
 
 import numpy as np
-from tqdm import tqdm
 
+from handbus.progress import Progress
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 
 from hand_daemon.calibration.tactile_check import CODE_MAX, ZERO_CODE, TaxelReport, classify, describe_scale
@@ -152,8 +151,8 @@ async def run_check(images, presser, *, n: int = 5, levels_pa=None, progress: bo
     if levels_pa is None:
         levels_pa = level_pressures_pa(lsb)
     levels = []
-    for level in tqdm(levels_pa, desc=f"{images.name} load levels", file=sys.stderr, disable=not progress,
-                      leave=False):
+    for level in Progress.over(levels_pa, f"{images.name} load levels", unit="level", enabled=progress,
+                               leave=False):
         await presser.press(level, pressure_lsb_pa=lsb)
         levels.append((await images.mean_codes(n))[None, :])
     await presser.release()

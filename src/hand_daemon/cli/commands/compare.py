@@ -40,19 +40,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 class _Progress:
-    """A tqdm bar on stderr over the whole comparison (fraction 0..1, phase text)."""
+    """The comparison's progress on stderr (fraction 0..1, phase text): a bar on a terminal,
+    a plain line per phase (or every few seconds) on a pipe or in a log (handbus.progress)."""
 
     def __init__(self):
-        from tqdm import tqdm
-        self._bar = tqdm(total=100, file=sys.stderr, desc="compare", dynamic_ncols=True,
-                         bar_format="{desc:<52}|{bar}| {percentage:3.0f}% [{elapsed}<{remaining}]")
-        self._last = 0.0
+        from handbus.progress import Progress
+        self._bar = Progress("compare", total=100, unit="%",
+                             bar_format="{desc:<52}|{bar}| {percentage:3.0f}% [{elapsed}<{remaining}]")
 
     def __call__(self, phase: str, fraction: float) -> None:
-        self._last = min(1.0, max(self._last, fraction))
-        self._bar.set_description_str(phase, refresh=False)
-        self._bar.n = round(100 * self._last, 1)
-        self._bar.refresh()
+        self._bar.set_fraction(fraction, phase)
 
     def close(self) -> None:
         self._bar.close()

@@ -13,7 +13,6 @@ so replay refuses a bus that a hand-daemon or another tool owns.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from handbus.errors import HandbusError
@@ -140,8 +139,8 @@ def run(args) -> int:
             raise BadInput(str(exc)) from None
         progress = None
         if not args.no_progress:
-            from tqdm import tqdm
-            progress = tqdm(total=count, unit="frame", file=sys.stderr, desc=f"replay {path.name}")
+            from handbus.progress import Progress
+            progress = Progress(f"replay {path.name}", total=count, unit="frame")
         try:
             sent, skipped = replay_messages(checked_frames(reader, path), bus, speed=args.speed, progress=progress)
         finally:

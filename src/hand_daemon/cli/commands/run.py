@@ -74,20 +74,16 @@ def check_table(checks) -> str:
 
 
 class _Progress:
-    """A tqdm bar on stderr over the experiment's progress (fraction 0..1, phase text)."""
+    """The experiment's progress on stderr (fraction 0..1, phase text): a bar on a terminal,
+    a plain line per phase (or every few seconds) on a pipe or in a log (handbus.progress)."""
 
     def __init__(self, name: str):
-        from tqdm import tqdm
-        self._name = name
-        self._bar = tqdm(total=100, file=sys.stderr, desc=name, dynamic_ncols=True,
-                         bar_format="{desc:<48}|{bar}| {percentage:3.0f}% [{elapsed}]")
-        self._last = 0.0
+        from handbus.progress import Progress
+        self._bar = Progress(name, total=100, unit="%",
+                             bar_format="{desc:<48}|{bar}| {percentage:3.0f}% [{elapsed}]")
 
     def __call__(self, phase: str, fraction: float) -> None:
-        self._last = min(1.0, max(self._last, fraction))   # never runs backwards
-        self._bar.set_description_str(f"{self._name}: {phase}", refresh=False)
-        self._bar.n = round(100 * self._last, 1)
-        self._bar.refresh()
+        self._bar.set_fraction(fraction, phase)
 
     def close(self) -> None:
         self._bar.close()
