@@ -49,6 +49,8 @@ from handbus.errors import ConfigError
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY
 
 from . import gear_friction
+from .pad_layer import (LAYER_SHEAR_TO_NORMAL_STIFFNESS, PAD_LAYER_THICKNESS_M, SLIDING_LOAD,  # noqa: F401 (re-exported)
+                        partial_slip_factor, tilt_pressure)
 from .tactile_projection import pressure_from_contacts, pressure_from_dome
 from .world import _OBJ, World, _positive
 
@@ -65,23 +67,10 @@ OBJECT_SHAPES = ("cylinder", "cube")
 PAD_FACES = ("flat", "dome")
 #: Radius of the domed pad face (m), about a fingertip's.
 DOME_RADIUS_M = 0.02
-#: Shear over normal stiffness of the fingertip's viscoelastic layer: a thin bonded layer of
-#: a nearly incompressible elastomer is confined in compression and free in shear, so it is
-#: several times softer in shear (shape factor; 1/10 assumed: 5 mm/N against the slide's
-#: 0.5 mm/N along the normal).
-LAYER_SHEAR_TO_NORMAL_STIFFNESS = 0.1
-#: A pad whose friction is at this share of mu N is sliding (the bristle model clips at 1).
-SLIDING_LOAD = 0.999
 #: How long the arm's trajectory interpolator carries a set-point on without a new sample
 #: (s): several 9 ms control periods, short enough that a host that stopped leaves the arm
 #: where it was going (set_arm_target).
 ARM_PLAN_HORIZON_S = 0.05
-#: Thickness of a flat pad's elastic layer over the taxels (m): the friction on its face
-#: tips the taxels' pressure by thickness x tangential / normal force. Assumed: the 4 mm of
-#: fingertip between the pad face and the F/T origin (pad and carrier, Fig. 8b's
-#: viscoelastic media); 2 mm made the slip of a 352 g cylinder at lift-off too faint for
-#: eqs. 16-17 to catch it within 5 mm.
-PAD_LAYER_THICKNESS_M = 0.004
 #: Where the taxel rays onto the object start, behind the pad face (m): deeper than any
 #: penetration of the stiff contact, so an object pressing into the face is still ahead.
 PAD_RAY_START_M = 0.005
@@ -356,6 +345,10 @@ class HandWorld(World):
             self._teleported()
 
     # ------------------------------------------------------------------ the tactile pads
+    def _pad_layer_normal_stiffness(self, s: str) -> float:
+        """The fingertip's viscoelastic layer along the normal: the ``<finger>_tip`` slide."""
+        return self._geometry.fingers[s].pad_stiffness
+
     def tactile_pressure(self, pad: str) -> np.ndarray:
         """Pressure (Pa) at the 86 taxels of a fingertip pad (TAXEL_XY order).
 
@@ -397,24 +390,6 @@ class HandWorld(World):
         compression = total / self._geometry.fingers[s].pad_stiffness
         return pressure_from_dome(centre, total, dome_radius=float(self.model.geom_size[g, 0]),
                                   compression=compression)
-
-    def _layer_shear(self, s: str) -> np.ndarray:
-        """How far (m, pad frame) the layer's shear carries the pressure it passes to the taxels:
-        the friction bristle's elastic force over the layer's shear stiffness, times the
-        partial-slip factor, plus the stick-slip drag while the pad slides (see
-        :meth:`tactile_pressure`)."""
-        normal_stiffness = self._geometry.fingers[s].pad_stiffness
-        layer_stiffness = normal_stiffness * LAYER_SHEAR_TO_NORMAL_STIFFNESS
-        with self._lock:
-            state = self._pads[s]
-            friction = state.force.copy()                 # on the object, pad frame (N)
-            limit = self._friction.mu * state.normal      # mu N (N)
-            load = float(np.hypot(*friction)) / limit if limit > 0.0 else 0.0
-            drag = self._layer_drag(s, limit / layer_stiffness, sliding=load >= SLIDING_LOAD)
-            # the bristle's elastic force (its damping is the object's stick dynamics, not a
-            # load the layer stores)
-            elastic = self._friction.gains.k_t * np.array([state.z1, state.z2])
-        return elastic / layer_stiffness * partial_slip_factor(load) + drag
 
     def _flat_layer_pressure(self, s: str, xy: np.ndarray, fn: np.ndarray, total: float,
                              shear: np.ndarray) -> np.ndarray:
@@ -468,26 +443,8 @@ class HandWorld(World):
         compression = np.zeros(len(TAXEL_XY))
         compression[finite] = np.clip(depth - gaps[finite], 0.0, None)
         pressure = compression * (total / compression.sum()) / TAXEL_AREA_M2
-        layer_force = shear * self._geometry.fingers[s].pad_stiffness * LAYER_SHEAR_TO_NORMAL_STIFFNESS
+        layer_force = shear * self._pad_layer_shear_stiffness(s)
         return tilt_pressure(pressure, PAD_LAYER_THICKNESS_M * layer_force / total)
-
-    def _layer_drag(self, pad: str, reach: float, *, sliding: bool) -> np.ndarray:
-        """Where the sliding object has dragged the layer's surface (m, pad frame): the slide
-        since the last image is added while the pad slides (its friction at mu N), and the
-        surface lets go and sticks again each time the drag passes ``reach`` (mu N over the
-        shear stiffness). Sticking, it stays where it was left (rolling is not sliding)."""
-        states = self.__dict__.setdefault("_layer_drag_state", {})
-        here = self.object_slip(pad)
-        last, drag = states.get(pad, (here, np.zeros(2)))
-        if reach <= 0.0:
-            drag = np.zeros(2)
-        elif sliding:
-            drag = drag + (here - last)
-            length = float(np.hypot(*drag))
-            if length > reach:
-                drag = drag * (math.fmod(length, reach) / length)
-        states[pad] = (here, drag)
-        return drag
 
     def reset(self) -> None:
         m = self.model
@@ -502,10 +459,6 @@ class HandWorld(World):
             friction = self.__dict__.get("_gear_friction")      # None while World.__init__ resets
             if friction is not None:
                 friction.reset()
-
-    def mark_slip_reference(self) -> None:
-        super().mark_slip_reference()
-        self.__dict__.pop("_layer_drag_state", None)     # the layer's stick-slip restarts with it
 
     # ------------------------------------------------------------------ the arm
     def set_arm_target(self, position: float, velocity: float = 0.0, acceleration: float = 0.0) -> None:
@@ -607,17 +560,6 @@ class HandWorld(World):
                 f"object {self.object_mass:g} kg mu {self.object_friction:g})")
 
 
-def partial_slip_factor(load: float) -> float:
-    """Tangential compliance of a Hertzian contact relative to its initial one at ``load`` =
-    tangential force / (mu x normal force) (Mindlin-Cattaneo: the displacement is
-    3 mu N / (16 G a) (1 - (1 - load)^(2/3)), the initial stiffness 8 G a): 1 at no load,
-    rising to 1.5 at the onset of gross slip (load >= 1)."""
-    x = min(max(float(load), 0.0), 1.0)
-    if x < 1e-6:
-        return 1.0
-    return 1.5 * (1.0 - (1.0 - x) ** (2.0 / 3.0)) / x
-
-
 def winkler_indentation(gaps: np.ndarray, volume: float) -> float:
     """How far (m) a rigid surface sinks into a layer of equal springs whose gaps to it are
     ``gaps`` (m, one per spring) so that the springs' compressions sum to ``volume`` (m;
@@ -631,26 +573,6 @@ def winkler_indentation(gaps: np.ndarray, volume: float) -> float:
         if j == len(h) or level <= h[j]:
             return float(level)
     return float(h[-1])
-
-
-def tilt_pressure(pressure: np.ndarray, shift: np.ndarray, taxel_xy: np.ndarray = TAXEL_XY) -> np.ndarray:
-    """The image tipped so that its centre of pressure moves by ``shift`` (m, pad frame)
-    with its total unchanged: each loaded taxel scaled by 1 + g.(x - cop), g from the
-    image's second moments; as far as the loaded taxels allow (none goes negative)."""
-    p = np.asarray(pressure, dtype=float)
-    total = float(p.sum())
-    if total <= 0.0 or not np.any(shift):
-        return p
-    cop = (p @ taxel_xy) / total
-    offset = taxel_xy - cop
-    spread = (offset * p[:, None]).T @ offset / total
-    gradient = np.linalg.pinv(spread, rcond=1e-9) @ np.asarray(shift, dtype=float)
-    slope = offset @ gradient
-    reach = 1.0
-    falling = (slope < 0.0) & (p > 0.0)
-    if np.any(falling):
-        reach = min(1.0, float(np.min(0.999 / -slope[falling])))
-    return p * (1.0 + reach * slope)
 
 
 def world_class_for(path: str | Path) -> type[World]:

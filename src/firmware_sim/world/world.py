@@ -41,6 +41,8 @@ from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.tactile_layout import PAD_HEIGHT_M, PAD_WIDTH_M
 
 from .friction import PadFriction, PadFrictionSet, bristle_gains
+from .pad_layer import (LAYER_SHEAR_TO_NORMAL_STIFFNESS, PAD_LAYER_THICKNESS_M, SLIDING_LOAD, partial_slip_factor,
+                        tilt_pressure)
 from .tactile_projection import pressure_from_contacts
 
 __all__ = ["World", "GraspGeometry", "PhysicsError", "PreStepHook"]
@@ -48,6 +50,11 @@ __all__ = ["World", "GraspGeometry", "PhysicsError", "PreStepHook"]
 PreStepHook = Callable[["World", float], None]
 
 _SIDES = ("left", "right")
+#: The elastic layer under the reference rig's tactile pads, along the normal (N/m): the
+#: third paper's fingertip pad, as on the three-finger hand (its ``<finger>_tip`` slide,
+#: three_finger_hand.xml), 5 mm/N in shear. Imaging only (pad_layer.py): the physics' pad
+#: contact stays the stiff one of reference_rig.xml, its friction the 2e4 N/m bristle.
+PAD_LAYER_STIFFNESS_N_M = 2000.0
 _REQUIRED = {
     "joint": ("motor", "finger_left", "finger_right", "tip_left", "tip_right", "table_z", "object"),
     "site": ("ft_left", "ft_right", "pad_left_surface", "pad_right_surface"),
@@ -799,6 +806,7 @@ class World:
             for s in self._pad_keys:
                 p = d.site_xpos[self._pad_site[s]]
                 self._slip_ref[s] = R_o.T @ (p - d.xpos[b])
+        self.__dict__.pop("_layer_drag_state", None)     # the layer's stick-slip restarts with it
 
     def object_slip(self, side: str) -> np.ndarray:
         """Tangential displacement (m, pad frame x and y) of the object relative to the
@@ -858,9 +866,66 @@ class World:
         return float(self.pad_contacts(side)[1].sum())
 
     def tactile_pressure(self, pad: str) -> np.ndarray:
-        """Pressure (Pa) at the 86 taxels (TAXEL_XY order) of ``pad_left``/``pad_right``."""
+        """Pressure (Pa) at the 86 taxels (TAXEL_XY order) of ``pad_left``/``pad_right``.
+
+        The contact's pressure (``pressure_from_contacts``: the object's face covers the
+        pad, so it is uniform) as the pad's elastic layer passes it to the taxels: the
+        layer's shear force (:meth:`_layer_shear` x its shear stiffness: the friction the
+        layer carries while it sticks, the stick-slip drag while it slides), carried through
+        the layer's thickness, tips it by thickness x tangential / normal force (pad_layer.py).
+        Without the layer a sliding object moved no taxel's pressure at all."""
+        s = self._pad_key(pad)
         xy, fn, _ = self.pad_contacts(pad)
-        return pressure_from_contacts(xy, fn)
+        image = pressure_from_contacts(xy, fn)
+        total = float(fn[fn > 0.0].sum()) if len(fn) else 0.0
+        if total <= 0.0:
+            self.__dict__.get("_layer_drag_state", {}).pop(s, None)     # nothing to drag
+            return image
+        layer_force = self._layer_shear(s) * self._pad_layer_shear_stiffness(s)
+        return tilt_pressure(image, PAD_LAYER_THICKNESS_M * layer_force / total)
+
+    def _pad_layer_normal_stiffness(self, s: str) -> float:
+        """The taxels' elastic layer along the pad normal (N/m): PAD_LAYER_STIFFNESS_N_M."""
+        return PAD_LAYER_STIFFNESS_N_M
+
+    def _pad_layer_shear_stiffness(self, s: str) -> float:
+        return self._pad_layer_normal_stiffness(s) * LAYER_SHEAR_TO_NORMAL_STIFFNESS
+
+    def _layer_shear(self, s: str) -> np.ndarray:
+        """How far (m, pad frame) the layer's shear carries the pressure it passes to the taxels:
+        the friction bristle's elastic force over the layer's shear stiffness, times the
+        partial-slip factor, plus the stick-slip drag while the pad slides (see
+        :meth:`tactile_pressure`)."""
+        layer_stiffness = self._pad_layer_shear_stiffness(s)
+        with self._lock:
+            state = self._pads[s]
+            friction = state.force.copy()                 # on the object, pad frame (N)
+            limit = self._friction.mu * state.normal      # mu N (N)
+            load = float(np.hypot(*friction)) / limit if limit > 0.0 else 0.0
+            drag = self._layer_drag(s, limit / layer_stiffness, sliding=load >= SLIDING_LOAD)
+            # the bristle's elastic force (its damping is the object's stick dynamics, not a
+            # load the layer stores)
+            elastic = self._friction.gains.k_t * np.array([state.z1, state.z2])
+        return elastic / layer_stiffness * partial_slip_factor(load) + drag
+
+    def _layer_drag(self, pad: str, reach: float, *, sliding: bool) -> np.ndarray:
+        """Where the sliding object has dragged the layer's surface (m, pad frame): the slide
+        since the last image is added while the pad slides (its friction at mu N), and the
+        surface lets go and sticks again each time the drag passes ``reach`` (mu N over the
+        shear stiffness). Sticking, it stays where it was left (rolling is not sliding)."""
+        states = self.__dict__.setdefault("_layer_drag_state", {})
+        here = self.object_slip(pad)
+        last, drag = states.get(pad, (here, np.zeros(2)))
+        if reach <= 0.0:
+            drag = np.zeros(2)
+        elif sliding:
+            drag = drag + (here - last)
+            length = float(np.hypot(*drag))
+            if length > reach:
+                drag = drag * (math.fmod(length, reach) / length)
+        states[pad] = (here, drag)
+        return drag
+
 
     # ------------------------------------------------------------------ F/T sensors
     def ft_wrench(self, site: str, *, raw: bool = False) -> np.ndarray:
