@@ -37,7 +37,8 @@ from handbus.protocol.cia402 import Mode
 from handbus.protocol.tactile_layout import TAXEL_ROW_COL, TAXEL_XY
 from handbus.experiments import tactile_adaptive_hand as hand
 from handbus.experiments.base import ExperimentContext, ExperimentError
-from handbus.experiments.runner import open_rig, rig_bus_budget
+from handbus.experiments.runner import open_rig
+from handbus.rig_budget import rig_bus_budget
 from handbus.experiments.tactile_adaptive_control import (LAW_LABELS, HandGraspController,
                                                               TactileGraspForce)
 from handbus.experiments.tactile_adaptive_report import LiftTrace

@@ -34,7 +34,8 @@ from handbus.errors import ConfigError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
 from handbus.experiments.grasp_under_slip import CloseOnObject, SlipGraspController, servo_for
-from handbus.experiments.runner import REFERENCE_RIG, rig_bus_budget
+from handbus.experiments.runner import REFERENCE_RIG
+from handbus.rig_budget import rig_bus_budget
 
 GRAVITY = 9.81
 #: Where the reference gripper's fingers touch its object, motor rad from open (the object's
