@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from handbus.firmware_sim.world import World, centre_of_pressure
+from handbus.firmware_sim.world.pad_layer import PAD_LAYER_THICKNESS_M, partial_slip_factor
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2
 
 G = 9.81
@@ -80,9 +81,16 @@ def test_tactile_image_carries_the_contact_force(held):
         assert p.shape == (86,) and np.all(p >= 0.0)
         total = p.sum() * TAXEL_AREA_M2
         assert total == pytest.approx(w.contact_normal_force(pad), rel=0.02)
-        # the object's face covers the whole pad: pressure everywhere, centre of pressure central
+        # the object's face covers the whole pad: pressure everywhere, centred across the pad;
+        # the weight's friction, carried through the elastic layer, tips the image down the
+        # pad by thickness x friction / normal force (pad_layer.py; Mindlin's partial slip
+        # factor at the load f / mu N)
         assert np.count_nonzero(p) == 86
-        np.testing.assert_allclose(centre_of_pressure(p), [0.0, 0.0], atol=0.5e-3)
+        friction, normal = w.friction_force(pad), w.contact_normal_force(pad)
+        load = abs(friction[1]) / (w.object_friction * normal)
+        expected = PAD_LAYER_THICKNESS_M * friction[1] * partial_slip_factor(load) / normal
+        assert expected < -0.5e-3          # the weight pulls the image down (pad -y), visibly
+        np.testing.assert_allclose(centre_of_pressure(p), [0.0, expected], atol=0.05e-3)
 
 
 def test_centre_of_pressure_follows_the_contact_patch():
