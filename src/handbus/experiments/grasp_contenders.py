@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT
+from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPI, critically_damped_gains
 from handbus.controllers.laws.fuzzy import FLC1, FLC2
 from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.laws.paper3_adaptive_grasp import TABLE_II, GraspForceParameters, SlipAdaptiveGraspForce
@@ -127,17 +127,34 @@ TACTILE_MAXIMUM_N = 4.0
 TACTILE_PADS = ("tactile_left", "tactile_right")
 
 
+def tracking_servo(period_s: float) -> ForceServoPI:
+    """The reference rig's Fig. 7 PI (critically damped gains at ``period_s``, the servo
+    eq12-pi runs) with setpoint weight 1: the tactile law's reference is a ramp (eq. 14 adds
+    an increment every step) and it is tracked with the ramp's feedforward
+    (TactileSlipGrasp). The weight 1/3 that keeps eq12-pi's steps from overshooting leaves
+    F/F_r = p^2/(s+p)^2, a lag of 2/p = 78 ms behind a ramp at 2 ms: measured, the fingers
+    reached the objects' minimum force 70 ms after the law asked for it, and 4 of 8 objects
+    (seed 1) rode the table down its 30 mm first."""
+    gains = critically_damped_gains(REFERENCE_RIG_PLANT, period_s)
+    return ForceServoPI(gains.kp, gains.ki, 1.0, output_limit=grasp_under_slip.SERVO_LIMIT_RAD_S)
+
+
 class TactileSlipGrasp(Controller):
     """Third paper, eqs. 13-20 on the reference gripper: both pads' images through the slip
-    extractor into the slip-adaptive grasp force, tracked by the Fig. 7 PI servo."""
+    extractor into the slip-adaptive grasp force, tracked by the Fig. 7 PI servo plus the
+    reference's rate over the plant's gain (``plant``: w_ff = dF_r/dt / G, the shaft speed
+    that turns the force at that rate on Fig. 7's integrating plant). The paper tracks F_ref
+    with its DOB force mode (Fig. 1); this is that tracking on the velocity-mode amp."""
 
     def __init__(self, servo, params: GraspForceParameters = TWO_FINGER_TABLE_II, *,
-                 initial_force: float = TACTILE_INITIAL_N, maximum_force: float = TACTILE_MAXIMUM_N):
+                 initial_force: float = TACTILE_INITIAL_N, maximum_force: float = TACTILE_MAXIMUM_N,
+                 plant=REFERENCE_RIG_PLANT):
         self.name = "tactile slip-adaptive"
         self.reads = {"ft_left": "wrench", "ft_right": "wrench",
                       **{pad: ("pressure", "tactile_timestamp") for pad in TACTILE_PADS}}
         self.writes = {"gripper": "velocity"}
         self.servo = servo
+        self.plant = plant
         self.law = SlipAdaptiveGraspForce(params, minimum_force=initial_force, maximum_force=maximum_force)
         self.extractors = [SlipExtractor(TAXEL_ROW_COL, TAXEL_XY, (ROWS, COLUMNS), taxel_area=TAXEL_AREA_M2)
                            for _ in TACTILE_PADS]
@@ -180,8 +197,12 @@ class TactileSlipGrasp(Controller):
 
     def update(self, inputs, dt):
         self._new_images(inputs)
+        previous = self.reference
         self.reference = self.law.update(self.normal_force, self.e_sx, self.e_sy, self.e_bar_sx, self.e_bar_sy, dt)
-        self.command = self.servo.update(self.reference, self._grasp_force(inputs), dt)
+        feedforward = (self.reference - previous) / dt / self.plant.loop_gain
+        limit = self.servo.output_limit
+        command = self.servo.update(self.reference, self._grasp_force(inputs), dt) + feedforward
+        self.command = float(min(limit, max(-limit, command)))
         return {"gripper": self.command}
 
     def check_stability(self, period_s: float) -> None:
@@ -192,7 +213,7 @@ async def engage_tactile(arena, make_ticker) -> Engagement:
     rig, world = arena.rig, arena.world
     await force_step.touch_object(rig, force_step.GripperConstants.of(world), TACTILE_INITIAL_N)
     devices = {**force_step.gripper_devices(rig), **{pad: rig.tactile(pad) for pad in TACTILE_PADS}}
-    ctl = TactileSlipGrasp(grasp_under_slip.servo_for({}, rig.period_s))
+    ctl = TactileSlipGrasp(tracking_servo(rig.period_s))
     loop = ControlLoop(devices, make_ticker(rig.period_s), rig.period_s, bus_budget=arena.bus_budget())
     loop.activate(ctl)
     return Engagement(loop, ctl, reference=lambda: ctl.reference)

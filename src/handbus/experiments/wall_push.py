@@ -82,6 +82,8 @@ POSTURE_OMEGA = 25.0
 APPROACH_FROM_S = 0.6
 APPROACH_TO_S = 3.6
 COLLISION_S = 3.0
+#: How far (s) the measured first contact may be from the time P_cmd reaches the wall.
+CONTACT_TOLERANCE_S = 0.15
 FCP_FROM_S = 2.0            # position -> force-constrained position
 FORCE_FROM_S = 6.0          # force-constrained position -> force
 STEP_AT_S = 7.6
@@ -410,6 +412,27 @@ def _approach(t: float, travel: float) -> float:
     return travel * min(1.0, max(0.0, s))
 
 
+def expected_contact_s(params: dict) -> float:
+    """When P_cmd reaches the wall (s): the approach ramp covers ``travel_mm`` from
+    APPROACH_FROM_S to APPROACH_TO_S, so it is at ``wall_gap_mm`` at 0.6 + 3.0 x gap / travel s.
+    The paper's 8 mm of 10 mm give its collision time, COLLISION_S = 3.0 s."""
+    return APPROACH_FROM_S + (APPROACH_TO_S - APPROACH_FROM_S) * params["wall_gap_mm"] / params["travel_mm"]
+
+
+def contact_check(contact: float, contact_cmp: float, params: dict) -> Check:
+    """First contact of both runs at the time the commanded travel reaches the wall (the
+    paper's t = 3.0 s at its parameters; a nearer wall or a longer travel makes it earlier)."""
+    expected = expected_contact_s(params)
+    name = (f"contact at the paper's collision time (t = {COLLISION_S:g} s)"
+            if math.isclose(expected, COLLISION_S, abs_tol=1e-9) else
+            f"contact when P_cmd reaches the wall (t = {expected:.3g} s for wall_gap_mm {params['wall_gap_mm']:g}, "
+            f"travel_mm {params['travel_mm']:g})")
+    return Check(name,
+                 abs(contact - expected) <= CONTACT_TOLERANCE_S and abs(contact_cmp - expected) <= CONTACT_TOLERANCE_S,
+                 f"{contact:.3f} s (proposed), {contact_cmp:.3f} s (position control)",
+                 f"within {CONTACT_TOLERANCE_S:g} s of {expected:.3g} s (force > {CONTACT_FORCE_N:g} N)")
+
+
 def _schedule(comparison: bool) -> list[tuple[float, Mode]]:
     if comparison:
         return [(COMPARISON_FORCE_FROM_S, Mode.FORCE)]
@@ -721,10 +744,7 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
     worst_force_jump = max(max(j["force_N"], j["force_target_N"]) for j in jumps.values())
     worst_position_jump = max(j["position_m"] for j in jumps.values())
     checks = [
-        Check("contact at the paper's collision time (t = 3.0 s)",
-              abs(contact - COLLISION_S) <= 0.15 and abs(contact_cmp - COLLISION_S) <= 0.15,
-              f"{contact:.3f} s (proposed), {contact_cmp:.3f} s (position control)",
-              f"within 0.15 s of {COLLISION_S:g} s (force > {CONTACT_FORCE_N:g} N)"),
+        contact_check(contact, contact_cmp, params),
         Check("small impact force against the position-control comparison",
               impact <= 1.5 * f_max and impact <= 0.5 * impact_cmp,
               f"peak {impact:.3f} N (proposed) vs {impact_cmp:.3f} N (position control)",
@@ -755,7 +775,8 @@ def evaluate(proposed: Trace, comparison: Trace, setup: FingerSetup, gains: Gain
     metrics = {
         "impact_peak_N": {"proposed": impact, "position_control": impact_cmp,
                           "proposed_world_truth": impact_true, "position_control_world_truth": impact_cmp_true},
-        "first_contact_s": {"proposed": contact, "position_control": contact_cmp},
+        "first_contact_s": {"proposed": contact, "position_control": contact_cmp,
+                            "expected": expected_contact_s(params)},
         "force_constrained_mean_N": float(np.mean(held)),
         "force_mode_mean_N": float(np.mean(settled)),
         "force_step": {"at_s": STEP_AT_S, "from_N": f_max, "to_N": f_step,
@@ -908,7 +929,8 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
             a.set_xlim(0, t[-1] + period_s)
             a.grid(True, alpha=0.3)
     axes[0, 0].set_title("Fig. 9 (a) proposed: position")
-    axes[1, 0].set_title("Fig. 9 (b) proposed: force (impact at t = 3.0 s, step at t = 7.6 s)")
+    axes[1, 0].set_title(f"Fig. 9 (b) proposed: force (impact at t = {expected_contact_s(params):.3g} s, "
+                         f"step at t = {STEP_AT_S:g} s)")
     axes[0, 1].set_title("Fig. 10 (a) position control: position")
     axes[1, 1].set_title("Fig. 10 (b) position control: force (force mode from t = 5.5 s)")
 
@@ -1003,6 +1025,12 @@ def validate(params: dict[str, float]) -> None:
     if not params["travel_mm"] > params["wall_gap_mm"]:
         raise ValueError(f"--param travel_mm ({params['travel_mm']:g}) must exceed wall_gap_mm "
                          f"({params['wall_gap_mm']:g}): P_cmd goes through the wall")
+    contact = expected_contact_s(params)
+    if contact < FCP_FROM_S + params["crossfade_s"]:
+        raise ValueError(f"--param wall_gap_mm {params['wall_gap_mm']:g}, travel_mm {params['travel_mm']:g}: P_cmd "
+                         f"reaches the wall at t = {contact:.3g} s, before the force-constrained position mode has "
+                         f"taken over ({FCP_FROM_S:g} s + the {params['crossfade_s']:g} s cross-fade): the impact "
+                         f"against position control is measured in that mode; raise wall_gap_mm or lower travel_mm")
     period = _period(params)
     spec = load_rig(RIG_PATH)
     try:
@@ -1134,8 +1162,8 @@ EXPERIMENT = Experiment(
               exclusive_minimum=0.0),
         Param("crossfade_s", 0.1, "s", "cross-fade time of a mode switch (Fig. 5 SW1/SW2)", exclusive_minimum=0.0,
               maximum=1.0),
-        Param("wall_gap_mm", 8.0, "mm", "wall surface ahead of the fingertip at t = 0 (contact at 3.0 s with the "
-              "defaults)", exclusive_minimum=0.0, maximum=30.0),
+        Param("wall_gap_mm", 8.0, "mm", "wall surface ahead of the fingertip at t = 0 (P_cmd reaches it at 0.6 + 3.0 gap / "
+              "travel s: the paper's 3.0 s with the defaults)", exclusive_minimum=0.0, maximum=30.0),
         Param("travel_mm", 10.0, "mm", "P_cmd travel from t = 0.6 to 3.6 s (through the wall)",
               exclusive_minimum=0.0, maximum=40.0),
         Param("period_ms", 9.0, "ms", "control period = SYNC period (the rig's bus allows >= 8.83 ms)",
