@@ -113,9 +113,27 @@ def test_each_controller_holds_the_force_its_paper_says(small_run):
     # past its minimum plus Fi (whether it then survives the pulse is the table's business)
     heavy = 1
     assert doc["cases"][heavy]["min_force_N"] > 5.0
-    for name, ceiling in (("grasp-pid", PID_DESIRED_N), ("flc", 4.0), ("tactile", 4.0)):
-        assert rows[name][heavy]["dropped"] and rows[name][heavy]["peak_force_N"] <= ceiling + 0.15, name
+    # (the tactile law's ramp is tracked with its feedforward: the force runs ~0.2 N past the
+    # cap where the ramp stops at it)
+    for name, ceiling, over in (("grasp-pid", PID_DESIRED_N, 0.15), ("flc", 4.0, 0.15), ("tactile", 4.0, 0.25)):
+        assert rows[name][heavy]["dropped"] and rows[name][heavy]["peak_force_N"] <= ceiling + over, name
     assert rows["eq12-pi"][heavy]["peak_force_N"] > rows["eq12-pi"][heavy]["min_force_N"] + 1.0
+    # the drops the caps explain are marked as such (flc's 4 N is where it rests, not a cap)
+    assert [rows[name][heavy]["beyond_ceiling"] for name in ("grasp-pid", "tactile", "flc", "eq12-pi")] == \
+        [True, True, False, False]
+    assert not any(rows[name][0]["beyond_ceiling"] for name in rows)
+
+
+@pytest.mark.timeout(900)
+def test_the_tactile_contender_holds_what_its_cap_allows(small_run):
+    # the easy object (F_min 2.5 N, under Table I's 4 N): the slip its pads' images show
+    # raises the force in time (it dropped 3 of 3 when the rigid pad's image did not move)
+    _, stdout, doc, _ = small_run
+    easy = doc["results"]["tactile"][0]
+    assert not easy["dropped"] and easy["slip_mm"] < 10.0, easy
+    assert easy["reaction_s"] is not None and easy["reaction_s"] < 0.05, easy
+    assert doc["summary"]["tactile"]["drops_beyond_ceiling"] == 1
+    assert "DROP>cap" in stdout and "tactile 4 N" in stdout
 
 
 @pytest.mark.timeout(900)

@@ -67,6 +67,8 @@ METRIC_DEFINITIONS = {
     "reaction_s": f"slip onset (slip {1e6 * SLIP_ONSET_MARGIN_M:g} um beyond the pads' elastic shear under the "
                   f"load) to the grasp force {FORCE_RISE_N:g} N above its level before the phase (table or "
                   f"disturbance) the onset fell in; negative: the force rose first",
+    "beyond_ceiling": "min_force_N is above the most force per finger the controller can ask for (its law's cap "
+                      "or its one set force: the controller's force_ceiling_N); such a drop is marked DROP>cap",
 }
 
 
@@ -114,6 +116,12 @@ def _range(values: list[float]) -> list[float] | None:
     return [round(min(values), 4), round(max(values), 4)] if values else None
 
 
+def beyond_ceiling(contender: Contender, case: GraspCase) -> bool:
+    """The object needs more force per finger than the contender can ask for (its
+    force_ceiling_N): a drop then says nothing about what it senses."""
+    return contender.force_ceiling_N is not None and case.min_force_N > contender.force_ceiling_N
+
+
 def summarise(rows: list[dict]) -> dict:
     """One contender's rows (metrics or errors) -> its summary over the cases it finished."""
     done = [r for r in rows if r.get("error") is None]
@@ -125,6 +133,7 @@ def summarise(rows: list[dict]) -> dict:
         "finished": len(done),
         "errors": len(rows) - len(done),
         "drops": sum(r["dropped"] for r in done),
+        "drops_beyond_ceiling": sum(r["dropped"] and bool(r.get("beyond_ceiling")) for r in done),
         "peak_over_min_median": _median(finite("peak_over_min", done)),
         "peak_over_min_range": _range(finite("peak_over_min", done)),
         "hold_over_min_median": _median(finite("hold_over_min", held)),
@@ -181,7 +190,7 @@ async def run_compare(cases: Sequence[GraspCase], contenders: Sequence[Contender
                     row.update(error=str(exc), attempts=attempt)
                 else:
                     row.update(case_metrics(trace, timeline), error=None, simulated_s=round(trace.simulated_s, 3),
-                               attempts=attempt)
+                               attempts=attempt, beyond_ceiling=beyond_ceiling(contender, case))
                     simulated += trace.simulated_s
                     if i == 0:
                         traces[contender.name] = trace
@@ -197,8 +206,8 @@ async def run_compare(cases: Sequence[GraspCase], contenders: Sequence[Contender
         "clock": "lock-step",
         "rig": str(runner.REFERENCE_RIG.name),
         "timeline": asdict(timeline),
-        "controllers": [{"name": c.name, "paper": c.paper, "summary": c.summary, "parameters": c.parameters}
-                        for c in contenders],
+        "controllers": [{"name": c.name, "paper": c.paper, "summary": c.summary, "parameters": c.parameters,
+                         "force_ceiling_N": c.force_ceiling_N} for c in contenders],
         "metric_definitions": METRIC_DEFINITIONS,
         "cases": [c.as_dict() for c in cases],
         "results": results,
@@ -252,8 +261,8 @@ def objects_table(document: dict) -> str:
             if r.get("error") is not None:
                 cells.append("error")
             else:
-                cells.append(f"{'DROP' if r['dropped'] else 'held'} {r['peak_over_min']:.2f}x "
-                             f"{r['slip_mm']:.1f}mm")
+                verdict = ("DROP>cap" if r.get("beyond_ceiling") else "DROP") if r["dropped"] else "held"
+                cells.append(f"{verdict} {r['peak_over_min']:.2f}x {r['slip_mm']:.1f}mm")
         rows.append(cells)
     return _grid(rows)
 
@@ -266,6 +275,8 @@ def summary_table(document: dict) -> str:
         s = document["summary"][c["name"]]
         held = s["finished"] - s["drops"]
         drops = f"{s['drops']}/{s['finished']}" + (f" ({s['errors']} err)" if s["errors"] else "")
+        if s.get("drops_beyond_ceiling"):
+            drops += f" ({s['drops_beyond_ceiling']} >cap)"
         rows.append([c["name"], c["paper"], drops,
                      _fmt_range(s["peak_over_min_median"], s["peak_over_min_range"]),
                      _fmt_range(s["hold_over_min_median"], s["hold_over_min_range"]),

@@ -191,6 +191,10 @@ class Contender:
     summary: str
     parameters: dict
     engage: Callable[[Any, Callable[[float], StepTicker]], Awaitable[Engagement]]
+    #: The most grasp force per finger it can ask for (N): its law's cap or its one set
+    #: force; None when it has none. An object whose minimum force is above it cannot be
+    #: held by this controller, whatever it senses (compare marks such drops).
+    force_ceiling_N: float | None = None
 
 
 # -- the run -------------------------------------------------------------------------------

@@ -96,8 +96,11 @@ def run(args) -> int:
     print(f"\n{len(contenders)} controllers x {len(cases)} objects (seed {args.seed}), emulated reference rig, "
           f"lock-step\n")
     print(objects_table(doc))
+    ceilings = ", ".join(f"{c['name']} {c['force_ceiling_N']:g} N" for c in doc["controllers"]
+                         if c.get("force_ceiling_N") is not None)
     print("\nper object: held/DROP, peak grasp force over the minimum m g/(2 mu) (with any added weight), "
-          "largest slip\n")
+          "largest slip" + (f"; DROP>cap: the minimum is above the most force the controller can ask for "
+                            f"({ceilings})" if ceilings else "") + "\n")
     print(summary_table(doc))
     print("\nmedian (range) over the objects; reaction: slip onset to force increase, over the objects "
           "that slipped (negative: the force rose first)")
