@@ -423,7 +423,7 @@ def contact_check(contact: float, contact_cmp: float, params: dict) -> Check:
     """First contact of both runs at the time the commanded travel reaches the wall (the
     paper's t = 3.0 s at its parameters; a nearer wall or a longer travel makes it earlier)."""
     expected = expected_contact_s(params)
-    name = (f"contact at the paper's collision time (t = {COLLISION_S:g} s)"
+    name = (f"contact at the paper's collision time (t = {COLLISION_S:.1f} s)"
             if math.isclose(expected, COLLISION_S, abs_tol=1e-9) else
             f"contact when P_cmd reaches the wall (t = {expected:.3g} s for wall_gap_mm {params['wall_gap_mm']:g}, "
             f"travel_mm {params['travel_mm']:g})")
