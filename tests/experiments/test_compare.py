@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import compare, runner
 from handbus.experiments.grasp_contenders import CONTENDERS, PID_DESIRED_N, flc1_touch_force
 from handbus.experiments.grasp_scenario import (FRICTION_RANGE, GRAVITY, MASS_RANGE_KG, CaseTrace, GraspCase,

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import force_step as fs
 from handbus.experiments.base import ExperimentError
 

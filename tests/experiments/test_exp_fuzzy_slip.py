@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from handbus.controllers.laws.fuzzy import FLC2
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import fuzzy_slip as fz
 from handbus.experiments.base import ExperimentContext, ExperimentError
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from handbus.controllers.runtime import ControlLoop, StabilityError
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import grasp_under_slip as gus
 
 PAPER = gus.EXPERIMENT.resolve({})

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from handbus.controllers.laws.handover import HandoverLaw, HandoverPhase, Role
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import handover as ho
 
 PAPER = ho.EXPERIMENT.resolve({})

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from handbus.controllers.runtime import BusBudgetError
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import EXPERIMENTS, get_experiment
 from handbus.experiments import _load as load_registry
 from handbus.experiments import runner

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from handbus.controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import get_experiment
 from handbus.experiments import tactile_adaptive_grasp as tag
 from handbus.experiments import tactile_adaptive_report as rep

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.experiments import wall_push as wp
 from handbus.firmware_sim.world import HandWorld
 

@@ -1,6 +1,6 @@
 """handctl finds its commands in handbus/handctl/commands/ and checks input before acting."""
 
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 
 
 def test_help_lists_the_commands(capsys):

@@ -8,7 +8,7 @@ import pytest
 from handbus.mqtt_broker import EmbeddedBroker
 from handbus.handctl.tools.daemon_client import DaemonClient, DaemonUnavailable
 
-from handbus.handctl import handctl
+from handbus.handctl import main as handctl
 from handbus.handctl.commands.daemon import parse_params
 from handbus.cli_common import BadInput
 
