@@ -170,3 +170,16 @@ def test_checks_pass_on_a_held_run_and_fail_on_each_fault():
     metrics = gus.evaluate(_trace(), PAPER)[0]
     assert metrics["slip_caught_s"] == pytest.approx(0.03, abs=2 * gus.RIG_PERIOD_S)
     assert math.isfinite(metrics["reaction_time_s"])
+
+
+def test_the_drop_check_follows_the_table_travel():
+    # an object that rode a 3 mm table travel down: 3 mm of slip, under the 5 mm that marks a
+    # drop on the paper's 30 mm travel; on this travel it is the whole way down
+    short = gus.EXPERIMENT.resolve({"distance": "0.003"})
+    assert gus.drop_slip_limit(PAPER["distance"]) == gus.DROP_SLIP_M
+    assert gus.drop_slip_limit(short["distance"]) == pytest.approx(1.5e-3)
+    rode_down = _trace(slip_m=3e-3)
+    assert _verdicts(rode_down)[0] is True                     # the paper's travel: 3 mm is caught
+    check = gus.evaluate(rode_down, short)[1][0]
+    assert check.passed is False and "half the 3 mm table travel" in check.expected
+    assert gus.evaluate(_trace(), short)[1][0].passed          # 0.3 mm: held on either travel

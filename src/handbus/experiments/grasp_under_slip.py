@@ -71,7 +71,8 @@ SETTLE_S = 0.4
 #: After the slip is caught: the servo's transient (95 % of a step in ~0.19 s at 2 ms,
 #: force_servo.py) before F is compared with eq. 12.
 TRANSIENT_S = 0.25
-#: Not dropped: slip below this (m) and still pinched between both pads.
+#: Not dropped: slip below this (m) and still pinched between both pads (or below half the
+#: table travel when that is shorter: drop_slip_limit).
 DROP_SLIP_M = 5e-3
 #: Slip onset in the world: the object slid this far (m) along the pads, past their elastic
 #: shear under the whole weight (20 kN/m per pad: 49 um at m g / 2).
@@ -328,6 +329,14 @@ def _longest_run(mask: np.ndarray, period: float) -> float:
     return best * period
 
 
+def drop_slip_limit(distance: float) -> float:
+    """The slip (m) that counts as dropped on a table travel of ``distance`` m: DROP_SLIP_M,
+    or half the travel when that is shorter: an object the fingers never caught rides the
+    table down its whole travel, so on a 3 mm travel it slides 3 mm, not 5, and would have
+    passed for held."""
+    return min(DROP_SLIP_M, 0.5 * distance)
+
+
 def evaluate(trace: Trace, params: dict, period: float = RIG_PERIOD_S) -> tuple[dict, list[Check]]:
     a = trace.arrays()
     t, F, f, Fr, slip = a["t"], a["grasp"], a["friction"], a["reference"], a["slip"]
@@ -373,12 +382,15 @@ def evaluate(trace: Trace, params: dict, period: float = RIG_PERIOD_S) -> tuple[
         "end_pad_normal_forces_N": list(pads),
         "end_object_speed_mm_s": 1e3 * trace.end_object_speed,
     }
-    held = max_slip < DROP_SLIP_M and trace.end_between_fingers and min(pads) > 0.5 * Fi
+    drop_slip = drop_slip_limit(params["distance"])
+    held = max_slip < drop_slip and trace.end_between_fingers and min(pads) > 0.5 * Fi
     checks = [
         Check(f"{tag}: object not dropped (world)", held,
               f"slip {1e3 * max_slip:.2f} mm, pads {pads[0]:.2f}/{pads[1]:.2f} N, "
               f"{'between' if trace.end_between_fingers else 'NOT between'} fingers",
-              f"slip < {1e3 * DROP_SLIP_M:g} mm, both pads > {0.5 * Fi:g} N, between fingers"),
+              f"slip < {1e3 * drop_slip:g} mm" + ("" if drop_slip == DROP_SLIP_M else
+                                                   f" (half the {1e3 * params['distance']:g} mm table travel)")
+              + f", both pads > {0.5 * Fi:g} N, between fingers"),
         Check(f"{tag}: F follows eq. 12", rms <= TRACKING_RMS_SHARE * mean_ref,
               f"RMS(F - F_r) {rms:.3f} N at F_r {mean_ref:.2f} N",
               f"<= {100 * TRACKING_RMS_SHARE:g} % of F_r from {TRANSIENT_S:g} s after caught"),
