@@ -254,3 +254,30 @@ def test_the_ringing_after_the_step_is_measured_from_the_rise_on():
     assert r["contact_lost_ticks"] == 3                       # the ticks at 8.007, 8.016, 8.025 s
     trace.force_true = trace.force
     assert wp.contact_lost_ticks(trace) == 0
+
+
+# -- the contact check follows the travel and the wall (issue 18.3), no bus -----------------
+def test_the_expected_contact_is_where_p_cmd_reaches_the_wall():
+    assert wp.expected_contact_s(PAPER) == pytest.approx(wp.COLLISION_S)         # the paper's 8 of 10 mm
+    near = wp.EXPERIMENT.resolve({"wall_gap_mm": "6"})
+    assert wp.expected_contact_s(near) == pytest.approx(0.6 + 3.0 * 6 / 10)      # 2.4 s
+    longer = wp.EXPERIMENT.resolve({"travel_mm": "12"})
+    assert wp.expected_contact_s(longer) == pytest.approx(0.6 + 3.0 * 8 / 12)    # 2.6 s
+
+
+def test_the_contact_check_expects_the_commanded_time_and_the_papers_at_its_parameters():
+    paper = wp.contact_check(3.02, 3.05, PAPER)
+    assert paper.passed and paper.name == "contact at the paper's collision time (t = 3.0 s)"
+    near = wp.EXPERIMENT.resolve({"wall_gap_mm": "6"})
+    early = wp.contact_check(2.43, 2.46, near)                 # what a 6 mm wall gives
+    assert early.passed and "t = 2.4 s" in early.name and "wall_gap_mm 6" in early.name
+    assert not wp.contact_check(3.0, 3.0, near).passed           # the paper's time is wrong there
+    assert not wp.contact_check(2.43, 2.7, near).passed          # both runs must touch then
+    assert not wp.contact_check(2.43, math.nan, near).passed     # one never touched
+
+
+def test_a_wall_reached_before_the_force_constrained_mode_is_refused():
+    # 4 of 10 mm: P_cmd at the wall at 1.8 s, the mode switch at 2 s (+0.1 s cross-fade)
+    with pytest.raises(ValueError, match="reaches the wall at t = 1.8 s, before the force-constrained"):
+        wp.EXPERIMENT.resolve({"wall_gap_mm": "4"})
+    wp.EXPERIMENT.resolve({"wall_gap_mm": "6"})                  # 2.4 s: after it, accepted
