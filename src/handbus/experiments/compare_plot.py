@@ -43,6 +43,8 @@ def plot(document: dict, traces: dict[str, CaseTrace], timeline: Timeline, path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from handbus.experiments.figure_layout import save_figure
     from matplotlib.lines import Line2D
 
     names = [c["name"] for c in document["controllers"]]
@@ -117,8 +119,4 @@ def plot(document: dict, traces: dict[str, CaseTrace], timeline: Timeline, path:
     ax.grid(True, alpha=0.3)
     fig.suptitle(f"handctl compare: {len(names)} grasp controllers on {document['objects']} seeded objects "
                  f"(seed {document['seed']}), emulated reference rig, lock-step")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)      # titles and labels inside the figure

@@ -463,6 +463,8 @@ def plot(traces: list[Trace], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from handbus.experiments.figure_layout import save_figure
+
     fig, axes = plt.subplots(2, len(traces), figsize=(6.0 * len(traces), 7.0), sharex=True, squeeze=False)
     for col, (trace, letters) in enumerate(zip(traces, (("a", "b"), ("c", "d")))):
         t, desired, force, command = trace.arrays()
@@ -481,11 +483,7 @@ def plot(traces: list[Trace], path: Path) -> Path:
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
     fig.suptitle("force-step (fourth paper, Fig. 6): grasp-force PI-D through eq. 1 to the velocity-mode amp, 250 Hz")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)      # titles and labels inside the figure
 
 
 def validate(params: dict[str, float]) -> None:

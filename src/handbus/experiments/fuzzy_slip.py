@@ -280,6 +280,8 @@ def plot(trace: Trace, sweep, info: dict, flc: FLC2, speed_per_volt: float, path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from handbus.experiments.figure_layout import save_figure
+
     t = trace.array("t")
     force, volts, slip = trace.array("force"), trace.array("voltage"), trace.array("slip_rate")
     no_slip = np.array([flc.infer(f, 0.0).output for f in force])
@@ -340,11 +342,7 @@ def plot(trace: Trace, sweep, info: dict, flc: FLC2, speed_per_volt: float, path
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle("fuzzy-slip (fifth paper, Fig. 4): FLC2 closes the grasp as the table drops (shaded: table moving)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)      # titles and labels inside the figure
 
 
 def validate(params: dict[str, float]) -> None:

@@ -408,6 +408,8 @@ def plot(traces: list[Trace], params: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from handbus.experiments.figure_layout import save_figure
+
     rows = 4
     fig, axes = plt.subplots(rows, len(traces), figsize=(6.2 * len(traces), 10.5), sharex="col", squeeze=False,
                              gridspec_kw={"height_ratios": [2.2, 1, 1, 1]})
@@ -446,10 +448,7 @@ def plot(traces: list[Trace], params: dict, path: Path) -> Path:
     fig.suptitle(f"grasp-under-slip (first paper, Figs. 8-9): eq. 12 + Fig. 7 PI servo on the emulated rig\n"
                  f"m = {params['mass']:g} kg, mu = {mu:g}, Fi = {params['contact_force']:g} N, "
                  f"k = {params['slip_gain']:g}, table {1e3 * params['distance']:g} mm down (shaded)", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)      # titles and labels inside the figure
 
 
 async def run(ctx: ExperimentContext, params: dict) -> ExperimentResult:

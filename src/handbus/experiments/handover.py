@@ -500,6 +500,8 @@ def plot(trace: Trace, params: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from handbus.experiments.figure_layout import save_figure
+
     a = trace.arrays()
     t = a["t"]
     mu, mu4 = params["mu"], trace.receiver_mu
@@ -553,10 +555,7 @@ def plot(trace: Trace, params: dict, path: Path) -> Path:
     ax[0].set_title(f"handover (second paper, Fig. 7): robot hand to a receiver on the emulated rig\n"
                     f"m = {params['mass']:g} kg, mu = {mu:g}, alpha = {params['alpha']:g} N, receiver mu = {mu4:g}, "
                     f"contact threshold {params['contact_threshold']:g} N", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)      # titles and labels inside the figure
 
 
 async def run(ctx: ExperimentContext, params: dict) -> ExperimentResult:

@@ -204,6 +204,8 @@ def plot(cylinders: list[LiftTrace], cube: tuple[LiftTrace, LiftTrace] | None, s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from handbus.experiments.figure_layout import save_figure
+
     fig = plt.figure(figsize=(13.0, 9.6))
     grid = fig.add_gridspec(3, 2, height_ratios=[2.2, 1.0, 2.2], hspace=0.42, wspace=0.22)
     ax13 = fig.add_subplot(grid[0, 0])
@@ -289,6 +291,4 @@ def plot(cylinders: list[LiftTrace], cube: tuple[LiftTrace, LiftTrace] | None, s
     for axis in (ax13, ax12, ax15, axh):
         axis.grid(True, alpha=0.3)
     fig.suptitle(title or "tactile-adaptive-grasp (third paper, Figs. 13-15)", fontsize=10.5)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)      # titles and labels inside the figure

@@ -903,6 +903,8 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from handbus.experiments.figure_layout import save_figure
     from matplotlib.patches import Patch
 
     fig, axes = plt.subplots(3, 2, figsize=(13.0, 10.5))
@@ -977,11 +979,7 @@ def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: 
     fig.suptitle(f"wall-push (third paper, Figs. 9-10): the thumb of the emulated three-finger hand\n"
                  f"DOB + robust acceleration control in torque mode (eqs. 1-7), modes of eqs. 8-12, "
                  f"{1e3 * period_s:g} ms loop (what 1 Mbit/s CAN carries)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)      # titles and labels inside the figure
 
 
 # -- the experiment -------------------------------------------------------------------------

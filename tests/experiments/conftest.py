@@ -1,0 +1,17 @@
+"""Every figure an experiment test renders must have its titles and labels inside it: the
+figures' saver raises instead of warning (handbus.experiments.figure_layout)."""
+
+from __future__ import annotations
+
+import pytest
+
+from handbus.experiments import figure_layout
+
+
+@pytest.fixture(scope="session", autouse=True)
+def figures_must_fit():
+    # session scope: the module-scoped runs (compare's, wall-push's) render under it too
+    before = figure_layout.STRICT
+    figure_layout.STRICT = True
+    yield
+    figure_layout.STRICT = before
