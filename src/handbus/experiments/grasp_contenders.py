@@ -22,18 +22,20 @@ scenario (grasp_scenario.py) does the rest. What each is:
     tactile array's image goes through the slip extractor (eqs. 13, 15: centre-of-pressure
     differences, moving average, 3x3 Gaussian) and the slip-adaptive update (eqs. 14-20,
     Table II, floor 0.3 N, cap 4.0 N: Table I's fingertip force) sets the desired grasp
-    force, tracked by the reference rig's own force servo (Fig. 7 PI, as eq12-pi: the
-    paper's DOB force mode needs its torque-mode hand). Two fingers, not three: the
+    force, tracked by the reference rig's own force servo (Fig. 7 PI, eq12-pi's gains, at
+    setpoint weight 1 and with the reference's rate fed forward: the paper's DOB force mode
+    needs its torque-mode hand, and the weight 1/3 lagged the law's ramp by 78 ms). Two
+    fingers, not three: the
     per-finger weights are chosen so every sum over fingers in eqs. 16-20 is the paper's
     hand's at the same grasp force (thumb f, fingers f/2 each): m_i = (2.5 + 1.25)/2 =
     1.875, h_p = (2.5 0.075 + 1.25 0.5 (0.025 + 0.005)) / (2 1.875) = 0.055 on both pads.
     Gravity runs along the pads' y (rows), so pad y is the law's x (Table II: G_py = 0).
-    Measured on this rig: while the object's 50 mm face slides over the 27 mm pad, the
-    centre of pressure does not move (the face covers the pad, and the emulated pad has no
-    surface shear that would carry the pressure along), so e_S stays 0 and the force stays at
-    its floor; the extractor first reads slip when the object lands on the table (0.34 s
-    after the table started, 0.2 kg at 0.55 m/s^2). The paper's soft pad shifts its centre of
-    pressure under a tangential load before the object slides; this rig's does not.
+    Measured on this rig (docs/rig_model.md, "handctl compare: the tactile contender"): with
+    a rigid pad's image the object's 50 mm face covering the 27 mm pad moved no centre of
+    pressure while it slid, e_S stayed 0 and all 3 objects dropped; the pads now image
+    through the fingertip's elastic layer (firmware_sim/world/pad_layer.py), and with the
+    ramp tracked it holds 8 of 8 (seed 1), slip 4-29 mm. It cannot hold an object that needs
+    more than its 4.0 N cap (force_ceiling_N: DROP>cap in the table).
 """
 
 from __future__ import annotations
