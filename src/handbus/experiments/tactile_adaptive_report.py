@@ -291,4 +291,6 @@ def plot(cylinders: list[LiftTrace], cube: tuple[LiftTrace, LiftTrace] | None, s
     for axis in (ax13, ax12, ax15, axh):
         axis.grid(True, alpha=0.3)
     fig.suptitle(title or "tactile-adaptive-grasp (third paper, Figs. 13-15)", fontsize=10.5)
-    return save_figure(fig, path, dpi=110)      # titles and labels inside the figure
+    # its own gridspec spacing (tight_layout cannot place Fig. 14's two-row axes); the texts
+    # are still wrapped and checked inside the figure
+    return save_figure(fig, path, dpi=110, layout=lambda f: None)
