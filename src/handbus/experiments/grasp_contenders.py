@@ -22,18 +22,20 @@ scenario (grasp_scenario.py) does the rest. What each is:
     tactile array's image goes through the slip extractor (eqs. 13, 15: centre-of-pressure
     differences, moving average, 3x3 Gaussian) and the slip-adaptive update (eqs. 14-20,
     Table II, floor 0.3 N, cap 4.0 N: Table I's fingertip force) sets the desired grasp
-    force, tracked by the reference rig's own force servo (Fig. 7 PI, as eq12-pi: the
-    paper's DOB force mode needs its torque-mode hand). Two fingers, not three: the
+    force, tracked by the reference rig's own force servo (Fig. 7 PI, eq12-pi's gains, at
+    setpoint weight 1 and with the reference's rate fed forward: the paper's DOB force mode
+    needs its torque-mode hand, and the weight 1/3 lagged the law's ramp by 78 ms). Two
+    fingers, not three: the
     per-finger weights are chosen so every sum over fingers in eqs. 16-20 is the paper's
     hand's at the same grasp force (thumb f, fingers f/2 each): m_i = (2.5 + 1.25)/2 =
     1.875, h_p = (2.5 0.075 + 1.25 0.5 (0.025 + 0.005)) / (2 1.875) = 0.055 on both pads.
     Gravity runs along the pads' y (rows), so pad y is the law's x (Table II: G_py = 0).
-    Measured on this rig: while the object's 50 mm face slides over the 27 mm pad, the
-    centre of pressure does not move (the face covers the pad, and the emulated pad has no
-    surface shear that would carry the pressure along), so e_S stays 0 and the force stays at
-    its floor; the extractor first reads slip when the object lands on the table (0.34 s
-    after the table started, 0.2 kg at 0.55 m/s^2). The paper's soft pad shifts its centre of
-    pressure under a tangential load before the object slides; this rig's does not.
+    Measured on this rig (docs/rig_model.md, "handctl compare: the tactile contender"): with
+    a rigid pad's image the object's 50 mm face covering the 27 mm pad moved no centre of
+    pressure while it slid, e_S stayed 0 and all 3 objects dropped; the pads now image
+    through the fingertip's elastic layer (firmware_sim/world/pad_layer.py), and with the
+    ramp tracked it holds 8 of 8 (seed 1), slip 4-29 mm. It cannot hold an object that needs
+    more than its 4.0 N cap (force_ceiling_N: DROP>cap in the table).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ import math
 
 import numpy as np
 
-from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT
+from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPI, critically_damped_gains
 from handbus.controllers.laws.fuzzy import FLC1, FLC2
 from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.laws.paper3_adaptive_grasp import TABLE_II, GraspForceParameters, SlipAdaptiveGraspForce
@@ -127,17 +129,34 @@ TACTILE_MAXIMUM_N = 4.0
 TACTILE_PADS = ("tactile_left", "tactile_right")
 
 
+def tracking_servo(period_s: float) -> ForceServoPI:
+    """The reference rig's Fig. 7 PI (critically damped gains at ``period_s``, the servo
+    eq12-pi runs) with setpoint weight 1: the tactile law's reference is a ramp (eq. 14 adds
+    an increment every step) and it is tracked with the ramp's feedforward
+    (TactileSlipGrasp). The weight 1/3 that keeps eq12-pi's steps from overshooting leaves
+    F/F_r = p^2/(s+p)^2, a lag of 2/p = 78 ms behind a ramp at 2 ms: measured, the fingers
+    reached the objects' minimum force 70 ms after the law asked for it, and 4 of 8 objects
+    (seed 1) rode the table down its 30 mm first."""
+    gains = critically_damped_gains(REFERENCE_RIG_PLANT, period_s)
+    return ForceServoPI(gains.kp, gains.ki, 1.0, output_limit=grasp_under_slip.SERVO_LIMIT_RAD_S)
+
+
 class TactileSlipGrasp(Controller):
     """Third paper, eqs. 13-20 on the reference gripper: both pads' images through the slip
-    extractor into the slip-adaptive grasp force, tracked by the Fig. 7 PI servo."""
+    extractor into the slip-adaptive grasp force, tracked by the Fig. 7 PI servo plus the
+    reference's rate over the plant's gain (``plant``: w_ff = dF_r/dt / G, the shaft speed
+    that turns the force at that rate on Fig. 7's integrating plant). The paper tracks F_ref
+    with its DOB force mode (Fig. 1); this is that tracking on the velocity-mode amp."""
 
     def __init__(self, servo, params: GraspForceParameters = TWO_FINGER_TABLE_II, *,
-                 initial_force: float = TACTILE_INITIAL_N, maximum_force: float = TACTILE_MAXIMUM_N):
+                 initial_force: float = TACTILE_INITIAL_N, maximum_force: float = TACTILE_MAXIMUM_N,
+                 plant=REFERENCE_RIG_PLANT):
         self.name = "tactile slip-adaptive"
         self.reads = {"ft_left": "wrench", "ft_right": "wrench",
                       **{pad: ("pressure", "tactile_timestamp") for pad in TACTILE_PADS}}
         self.writes = {"gripper": "velocity"}
         self.servo = servo
+        self.plant = plant
         self.law = SlipAdaptiveGraspForce(params, minimum_force=initial_force, maximum_force=maximum_force)
         self.extractors = [SlipExtractor(TAXEL_ROW_COL, TAXEL_XY, (ROWS, COLUMNS), taxel_area=TAXEL_AREA_M2)
                            for _ in TACTILE_PADS]
@@ -180,8 +199,12 @@ class TactileSlipGrasp(Controller):
 
     def update(self, inputs, dt):
         self._new_images(inputs)
+        previous = self.reference
         self.reference = self.law.update(self.normal_force, self.e_sx, self.e_sy, self.e_bar_sx, self.e_bar_sy, dt)
-        self.command = self.servo.update(self.reference, self._grasp_force(inputs), dt)
+        feedforward = (self.reference - previous) / dt / self.plant.loop_gain
+        limit = self.servo.output_limit
+        command = self.servo.update(self.reference, self._grasp_force(inputs), dt) + feedforward
+        self.command = float(min(limit, max(-limit, command)))
         return {"gripper": self.command}
 
     def check_stability(self, period_s: float) -> None:
@@ -192,7 +215,7 @@ async def engage_tactile(arena, make_ticker) -> Engagement:
     rig, world = arena.rig, arena.world
     await force_step.touch_object(rig, force_step.GripperConstants.of(world), TACTILE_INITIAL_N)
     devices = {**force_step.gripper_devices(rig), **{pad: rig.tactile(pad) for pad in TACTILE_PADS}}
-    ctl = TactileSlipGrasp(grasp_under_slip.servo_for({}, rig.period_s))
+    ctl = TactileSlipGrasp(tracking_servo(rig.period_s))
     loop = ControlLoop(devices, make_ticker(rig.period_s), rig.period_s, bus_budget=arena.bus_budget())
     loop.activate(ctl)
     return Engagement(loop, ctl, reference=lambda: ctl.reference)
@@ -206,11 +229,12 @@ CONTENDERS: dict[str, Contender] = {c.name: c for c in (
     Contender("tactile", "third paper, eqs. 13-20",
               "tactile slip extractor -> slip-adaptive grasp force (Table II) -> PI force servo",
               {"initial_N": TACTILE_INITIAL_N, "maximum_N": TACTILE_MAXIMUM_N, "m_i": TWO_FINGER_TABLE_II.m[0],
-               "h_p": TWO_FINGER_TABLE_II.h_px[0]}, engage_tactile),
+               "h_p": TWO_FINGER_TABLE_II.h_px[0]}, engage_tactile, force_ceiling_N=TACTILE_MAXIMUM_N),
     Contender("grasp-pid", "fourth paper, eqs. 1, 8-12",
               "grasp-force PI-D through the velocity-torque transformer, 250 Hz, desired 4.5 N",
               {"desired_N": PID_DESIRED_N, "k_gp": PID_PARAMS["k_gp"], "k_gi": PID_PARAMS["k_gi"],
-               "k_gd": PID_PARAMS["k_gd"], "period_s": force_step.CONTROL_PERIOD_S}, engage_pid),
+               "k_gd": PID_PARAMS["k_gd"], "period_s": force_step.CONTROL_PERIOD_S}, engage_pid,
+              force_ceiling_N=PID_DESIRED_N),
     Contender("flc", "fifth paper, FLC1 + FLC2",
               "FLC1 touch force, then FLC2 (force, F/T slip rate -> motor voltage) from the table start",
               {"touch_N": flc1_touch_force(), "force_range_N": FLC_PARAMS["force_range"],
