@@ -33,7 +33,7 @@ _RIG_KEYS = {"name", "description", "calibration_dir"}
 _CLOCK_KEYS = {"mode", "period_s"}
 _SIM_KEYS = {"model", "physics_dt", "seed", "object_mass", "object_friction"}
 _NODE_KEYS = {"name", "kind", "node_id", "serial", "heartbeat_ms", "heartbeat_timeout_s", "watchdog_ms",
-              "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
+              "rate_hz", "sync", "limits", "sim", "eds", "calibration", "role"}
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,9 @@ class NodeSpec:
     sim: dict[str, Any] = field(default_factory=dict)
     eds: str | None = None
     calibration: Path | None = None   # explicit calibration file (else found by serial)
+    # What the node is to the controllers (handbus.controllers.catalog.roles: "gripper",
+    # "finger_ft", ...): the catalog's controllers bind their devices by role, not by name.
+    role: str | None = None
 
     @property
     def is_drive(self) -> bool:
@@ -178,6 +181,9 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
     if not isinstance(sim, dict):
         raise ConfigError(f"{where}: [sim] must be a table")
     calibration = raw.get("calibration")
+    role = raw.get("role")
+    if role is not None and (not isinstance(role, str) or not role.isidentifier()):
+        raise ConfigError(f"{where}: role must be a name such as \"finger_ft\", got {role!r}")
     return NodeSpec(
         name=name, kind=kind, node_id=node_id, serial=serial,
         heartbeat_ms=_integer(raw.get("heartbeat_ms", 50), f"{where}: heartbeat_ms", 0, 65535),
@@ -186,6 +192,7 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
         rate_hz=_integer(raw.get("rate_hz", 1000), f"{where}: rate_hz", 1, 2000),
         sync=bool(raw.get("sync", True)), limits=limits, sim=dict(sim), eds=raw.get("eds"),
         calibration=None if calibration is None else (source.parent / str(calibration)),
+        role=role,
     )
 
 

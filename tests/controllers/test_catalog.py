@@ -1,0 +1,89 @@
+"""The controller catalog: entries bind to a rig by its device roles, refuse a rig without
+them (naming the role), check their parameters and their stability before anything runs,
+and the built controllers run in a ControlLoop over the rig's declared devices."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handbus.controllers.catalog import CATALOG, GRASP_CONTROLLERS, DeviceRoles, MissingRoleError, UnstableError, servable
+from handbus.controllers.catalog.roles import RoleError
+from handbus.controllers.catalog.tactile_slip import TaxelLayout
+from handbus.controllers.runtime import declaration_of
+from handbus.rig_catalog import packaged_rig
+from handbus.rig_file import load_rig
+
+REFERENCE = load_rig(packaged_rig("reference"))
+THREE_FINGER = load_rig(packaged_rig("three_finger"))
+LAYOUT = TaxelLayout(np.array([[0, 0], [0, 1], [1, 0], [1, 1]]), np.array([[0.0, 0.0], [0.003, 0.0], [0.0, 0.003],
+                                                                          [0.003, 0.003]]), (2, 2), 9e-6)
+
+
+def reference_roles() -> DeviceRoles:
+    return DeviceRoles.from_rig(REFERENCE, properties={"taxel_layout": LAYOUT})
+
+
+def test_the_reference_rig_file_names_the_gripper_and_the_fingertips_by_role():
+    roles = reference_roles()
+    assert roles.of("gripper") == ("gripper",)
+    assert roles.of("finger_ft") == ("ft_left", "ft_right")
+    assert roles.of("finger_tactile") == ("tactile_left", "tactile_right")
+    assert set(servable(roles)) == set(CATALOG)
+
+
+def test_every_entry_builds_on_the_reference_rig_declaring_only_its_roles_devices():
+    roles = reference_roles()
+    for name, entry in CATALOG.items():
+        controller = entry.build(roles, {}, 0.002)
+        decl = declaration_of(controller)
+        allowed = {d for use in entry.roles for d in roles.of(use.role)}
+        assert decl.devices <= allowed, (name, decl.devices, allowed)
+        written = {d for use in entry.roles if use.writes for d in roles.of(use.role)}
+        assert set(decl.writes) == written, name
+        description = entry.describe(roles)
+        assert description["servable"] and description["paper"] and description["params"] is not None
+
+
+def test_a_rig_without_a_gripper_is_refused_naming_the_missing_role():
+    roles = DeviceRoles.from_rig(THREE_FINGER)
+    for name in GRASP_CONTROLLERS:
+        with pytest.raises(MissingRoleError, match="role 'gripper'"):
+            CATALOG[name].build(roles, {}, 0.002)
+    assert "role 'gripper'" in CATALOG["slip_grasp"].describe(roles)["missing"][0]
+
+
+def test_a_role_on_a_node_of_the_wrong_kind_is_refused():
+    bad = REFERENCE.nodes[2]    # ft_left
+    spec = type(REFERENCE)(**{**REFERENCE.__dict__, "nodes": [
+        n if n is not bad else type(n)(**{**n.__dict__, "role": "gripper"}) for n in REFERENCE.nodes]})
+    with pytest.raises(RoleError, match="ft_left.*cannot play role 'gripper'"):
+        DeviceRoles.from_rig(spec)
+
+
+def test_parameters_are_checked_against_their_specs():
+    roles = reference_roles()
+    with pytest.raises(ValueError, match=r"force = 50 N is outside \[0.05, 10\] N"):
+        CATALOG["force_servo"].build(roles, {"force": 50.0}, 0.002)
+    with pytest.raises(ValueError, match="no parameter 'forse'.*force"):
+        CATALOG["force_servo"].build(roles, {"forse": 1.0}, 0.002)
+
+
+def test_unstable_gains_are_refused_before_anything_runs():
+    with pytest.raises(UnstableError, match="slip_grasp.*not stable"):
+        CATALOG["slip_grasp"].build(reference_roles(), {"kp": 90.0, "ki": 9e4}, 0.002)
+
+
+def test_the_tactile_contender_needs_the_taxel_layout_from_whoever_binds_the_rig():
+    with pytest.raises(RoleError, match="taxel layout"):
+        CATALOG["tactile_slip"].build(DeviceRoles.from_rig(REFERENCE), {}, 0.002)
+
+
+def test_force_servo_starts_bumpless_from_the_handed_over_command():
+    roles = reference_roles()
+    ctl = CATALOG["force_servo"].build(roles, {"force": 2.0}, 0.002)
+    wrench = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    measured = {"ft_left": {"wrench": wrench}, "ft_right": {"wrench": wrench}}
+    ctl.on_activate(measured, {"gripper": 1.5})
+    # at the target: the first command continues the one handed over
+    assert ctl.update(measured, 0.002)["gripper"] == pytest.approx(1.5, abs=1e-6)
