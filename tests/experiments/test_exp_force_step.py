@@ -13,6 +13,9 @@ import pytest
 from handbus.handctl import main as handctl
 from handbus.experiments import force_step as fs
 from handbus.experiments.base import ExperimentError
+from handbus.controllers.catalog.roles import TwoFingerGripper
+
+REFERENCE_HAND = TwoFingerGripper("gripper", ("ft_left", "ft_right"))
 
 PAPER = fs.EXPERIMENT.resolve({})
 REFERENCE = fs.GripperConstants()
@@ -120,7 +123,8 @@ def _inputs(fz: float, speed: float) -> dict:
 
 def _controller(desired=4.5, k_gp=0.1) -> fs.GraspForceStep:
     design = fs.design_transformer(REFERENCE, k_gp=0.1, period_s=fs.CONTROL_PERIOD_S)
-    return fs.GraspForceStep(REFERENCE, design, k_gp=k_gp, k_gi=1e-5, k_gd=0.25, desired=desired)
+    return fs.GraspForceStep(REFERENCE, design, k_gp=k_gp, k_gi=1e-5, k_gd=0.25, desired=desired,
+                             hand=REFERENCE_HAND)
 
 
 def test_the_controller_closes_when_short_of_the_desired_force_through_eq9_and_eq1():

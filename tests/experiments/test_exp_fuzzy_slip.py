@@ -14,6 +14,9 @@ from handbus.controllers.laws.fuzzy import FLC2
 from handbus.handctl import main as handctl
 from handbus.experiments import fuzzy_slip as fz
 from handbus.experiments.base import ExperimentContext, ExperimentError
+from handbus.controllers.catalog.roles import TwoFingerGripper
+
+REFERENCE_HAND = TwoFingerGripper("gripper", ("ft_left", "ft_right"))
 
 PAPER = fz.EXPERIMENT.resolve({})
 
@@ -83,7 +86,7 @@ def _inputs(fz_n: float, friction_n: float) -> dict:
 
 def _controller() -> fz.FuzzySlipGrasp:
     flc = FLC2(force_range=PAPER["force_range"], slip_rate_range=PAPER["slip_rate_range"])
-    return fz.FuzzySlipGrasp(flc, fz.FrictionSlipRate(2 * fz.PAD_SHEAR_STIFFNESS, 0.002), PAPER["speed_per_volt"])
+    return fz.FuzzySlipGrasp(flc, fz.FrictionSlipRate(2 * fz.PAD_SHEAR_STIFFNESS, 0.002), PAPER["speed_per_volt"], REFERENCE_HAND)
 
 
 def test_no_effort_at_the_hold_force_without_slip_and_more_the_faster_it_slips():

@@ -12,6 +12,9 @@ import pytest
 from handbus.controllers.runtime import ControlLoop, StabilityError
 from handbus.handctl import main as handctl
 from handbus.experiments import grasp_under_slip as gus
+from handbus.controllers.catalog.roles import TwoFingerGripper
+
+REFERENCE_HAND = TwoFingerGripper("gripper", ("ft_left", "ft_right"))
 
 PAPER = gus.EXPERIMENT.resolve({})
 
@@ -54,7 +57,7 @@ def _inputs(fx: tuple[float, float], fz: tuple[float, float]) -> dict:
 
 
 def _controller(mu=0.4, fi=1.0, k=8.0):
-    return gus.SlipGraspController(gus.GraspForceLaw(mu, fi, k), gus.servo_for({"kp": None, "ki": None}))
+    return gus.SlipGraspController(gus.GraspForceLaw(mu, fi, k), gus.servo_for({"kp": None, "ki": None}), REFERENCE_HAND)
 
 
 def test_the_reference_is_eq12_on_the_per_finger_friction_force():
@@ -87,7 +90,7 @@ def test_the_grasp_controller_starts_bumpless_and_squeezes_when_short_of_eq12():
 
 
 def test_the_loop_refuses_gains_the_stability_check_rejects():
-    ctrl = gus.SlipGraspController(gus.GraspForceLaw(0.4), gus.servo_for({"kp": 5.0, "ki": None}))
+    ctrl = gus.SlipGraspController(gus.GraspForceLaw(0.4), gus.servo_for({"kp": 5.0, "ki": None}), REFERENCE_HAND)
     assert _controller().check_stability(0.002) is None
     with pytest.raises(ValueError, match="unstable"):
         ctrl.check_stability(0.002)
@@ -112,7 +115,7 @@ def test_the_loop_refuses_gains_the_stability_check_rejects():
 
 
 def test_closing_brakes_toward_the_contact_and_stops_at_the_touch():
-    close = gus.CloseOnObject(contact_angle=25.0)
+    close = gus.CloseOnObject(REFERENCE_HAND, contact_angle=25.0)
     free = _inputs((0, 0), (0.0, 0.0))
     close.on_activate({"gripper": {"position": 1.0}, **free}, {})
 

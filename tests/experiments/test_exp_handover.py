@@ -15,6 +15,9 @@ import pytest
 from handbus.controllers.laws.handover import HandoverLaw, HandoverPhase, Role
 from handbus.handctl import main as handctl
 from handbus.experiments import handover as ho
+from handbus.controllers.catalog.roles import TwoFingerGripper
+
+REFERENCE_HAND = TwoFingerGripper("gripper", ("ft_left", "ft_right"))
 
 PAPER = ho.EXPERIMENT.resolve({})
 G = ho.GRAVITY
@@ -110,7 +113,7 @@ def _inputs(fx: float, fz: float) -> dict:
 
 
 def test_the_giver_ignores_weight_changes_until_armed_then_releases_with_minus_alpha():
-    giver = ho.HandoverGiver(HandoverLaw(Role.GIVER), ho.servo_for({}))
+    giver = ho.HandoverGiver(HandoverLaw(Role.GIVER), ho.servo_for({}), REFERENCE_HAND)
     giver.on_activate(_inputs(0.0, 1.0), {"gripper": 0.0})
     for fx in np.linspace(0.0, 0.981, 100):          # the table moves away: weight arrives
         giver.update(_inputs(fx, 2.9), 0.002)

@@ -46,11 +46,12 @@ from typing import Any, AsyncIterator
 
 import numpy as np
 
-from handbus.controllers.laws.force_servo import EQ7_B0, EQ7_B1
-from handbus.controllers.laws.grasp_force_pid import GraspForcePID
-from handbus.controllers.laws.stability import GraspAxisPlant, check_grasp_force_pid, grasp_pid_poles
-from handbus.controllers.laws.velocity_torque import VelocityTorqueTransformer
-from handbus.controllers.runtime import ControlLoop, Controller, StepTicker
+from handbus.controllers.catalog.paper4_pid_grasp import (DESIGN_SETTLING_S, GraspForceStep,  # noqa: F401
+                                                          GripperConstants, TransformerDesign, design_transformer,
+                                                          grasp_axis_plant)
+from handbus.controllers.catalog.roles import TwoFingerGripper
+from handbus.controllers.laws.stability import check_grasp_force_pid, grasp_pid_poles
+from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.protocol.cia402 import Mode
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
                                           Param)
@@ -63,9 +64,6 @@ CONTROL_PERIOD_S = 0.004
 HOLDS = (0.5, 1.0, 1.4, 1.2)
 #: Settled (for the ripple): the last this many seconds of each hold after the first.
 STEADY_WINDOW_S = 0.3
-#: The design target for set 1 (k_gp = 0.1): 95 % of a step after this, critically damped
-#: (the paper: "within one second" and no overshoot; 20 % margin).
-DESIGN_SETTLING_S = 0.8
 #: "No overshoot": below this share of the step (a 4 N step: 0.08 N, 13 F/T counts).
 NO_OVERSHOOT = 0.02
 #: "Reached": within this share of the step of the target (4 N step: 0.2 N).
@@ -89,40 +87,7 @@ SETTLE_TOLERANCE = 0.03
 SETTLE_CYCLES = 25
 
 
-@dataclass(frozen=True)
-class GripperConstants:
-    """The drive train of the reference gripper, SI, motor side: k2 finger travel per motor
-    radian (m/rad), Kx grasp force per motor radian after contact (N/rad), J_m/B_m motor inertia
-    (kg m^2) and damping (N m s/rad), and where the fingers touch the object (motor rad from
-    open; None when unknown: the approach then goes slowly all the way)."""
-
-    k2: float = 2.0e-4
-    kx: float = 80.0
-    motor_inertia: float = 1.0e-5
-    motor_damping: float = 1.192e-3
-    contact_angle: float | None = None
-
-    def squeezed_velocity_servo(self) -> tuple[float, float]:
-        """The amp's velocity loop with the fingers pressing the object: (DC gain, lag s).
-
-        The amp runs the PI of eq. 7 (second paper): Kp = 99.16 J_m, Ki = 11919.6 J_m, over
-        J_m w' = tau - B_m w. Squeezing adds the finger springs' torque k_s q, k_s = 2 k2 Kx, so
-        the shaft follows w_r through (Kp s + Ki) / (J_m s^2 + (B_m + Kp) s + Ki + k_s): its speed
-        falls behind a command that keeps squeezing, DC gain Ki / (Ki + k_s) (0.79 on the
-        reference rig: measured 63 of the 80 N/rad), with the mean delay
-        (B_m + Kp)/(Ki + k_s) - Kp/Ki (6.1 ms)."""
-        kp, ki = EQ7_B1 * self.motor_inertia, EQ7_B0 * self.motor_inertia
-        spring = 2.0 * self.k2 * self.kx
-        return ki / (ki + spring), (self.motor_damping + kp) / (ki + spring) - kp / ki
-
-    @classmethod
-    def of(cls, world: Any | None) -> "GripperConstants":
-        """From the emulator's model when there is one; else the reference gripper's
-        documented constants (docs/rig_model.md; the real rig's data sheet)."""
-        if world is None:
-            return cls()
-        g = world.grasp_geometry()
-        return cls(k2=g.k2, kx=g.Kx, motor_inertia=g.J, motor_damping=g.B, contact_angle=g.motor_angle_at_contact)
+# GripperConstants (the drive train, a rig property): handbus.controllers.catalog.paper4_pid_grasp.
 
 
 @dataclass
@@ -239,44 +204,7 @@ def gripper_devices(rig) -> dict[str, Any]:
 
 # -- the controller -------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class TransformerDesign:
-    """Eq. 1's virtual joint for our gripper (module docstring)."""
-
-    effective_inertia: float     # J_eff, kg m^2
-    effective_damping: float     # B_eff, N m s/rad
-    motor_inertia: float         # J_m and B_m, for the report
-    motor_damping: float
-
-
-def grasp_axis_plant(c: GripperConstants) -> GraspAxisPlant:
-    """Our gripper as `stability`'s one-joint grasp axis: lever 2 k2 (eq. 9 for both
-    fingertips), the contact stiffness that gives the force per motor radian the amp really
-    delivers (Kx times the squeezed servo's DC gain) and the squeezed servo's lag. The
-    damping term then uses 2 k2 w for one fingertip's k2 w: negligible either way."""
-    dc_gain, lag = c.squeezed_velocity_servo()
-    return GraspAxisPlant(contact_stiffness=dc_gain * c.kx / (2.0 * c.k2), lever=2.0 * c.k2, velocity_lag=lag)
-
-
-def design_transformer(c: GripperConstants, *, k_gp: float, period_s: float,
-                       settling_s: float = DESIGN_SETTLING_S) -> TransformerDesign:
-    """J_eff and B_eff that make the loop at ``k_gp`` (the paper's set 1) critically damped
-    with 95 % of a step after ``settling_s``: a double pole at p = 4.74 / settling_s, i.e.
-    tau_total s^2 + s + K with K = p/2 and tau_total = 1/(2p), where K = 2 k2 Kx' k_gp / B_eff
-    (Kx' the force per commanded motor radian) and tau_total = J_eff/B_eff + the squeezed
-    servo's lag + half a period (the hold). k_gi = 1e-5 moves nothing here (a pole at
-    1 - 1e-7); `stability.grasp_pid_poles` checks the result with it."""
-    dc_gain, lag = c.squeezed_velocity_servo()
-    pole = 4.74 / settling_s
-    loop_gain = pole / 2.0
-    tau_total = 1.0 / (2.0 * pole)
-    b_eff = 2.0 * c.k2 * dc_gain * c.kx * k_gp / loop_gain
-    transformer_lag = tau_total - lag - 0.5 * period_s
-    if transformer_lag <= 0.0:
-        raise ValueError(f"a {settling_s:g} s critically damped step needs less lag than the amp's own "
-                           f"{lag * 1e3:.1f} ms: ask for a longer settling time")
-    return TransformerDesign(b_eff * transformer_lag, b_eff, c.motor_inertia, c.motor_damping)
-
+# TransformerDesign, grasp_axis_plant, design_transformer: handbus.controllers.catalog.paper4_pid_grasp.
 
 def predicted_loop(c: GripperConstants, j_eff: float, b_eff: float, *, k_gp: float, k_gi: float, k_gd: float,
                    period_s: float) -> dict:
@@ -291,46 +219,7 @@ def predicted_loop(c: GripperConstants, j_eff: float, b_eff: float, *, k_gp: flo
             "stable_with_k_gi": bool(with_integral.stable)}
 
 
-class GraspForceStep(Controller):
-    """Fourth paper, eqs. 10, 9, 1 on the reference gripper: reads both fingertips' F/T and the
-    motor speed, writes the gripper's velocity command. ``desired`` (N) is set from outside."""
-
-    def __init__(self, constants: GripperConstants, design: TransformerDesign, *, k_gp: float,
-                 k_gi: float, k_gd: float, desired: float, name: str | None = None):
-        self.constants = constants
-        self.design = design
-        self.pid = GraspForcePID(k_gp, k_gi, k_gd)
-        self.transformer = VelocityTorqueTransformer(design.effective_inertia, design.effective_damping, 1.0)
-        self.desired = float(desired)
-        self.reads = {"ft_left": "wrench", "ft_right": "wrench", "gripper": "velocity"}
-        self.writes = {"gripper": "velocity"}
-        if name:
-            self.name = name
-        self.grasp_force = math.nan      # lambda, eq. 11 (N)
-        self.command_force = math.nan    # lambda_c, eq. 10 (N)
-        self.torque = math.nan           # tau, eq. 9 (N m)
-        self.command = math.nan          # q_dot, eq. 1 (rad/s at the motor)
-
-    def on_activate(self, measured, handover) -> None:
-        # Bumpless: the integral starts empty and the transformer at the command handed over
-        # (or the measured motor speed), so the first command continues from the rig's state.
-        self.pid.reset(0.0)
-        self.transformer.reset(handover.get("gripper", measured["gripper"]["velocity"]))
-
-    def update(self, inputs, dt: float):
-        k2 = self.constants.k2
-        lam = 0.5 * (float(inputs["ft_left"]["wrench"][2]) + float(inputs["ft_right"]["wrench"][2]))
-        closing_speed = k2 * float(inputs["gripper"]["velocity"])
-        self.grasp_force = lam
-        self.command_force = self.pid.update(self.desired, lam, closing_speed, dt)
-        self.torque = 2.0 * k2 * self.command_force
-        self.command = float(self.transformer.update(self.torque, dt))
-        return {"gripper": self.command}
-
-    def check_stability(self, period_s: float) -> str | None:
-        check_grasp_force_pid(self.pid.k_gp, self.pid.k_gi, self.pid.k_gd, period_s, self.design.effective_inertia,
-                              self.design.effective_damping, grasp_axis_plant(self.constants))
-        return None
+# GraspForceStep (eqs. 10, 9, 1): handbus.controllers.catalog.paper4_pid_grasp.
 
 
 # -- the run --------------------------------------------------------------------------------
@@ -362,7 +251,7 @@ async def run_gain(rig, constants: GripperConstants, design: TransformerDesign, 
     """Touch at the first desired force, then the PI-D through the schedule at 250 Hz."""
     await touch_object(rig, constants, plan[0][2])
     ctl = GraspForceStep(constants, design, k_gp=k_gp, k_gi=k_gi, k_gd=k_gd, desired=plan[0][2],
-                         name=f"grasp-force PI-D k_gp={k_gp:g}")
+                         hand=TwoFingerGripper.of_rig(rig.spec), name=f"grasp-force PI-D k_gp={k_gp:g}")
     loop = ControlLoop(gripper_devices(rig), decimated_ticker(rig, CONTROL_PERIOD_S), CONTROL_PERIOD_S)
     loop.activate(ctl)
     trace = Trace(k_gp)

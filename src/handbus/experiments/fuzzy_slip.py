@@ -48,8 +48,11 @@ from pathlib import Path
 
 import numpy as np
 
+from handbus.controllers.catalog.paper5_fuzzy_grasp import (PAD_SHEAR_STIFFNESS, SLIP_WINDOW,  # noqa: F401
+                                                            FrictionSlipRate, FuzzySlipGrasp)
+from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.controllers.laws.fuzzy import FLC2
-from handbus.controllers.runtime import ControlLoop, Controller, StepTicker
+from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
                                           Param)
 from handbus.experiments.force_step import (GripperConstants, gripper_devices, opened_rig, prepare_gripper,
@@ -59,11 +62,9 @@ NAME = "fuzzy-slip"
 GRAVITY = 9.81
 #: The reference gripper's rated grasp force per finger (N; second paper: 20 N at the fingers).
 RATED_GRASP_FORCE = 20.0
-#: Shear stiffness of one fingertip pad (N/m) when the rig does not say (docs/rig_model.md).
-PAD_SHEAR_STIFFNESS = 2.0e4
-#: Window of the friction-force derivative: 5 SYNC periods (10 ms). One F/T count is
-#: 0.0061 N, so a 1-count step reads 0.6 N/s = 0.015 mm/s: far under FLC2's first slip set.
-SLIP_WINDOW = 5
+# PAD_SHEAR_STIFFNESS (one pad's k_t when the rig does not say) and SLIP_WINDOW (the friction
+# derivative over 5 SYNC periods, 10 ms: one F/T count, 0.0061 N, reads 0.015 mm/s, far under
+# FLC2's first slip set) are the catalog's (paper5_fuzzy_grasp).
 #: Zero slip, for the checks: below this (m/s) the estimate is F/T noise (20 counts/s).
 SLIP_NOISE_FLOOR = 3e-4
 #: Table III's min/max inference dips against the slip trend between force sets at low slip,
@@ -75,58 +76,7 @@ TABLE_DROP_M = 0.02
 AT_REST = 1e-3
 
 
-class FrictionSlipRate:
-    """v = max(0, df/dt) / k, df/dt over the last ``window`` samples (m/s)."""
-
-    def __init__(self, shear_stiffness: float, period_s: float, window: int = SLIP_WINDOW):
-        if shear_stiffness <= 0:
-            raise ValueError(f"shear_stiffness must be > 0 N/m, got {shear_stiffness!r}")
-        self.stiffness = float(shear_stiffness)
-        self.period_s = float(period_s)
-        self._history: deque[float] = deque(maxlen=window + 1)
-
-    def reset(self, friction: float) -> None:
-        self._history.clear()
-        self._history.append(float(friction))
-
-    def update(self, friction: float) -> float:
-        self._history.append(float(friction))
-        if len(self._history) < 2:
-            return 0.0
-        rate = (self._history[-1] - self._history[0]) / ((len(self._history) - 1) * self.period_s)
-        return max(0.0, rate) / self.stiffness
-
-
-class FuzzySlipGrasp(Controller):
-    """FLC2 on the reference gripper: grasp force and F/T slip rate in, motor speed out."""
-
-    def __init__(self, flc: FLC2, slip: FrictionSlipRate, speed_per_volt: float):
-        self.flc = flc
-        self.slip = slip
-        self.speed_per_volt = float(speed_per_volt)
-        self.reads = {"ft_left": "wrench", "ft_right": "wrench"}
-        self.writes = {"gripper": "velocity"}
-        self.force = math.nan          # N, mean Fz
-        self.friction = math.nan       # N, Fx left + right
-        self.slip_rate = math.nan      # m/s
-        self.voltage = math.nan        # V, FLC2's output
-        self.command = math.nan        # rad/s
-
-    @staticmethod
-    def _read(inputs) -> tuple[float, float]:
-        left, right = inputs["ft_left"]["wrench"], inputs["ft_right"]["wrench"]
-        return 0.5 * (float(left[2]) + float(right[2])), float(left[0]) + float(right[0])
-
-    def on_activate(self, measured, handover) -> None:
-        # The derivative starts from the friction measured now, not from zero.
-        self.slip.reset(self._read(measured)[1])
-
-    def update(self, inputs, dt: float):
-        self.force, self.friction = self._read(inputs)
-        self.slip_rate = self.slip.update(self.friction)
-        self.voltage = self.flc.update(self.force, self.slip_rate, dt)
-        self.command = self.speed_per_volt * self.voltage
-        return {"gripper": self.command}
+# FrictionSlipRate and FuzzySlipGrasp (FLC2 on the gripper): handbus.controllers.catalog.paper5_fuzzy_grasp.
 
 
 @dataclass
@@ -157,7 +107,8 @@ async def record_run(opened, params: dict[str, float], progress=lambda f: None) 
     await prepare_gripper(rig)
     await touch_object(rig, constants, params["touch_force"])
     flc = FLC2(force_range=params["force_range"], slip_rate_range=params["slip_rate_range"])
-    ctl = FuzzySlipGrasp(flc, FrictionSlipRate(2.0 * k_t, rig.period_s), params["speed_per_volt"])
+    ctl = FuzzySlipGrasp(flc, FrictionSlipRate(2.0 * k_t, rig.period_s), params["speed_per_volt"],
+                         TwoFingerGripper.of_rig(rig.spec))
     loop = ControlLoop(gripper_devices(rig), StepTicker(rig.step, rig.period_s), rig.period_s)
     if world is not None:
         world.mark_slip_reference()

@@ -40,15 +40,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT
+from handbus.controllers.catalog.roles import TwoFingerGripper
+from handbus.controllers.catalog.tactile_slip import (TACTILE_INITIAL_N, TACTILE_MAXIMUM_N,  # noqa: F401
+                                                      TWO_FINGER_TABLE_II, TactileSlipGrasp, TaxelLayout)
 from handbus.controllers.laws.fuzzy import FLC1, FLC2
 from handbus.controllers.laws.grasp_force_law import GraspForceLaw
-from handbus.controllers.laws.paper3_adaptive_grasp import TABLE_II, GraspForceParameters, SlipAdaptiveGraspForce
-from handbus.controllers.laws.paper3_slip_extractor import SlipExtractor
-from handbus.controllers.laws.stability import check_force_servo
-from handbus.controllers.runtime import ControlLoop, Controller
+from handbus.controllers.runtime import ControlLoop
 from handbus.protocol.tactile_layout import COLUMNS, ROWS, TAXEL_AREA_M2, TAXEL_ROW_COL, TAXEL_XY
 from handbus.experiments import force_step, fuzzy_slip, grasp_under_slip
 from handbus.experiments.base import ExperimentError
@@ -62,7 +59,8 @@ async def engage_eq12(arena, make_ticker) -> Engagement:
     rig, world = arena.rig, arena.world
     loop = ControlLoop(force_step.gripper_devices(rig), make_ticker(rig.period_s), rig.period_s,
                        bus_budget=arena.bus_budget())
-    close = grasp_under_slip.CloseOnObject(world.grasp_geometry().motor_angle_at_contact)
+    hand = TwoFingerGripper.of_rig(rig.spec)
+    close = grasp_under_slip.CloseOnObject(hand, world.grasp_geometry().motor_angle_at_contact)
     loop.activate(close)
     for _ in range(round(grasp_under_slip.CLOSE_TIMEOUT_S / rig.period_s)):
         await loop.cycle()
@@ -72,7 +70,7 @@ async def engage_eq12(arena, make_ticker) -> Engagement:
         raise ExperimentError(f"eq12-pi: the fingers did not touch the object within "
                               f"{grasp_under_slip.CLOSE_TIMEOUT_S:g} s")
     law = GraspForceLaw(world.object_friction, EQ12_PARAMS["contact_force"], EQ12_PARAMS["slip_gain"])
-    grasp = grasp_under_slip.SlipGraspController(law, grasp_under_slip.servo_for(EQ12_PARAMS, rig.period_s))
+    grasp = grasp_under_slip.SlipGraspController(law, grasp_under_slip.servo_for(EQ12_PARAMS, rig.period_s), hand)
     loop.switch(close, grasp)
     return Engagement(loop, grasp, reference=lambda: grasp.reference)
 
@@ -90,7 +88,8 @@ async def engage_pid(arena, make_ticker) -> Engagement:
     design = force_step.design_transformer(constants, k_gp=PID_PARAMS["k_gp"], period_s=period)
     await force_step.touch_object(rig, constants, PID_DESIRED_N)
     ctl = force_step.GraspForceStep(constants, design, k_gp=PID_PARAMS["k_gp"], k_gi=PID_PARAMS["k_gi"],
-                                    k_gd=PID_PARAMS["k_gd"], desired=PID_DESIRED_N, name="grasp-force PI-D")
+                                    k_gd=PID_PARAMS["k_gd"], desired=PID_DESIRED_N,
+                                    hand=TwoFingerGripper.of_rig(rig.spec), name="grasp-force PI-D")
     loop = ControlLoop(force_step.gripper_devices(rig), make_ticker(period), period)
     loop.activate(ctl)
     return Engagement(loop, ctl, reference=lambda: ctl.desired)
@@ -110,89 +109,26 @@ async def engage_flc(arena, make_ticker) -> Engagement:
     await force_step.touch_object(rig, force_step.GripperConstants.of(world), flc1_touch_force())
     flc = FLC2(force_range=FLC_PARAMS["force_range"], slip_rate_range=FLC_PARAMS["slip_rate_range"])
     slip = fuzzy_slip.FrictionSlipRate(2.0 * world.pad_friction_gains.k_t, rig.period_s)
-    ctl = fuzzy_slip.FuzzySlipGrasp(flc, slip, FLC_PARAMS["speed_per_volt"])
+    ctl = fuzzy_slip.FuzzySlipGrasp(flc, slip, FLC_PARAMS["speed_per_volt"], TwoFingerGripper.of_rig(rig.spec))
     loop = ControlLoop(force_step.gripper_devices(rig), make_ticker(rig.period_s), rig.period_s)
     return Engagement(loop, ctl, start_with_table=True, reference=lambda: math.nan)
 
 
 # -- tactile: the third paper ------------------------------------------------------------
-#: Table II on two opposed fingers (module docstring).
-TWO_FINGER_TABLE_II = GraspForceParameters(
-    m=(1.875, 1.875), h_px=(0.055, 0.055), h_py=(0.055, 0.055),
-    **{name: getattr(TABLE_II, name) for name in ("t_c", "c_sc", "g_s", "o_s", "h_slip", "c_sn", "g_sn", "o_sn",
-                                                  "a_sn", "g_px", "g_py", "alpha", "c_o")})
-#: The paper's initial grasp force (Fig. 13 starts there) and Table I's fingertip force.
-TACTILE_INITIAL_N = 0.3
-TACTILE_MAXIMUM_N = 4.0
+# TWO_FINGER_TABLE_II, TACTILE_INITIAL_N/MAXIMUM_N and TactileSlipGrasp (eqs. 13-20 over the
+# Fig. 7 PI): handbus.controllers.catalog.tactile_slip.
 TACTILE_PADS = ("tactile_left", "tactile_right")
-
-
-class TactileSlipGrasp(Controller):
-    """Third paper, eqs. 13-20 on the reference gripper: both pads' images through the slip
-    extractor into the slip-adaptive grasp force, tracked by the Fig. 7 PI servo."""
-
-    def __init__(self, servo, params: GraspForceParameters = TWO_FINGER_TABLE_II, *,
-                 initial_force: float = TACTILE_INITIAL_N, maximum_force: float = TACTILE_MAXIMUM_N):
-        self.name = "tactile slip-adaptive"
-        self.reads = {"ft_left": "wrench", "ft_right": "wrench",
-                      **{pad: ("pressure", "tactile_timestamp") for pad in TACTILE_PADS}}
-        self.writes = {"gripper": "velocity"}
-        self.servo = servo
-        self.law = SlipAdaptiveGraspForce(params, minimum_force=initial_force, maximum_force=maximum_force)
-        self.extractors = [SlipExtractor(TAXEL_ROW_COL, TAXEL_XY, (ROWS, COLUMNS), taxel_area=TAXEL_AREA_M2)
-                           for _ in TACTILE_PADS]
-        self.initial_force = initial_force
-        self._stamps: list[float | None] = [None] * len(TACTILE_PADS)
-        self.normal_force = np.zeros(len(TACTILE_PADS))
-        # the law's axes: x = pad y (gravity), y = pad x
-        self.e_sx, self.e_sy, self.e_bar_sx, self.e_bar_sy = (np.zeros(len(TACTILE_PADS)) for _ in range(4))
-        self.reference = initial_force
-        self.command = 0.0
-
-    @staticmethod
-    def _grasp_force(inputs) -> float:
-        left, right = inputs["ft_left"]["wrench"], inputs["ft_right"]["wrench"]
-        if left is None or right is None:
-            raise ValueError("no valid F/T sample from ft_left/ft_right yet")
-        return 0.5 * (float(left[2]) + float(right[2]))
-
-    def on_activate(self, measured, handover) -> None:
-        self.law.reset(self.initial_force)
-        self.reference = self.initial_force
-        for i, pad in enumerate(TACTILE_PADS):
-            pressure, stamp = measured[pad]["pressure"], measured[pad]["tactile_timestamp"]
-            self.extractors[i].reset(pressure)      # the present contact reads no slip
-            self._stamps[i] = stamp
-            if pressure is not None:
-                self.normal_force[i] = float(np.sum(pressure) * TAXEL_AREA_M2)
-        self.command = float(handover.get("gripper", 0.0))
-        self.servo.reset(self._grasp_force(measured), self.command)
-
-    def _new_images(self, inputs) -> None:
-        for i, pad in enumerate(TACTILE_PADS):
-            pressure, stamp = inputs[pad]["pressure"], inputs[pad]["tactile_timestamp"]
-            if pressure is None or stamp is None or stamp == self._stamps[i]:
-                continue        # between images (38.8 Hz) the last slip values stand
-            self._stamps[i] = stamp
-            r = self.extractors[i].update(pressure)
-            self.normal_force[i] = r.normal_force
-            self.e_sx[i], self.e_sy[i], self.e_bar_sx[i], self.e_bar_sy[i] = r.e_sy, r.e_sx, r.e_bar_sy, r.e_bar_sx
-
-    def update(self, inputs, dt):
-        self._new_images(inputs)
-        self.reference = self.law.update(self.normal_force, self.e_sx, self.e_sy, self.e_bar_sx, self.e_bar_sy, dt)
-        self.command = self.servo.update(self.reference, self._grasp_force(inputs), dt)
-        return {"gripper": self.command}
-
-    def check_stability(self, period_s: float) -> None:
-        check_force_servo(self.servo.kp, self.servo.ki, period_s, REFERENCE_RIG_PLANT)
+#: The reference tactile arrays' taxels (the device layer's layout) for the slip extractor.
+TAXELS = TaxelLayout(TAXEL_ROW_COL, TAXEL_XY, (ROWS, COLUMNS), TAXEL_AREA_M2)
 
 
 async def engage_tactile(arena, make_ticker) -> Engagement:
     rig, world = arena.rig, arena.world
     await force_step.touch_object(rig, force_step.GripperConstants.of(world), TACTILE_INITIAL_N)
     devices = {**force_step.gripper_devices(rig), **{pad: rig.tactile(pad) for pad in TACTILE_PADS}}
-    ctl = TactileSlipGrasp(grasp_under_slip.servo_for({}, rig.period_s))
+    ctl = TactileSlipGrasp(grasp_under_slip.servo_for({}, rig.period_s),
+                           TwoFingerGripper.of_rig(rig.spec, tactile=True), TAXELS)
+    ctl.name = "tactile slip-adaptive"
     loop = ControlLoop(devices, make_ticker(rig.period_s), rig.period_s, bus_budget=arena.bus_budget())
     loop.activate(ctl)
     return Engagement(loop, ctl, reference=lambda: ctl.reference)

@@ -26,12 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from handbus.controllers.laws.force_servo import (REFERENCE_RIG_PLANT, ForceServoPI, ForceServoPlant,
-                                          critically_damped_gains)
+from handbus.controllers.catalog.close import (APPROACH_SPEED, BRAKING_RAD_S2, TOUCH_FORCE,  # noqa: F401
+                                               TOUCH_SPEED, TOUCH_ZONE, CloseOnObject)
+from handbus.controllers.catalog.force_servo import SERVO_LIMIT_RAD_S, fig7_servo  # noqa: F401
+from handbus.controllers.catalog.paper1_slip_grasp import SlipGraspController
+from handbus.controllers.catalog.roles import TwoFingerGripper
+from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPI
 from handbus.controllers.laws.grasp_force_law import ROBOT_CONTACT_FORCE, SLIP_GAIN, GraspForceLaw
-from handbus.controllers.laws.slip_index import SlipIndex
 from handbus.controllers.laws.stability import check_force_servo
-from handbus.controllers.runtime import Controller, ControlLoop, StepTicker
+from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
                                           Param)
 from handbus.experiments.runner import RIG_PERIOD_S
@@ -40,29 +43,11 @@ NAME = "grasp-under-slip"
 GRAVITY = 9.81
 #: The paper's two table accelerations (Figs. 8 and 9), m/s^2.
 PAPER_ACCELERATIONS = (0.3, 2.0)
-#: The servo's command limit, rad/s of motor speed (10 mm/s at the fingers, 4000 N/s of
-#: grasp force on Kx = 80 N/rad): ample for eq. 12, a third of the amp's 300 rad/s.
-SERVO_LIMIT_RAD_S = 50.0
 #: Gripper force the experiment may ask for in steady state, N per finger: half the
 #: motor's rated 20 N, leaving the other half for the slip term of eq. 12.
 MAX_STEADY_FORCE_N = 10.0
 
-# -- closing on the object (approach) ----------------------------------------------------
-#: Motor speed through free space (finger 12 mm/s) and for the last radians before the
-#: object (0.8 mm/s: at Kx = 80 N/rad the force rises 320 N/s on contact, ~0.6 N in the
-#: cycle it is seen plus what the amp's 10 ms lag adds while it stops).
-APPROACH_SPEED = 60.0
-TOUCH_SPEED = 4.0
-#: Braking between the two: v = sqrt(TOUCH^2 + 2 A (r - TOUCH_ZONE)) at r motor rad before the
-#: contact the world's geometry gives, A half of what the current-limited amp can do
-#: (~800 rad/s^2), so it follows; the last TOUCH_ZONE rad (the object standing a little off
-#: centre, the fingers' compliance) at TOUCH_SPEED.
-BRAKING_RAD_S2 = 400.0
-TOUCH_ZONE = 0.5
-#: Touch: both boards read Fz above this (N; ~8x the count noise).
-TOUCH_FORCE = 0.1
-
-
+# -- closing on the object: handbus.controllers.catalog.close (the approach speeds, TOUCH_FORCE)
 # -- timeline and evaluation -------------------------------------------------------------
 #: Longest the fingers may take to touch the object, s of simulated time.
 CLOSE_TIMEOUT_S = 1.5
@@ -112,77 +97,7 @@ class Trace:
                 for k in ("t", "grasp", "friction", "reference", "dv", "command", "slip", "table")}
 
 
-# -- the controllers ----------------------------------------------------------------------
-def _per_finger(inputs) -> tuple[float, float]:
-    """(f, F) per finger from the two boards: mean Fx (weight felt) and mean Fz (squeeze)."""
-    left, right = inputs["ft_left"]["wrench"], inputs["ft_right"]["wrench"]
-    if left is None or right is None:
-        raise ValueError("no valid F/T sample from ft_left/ft_right yet")
-    return 0.5 * (float(left[0]) + float(right[0])), 0.5 * (float(left[2]) + float(right[2]))
-
-
-class CloseOnObject(Controller):
-    """Closes the gripper in velocity mode until both boards feel the object, then stops.
-
-    Fast through free space, braking toward ``contact_angle`` (motor rad from where it
-    starts) down to TOUCH_SPEED, zero from the cycle the touch is seen: the grasp controller
-    takes over from a standing motor (a hand-over at closing speed would start the PI's
-    integral at that speed and squeeze far past Fi)."""
-
-    def __init__(self, contact_angle: float):
-        self.reads = {"gripper": "position", "ft_left": "wrench", "ft_right": "wrench"}
-        self.writes = {"gripper": "velocity"}
-        self.contact_angle = contact_angle
-        self.touched = False
-        self._start = 0.0
-
-    def on_activate(self, measured, handover) -> None:
-        self._start = float(measured["gripper"]["position"])
-        self.touched = False
-
-    def update(self, inputs, dt):
-        left, right = inputs["ft_left"]["wrench"], inputs["ft_right"]["wrench"]
-        if left is not None and right is not None and min(left[2], right[2]) > TOUCH_FORCE:
-            self.touched = True
-        if self.touched:
-            return {"gripper": 0.0}
-        remaining = self.contact_angle - (float(inputs["gripper"]["position"]) - self._start)
-        braking = math.sqrt(TOUCH_SPEED ** 2 + 2.0 * BRAKING_RAD_S2 * max(0.0, remaining - TOUCH_ZONE))
-        return {"gripper": min(APPROACH_SPEED, braking)}
-
-
-class SlipGraspController(Controller):
-    """First paper: eq. 12 reference F_r from the felt friction, tracked by the Fig. 7 PI
-    force servo over the velocity-mode amp; eq. 11's dV and f/F kept for the record."""
-
-    def __init__(self, law: GraspForceLaw, servo: ForceServoPI, plant: ForceServoPlant = REFERENCE_RIG_PLANT):
-        self.reads = {"ft_left": "wrench", "ft_right": "wrench"}
-        self.writes = {"gripper": "velocity"}
-        self.law, self.servo, self.plant = law, servo, plant
-        self.slip = SlipIndex(law.mu, law.df_window)
-        self.reference = math.nan
-        self.dv = 0.0
-        self.command = 0.0
-
-    def on_activate(self, measured, handover) -> None:
-        f, F = _per_finger(measured)
-        self.law.reset(f)
-        self.slip.reset(f, F)
-        self.command = float(handover.get("gripper", 0.0))
-        self.servo.reset(F, self.command)
-        self.reference = self.law.reference(f, 0.0)
-
-    def update(self, inputs, dt):
-        f, F = _per_finger(inputs)
-        self.reference = self.law.update(f, dt)
-        self.dv = self.slip.update(f, F, dt).dv
-        self.command = self.servo.update(self.reference, F, dt)
-        return {"gripper": self.command}
-
-    def check_stability(self, period_s: float) -> None:
-        check_force_servo(self.servo.kp, self.servo.ki, period_s, self.plant)   # raises if unstable
-
-
+# -- the controllers: handbus.controllers.catalog (close.CloseOnObject, paper1_slip_grasp) --
 # -- parameters ---------------------------------------------------------------------------
 PARAMS = (
     Param("mass", 0.2, "kg", "object mass (first paper: 0.2 kg)", exclusive_minimum=0.0, maximum=2.0),
@@ -204,13 +119,9 @@ PARAMS = (
 
 def servo_for(params: dict, period_s: float = RIG_PERIOD_S) -> ForceServoPI:
     """Fig. 7's PI: critically damped for the reference rig at ``period_s`` (force_servo.py)
-    unless kp/ki are given (then setpoint weight 1, the textbook PI)."""
-    gains = critically_damped_gains(REFERENCE_RIG_PLANT, period_s)
-    kp, ki = params.get("kp"), params.get("ki")
-    if kp is None and ki is None:
-        return ForceServoPI(*gains, output_limit=SERVO_LIMIT_RAD_S)
-    return ForceServoPI(gains.kp if kp is None else kp, gains.ki if ki is None else ki, 1.0,
-                        output_limit=SERVO_LIMIT_RAD_S)
+    unless kp/ki are given (then setpoint weight 1, the textbook PI): the catalog's
+    handbus.controllers.catalog.force_servo.fig7_servo with one period of command delay."""
+    return fig7_servo({"kp": params.get("kp"), "ki": params.get("ki")}, period_s)
 
 
 def validate(params: dict) -> None:
@@ -243,7 +154,8 @@ async def run_one(ctx: ExperimentContext, params: dict, acceleration: float, *,
         await emu.prepare()
         loop = ControlLoop(_ft_devices(emu), StepTicker(rig.step, rig.period_s), rig.period_s,
                            bus_budget=emu.bus_budget())
-        close = CloseOnObject(world.grasp_geometry().motor_angle_at_contact)
+        hand = TwoFingerGripper.of_rig(rig.spec)
+        close = CloseOnObject(hand, world.grasp_geometry().motor_angle_at_contact)
         loop.activate(close)
         report("closing", 0.15)
         for _ in range(round(CLOSE_TIMEOUT_S / rig.period_s)):
@@ -254,7 +166,7 @@ async def run_one(ctx: ExperimentContext, params: dict, acceleration: float, *,
             raise ExperimentError(f"{NAME}: the fingers did not touch the object within {CLOSE_TIMEOUT_S:g} s "
                                f"(motor at {rig.servo().position:.2f} rad)")
         law = GraspForceLaw(params["mu"], params["contact_force"], params["slip_gain"])
-        grasp = SlipGraspController(law, servo_for(params, rig.period_s))
+        grasp = SlipGraspController(law, servo_for(params, rig.period_s), hand)
         loop.switch(close, grasp)
         trace.touched_at = world.time
 

@@ -41,13 +41,15 @@ from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.laws.handover import (CONTACT_FILTER_TIME_CONSTANT, CONTACT_THRESHOLD, PAPER_ALPHA, PAPER_MU,
                                        HandoverLaw, HandoverPhase, Role, WeightChangeDetector)
 from handbus.controllers.laws.stability import check_force_servo
+from handbus.controllers.catalog.paper2_handover import HandoverGiver
+from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.controllers.runtime import Controller, ControlLoop, StepTicker
 from handbus.firmware_sim.world.receiver_hand import (GRIP_MARGIN, HUMAN_FINGERTIP_MU, LIFT_SHARE, ReceiverHand,
                                               ReceiverPhase, ReceiverProfile)
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
                                           Param)
 from handbus.experiments.grasp_under_slip import (CLOSE_TIMEOUT_S, MAX_STEADY_FORCE_N, CloseOnObject,
-                                                      SlipGraspController, _ft_devices, _per_finger, servo_for)
+                                                      SlipGraspController, _ft_devices, servo_for)
 from handbus.experiments.runner import RIG_PERIOD_S
 from handbus.rig_catalog import packaged_rig
 
@@ -101,44 +103,7 @@ TRANSFERRED_SHARE = 0.95
 
 
 # -- the controller -------------------------------------------------------------------------
-class HandoverGiver(Controller):
-    """Second paper: eq. 9's grasp force (HandoverLaw, giver) from the per-finger weight
-    felt, tracked by the Fig. 7 PI force servo over the velocity-mode amp.
-
-    Until :meth:`arm` the detector follows the felt weight (the law is reset every cycle), so
-    settling after the pick-up is not taken for the receiver: eq. 9 with +alpha. Once armed,
-    the law's detector compares with the weight felt at arming."""
-
-    def __init__(self, law: HandoverLaw, servo: ForceServoPI):
-        self.reads = {"ft_left": "wrench", "ft_right": "wrench"}
-        self.writes = {"gripper": "velocity"}
-        self.law, self.servo = law, servo
-        self.armed = False
-        self.reference = math.nan
-        self.command = 0.0
-        self.phase = law.phase
-        self.contact = False
-
-    def on_activate(self, measured, handover) -> None:
-        f, F = _per_finger(measured)
-        self.law.reset(f)
-        self.command = float(handover.get("gripper", 0.0))
-        self.servo.reset(F, self.command)
-
-    def arm(self) -> None:
-        self.armed = True
-
-    def update(self, inputs, dt):
-        f, F = _per_finger(inputs)
-        if not self.armed:
-            self.law.reset(f)
-        cmd = self.law.update(f, dt)
-        self.reference, self.phase, self.contact = cmd.grasp_force, cmd.phase, cmd.receiver_contact
-        self.command = self.servo.update(self.reference, F, dt)
-        return {"gripper": self.command}
-
-    def check_stability(self, period_s: float) -> None:
-        check_force_servo(self.servo.kp, self.servo.ki, period_s, REFERENCE_RIG_PLANT)
+# HandoverGiver: handbus.controllers.catalog.paper2_handover (eq. 9, giver, over the Fig. 7 PI).
 
 
 class OpenGripper(Controller):
@@ -251,7 +216,8 @@ async def run_handover(ctx: ExperimentContext, params: dict, *, rig_path: Path |
         await emu.prepare()
         period = rig.period_s
         loop = ControlLoop(_ft_devices(emu), StepTicker(rig.step, period), period, bus_budget=emu.bus_budget())
-        close = CloseOnObject(world.grasp_geometry().motor_angle_at_contact)
+        hand = TwoFingerGripper.of_rig(rig.spec)
+        close = CloseOnObject(hand, world.grasp_geometry().motor_angle_at_contact)
         loop.activate(close)
         report("closing on the object", 0.1)
         for _ in range(round(CLOSE_TIMEOUT_S / period)):
@@ -261,13 +227,13 @@ async def run_handover(ctx: ExperimentContext, params: dict, *, rig_path: Path |
         else:
             raise ExperimentError(f"{NAME}: the fingers did not touch the object within {CLOSE_TIMEOUT_S:g} s")
 
-        pickup = SlipGraspController(GraspForceLaw(params["mu"], PICKUP_CONTACT_FORCE), servo_for({}, period))
+        pickup = SlipGraspController(GraspForceLaw(params["mu"], PICKUP_CONTACT_FORCE), servo_for({}, period), hand)
         loop.switch(close, pickup)
         owner = [pickup]
         giver = HandoverGiver(HandoverLaw(Role.GIVER, params["mu"], params["alpha"],
                                           WeightChangeDetector(params["contact_threshold"],
                                                                CONTACT_FILTER_TIME_CONSTANT)),
-                              servo_for({}, period))
+                              servo_for({}, period), hand)
         step_name = ["picking up"]
 
         def record() -> None:

@@ -33,6 +33,7 @@ from handbus.devices.rig import Rig
 from handbus.errors import ConfigError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
+from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.experiments.grasp_under_slip import CloseOnObject, SlipGraspController, servo_for
 from handbus.experiments.runner import REFERENCE_RIG
 from handbus.rig_budget import rig_bus_budget
@@ -174,13 +175,14 @@ async def run_free_running_grasp(rate_hz: float, hold_s: float, *, port: int, ri
         table = rig.table()
         # Enabling and homing need SYNCs (the drives answer them): the loop ticks meanwhile.
         await _while_looping(loop, _prepare(gripper, table))
-        close = CloseOnObject(REFERENCE_CONTACT_ANGLE)
+        hand = TwoFingerGripper.of_rig(rig.spec)
+        close = CloseOnObject(hand, REFERENCE_CONTACT_ANGLE)
         loop.activate(close)
         deadline = time.monotonic() + CLOSE_TIMEOUT_S
         while not close.touched and time.monotonic() < deadline:
             await loop.cycle()
         law = GraspForceLaw(mu, contact_force, 8.0)
-        grasp = SlipGraspController(law, servo_for({}, period))
+        grasp = SlipGraspController(law, servo_for({}, period), hand)
         forces: list[tuple[float, float]] = []
         if close.touched:
             loop.switch(close, grasp)
