@@ -87,3 +87,11 @@ def test_force_servo_starts_bumpless_from_the_handed_over_command():
     ctl.on_activate(measured, {"gripper": 1.5})
     # at the target: the first command continues the one handed over
     assert ctl.update(measured, 0.002)["gripper"] == pytest.approx(1.5, abs=1e-6)
+
+
+def test_a_rig_file_role_must_be_a_name(tmp_path):
+    from handbus.errors import ConfigError
+    text = packaged_rig("reference").read_text().replace('role = "finger_ft"', 'role = "finger ft"', 1)
+    (tmp_path / "bad.toml").write_text(text)
+    with pytest.raises(ConfigError, match="node 'ft_left': role must be a name"):
+        load_rig(tmp_path / "bad.toml")

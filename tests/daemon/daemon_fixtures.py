@@ -45,12 +45,12 @@ def status_of(broker: Mosquitto, rig: str) -> dict | None:
 
 class DaemonProcess:
     def __init__(self, broker: Mosquitto, rig: str, log_dir: Path, *extra: str, env: dict | None = None,
-                 url: str | None = None):
+                 url: str | None = None, rig_path: Path = REFERENCE_RIG):
         self.broker, self.rig = broker, rig
         self.log_path = log_dir / f"hand-daemon-{rig}-{uuid.uuid4().hex[:6]}.log"
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
+            [sys.executable, "-m", "handbus.daemon.main", "--rig", str(rig_path), "--sim",
              "--mqtt", url or broker.url("daemon"), "--rig-id", rig, "--max-backoff", "1", "-v", *extra],
             stdout=self._log, stderr=subprocess.STDOUT,
             env={**os.environ, "HANDBUS_LOCK_DIR": str(log_dir / "locks"), **(env or {})})

@@ -29,7 +29,8 @@ def test_status_retained_and_info_from_the_command_line_tools(broker, daemon):
     nodes = {n["name"]: n for n in reply["result"]["nodes"]}
     assert set(nodes) == {"gripper", "table", "ft_left", "ft_right", "tactile_left", "tactile_right"}
     assert nodes["gripper"]["nmt_state"] == "OPERATIONAL" and nodes["gripper"]["identity"]["serial"] > 0
-    assert {c["name"] for c in reply["result"]["controllers"]} == {"force_servo", "slip_grasp"}
+    assert {c["name"] for c in reply["result"]["controllers"]} == {
+        "force_servo", "slip_grasp", "handover_giver", "pid_grasp", "fuzzy_slip", "tactile_slip"}
 
 
 def test_bad_input_gets_an_error_reply_nothing_moves_and_the_daemon_keeps_running(broker, daemon):

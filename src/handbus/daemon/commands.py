@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from handbus.controllers.catalog import CATALOG
 from handbus.controllers.runtime.errors import ControlLoopError
 from handbus.devices.cia402.ball_screw_table import BallScrewTable
 from handbus.devices.cia402.servo_amp import VELOCITY_MODES, ServoAmp
@@ -145,15 +146,18 @@ class CommandHandlers:
         self.d.state.require_motion(command)
 
     def _gripper(self) -> ServoAmp:
-        servos = [d for d in self.d.rig.drivers.values() if isinstance(d, ServoAmp)]
-        if len(servos) != 1:
-            raise CommandError("wrong_state", f"grasping needs exactly one servo on the rig, it has {len(servos)}")
-        return servos[0]
+        """The servo playing the rig's gripper role."""
+        missing = self.d.roles.missing("gripper", 1)
+        if missing:
+            raise CommandError("unknown_device", f"grasping needs a gripper: {missing}")
+        return self._device(self.d.roles.of("gripper")[0], (ServoAmp,), "servo")
 
     def _boards(self) -> tuple[str, ...]:
-        boards = tuple(n for n, d in self.d.rig.drivers.items() if isinstance(d, FtBoard))
+        """The F/T boards at the fingertips (role finger_ft)."""
+        boards = self.d.roles.of("finger_ft")
         if not boards:
-            raise CommandError("wrong_state", "grasping needs an F/T board on the rig; it has none")
+            raise CommandError("unknown_device", "grasping needs F/T boards at the fingertips (role finger_ft); "
+                               f"rig '{self.d.rig_id}' has none")
         return boards
 
     @staticmethod
@@ -221,22 +225,63 @@ class CommandHandlers:
 
     async def cmd_select_controller(self, p: dict) -> dict:
         name = p["name"]
-        if name not in ctl.CONTROLLERS:
-            raise CommandError("bad_params", f"select_controller: no controller '{name}' "
-                               f"(controllers: {', '.join(ctl.CONTROLLERS)})")
+        self._grasp_entry("select_controller", name)
         switched = self.d.select_controller(name)
         return {"controller": name, "switched_live": switched}
 
+    def _grasp_entry(self, command: str, name: str):
+        """The catalog grasp controller ``name``, if this rig has its device roles."""
+        try:
+            entry = ctl.entry_of(name)
+        except ValueError as exc:
+            raise CommandError("bad_params", f"{command}: {exc}") from None
+        missing = entry.missing(self.d.roles)
+        if missing:
+            raise CommandError("unknown_device", f"{command}: controller '{name}' cannot run on rig "
+                               f"'{self.d.rig_id}': " + "; ".join(missing)
+                               + " (handctl daemon controllers lists what this rig serves)")
+        return entry
+
     async def cmd_grasp(self, p: dict) -> dict:
+        """Close on the object, then run ``controller`` (default: the selected one) with the
+        daemon's parameters and this request's overrides (each checked against the controller's
+        own spec; they last for this grasp only)."""
         self._motion("grasp")
+        p = dict(p)
+        name = p.pop("controller", self.d.selected)
+        entry = self._grasp_entry("grasp", name)
         params = dict(self.d.params)
         if "force" in p:
-            force = ctl.PARAMS["force"].check(p["force"])
+            force = ctl.PARAMS["force"].check(p.pop("force"))
             params["force"] = force
+            # API v1: force is also slip_grasp's Fi (within its range)
             params["contact_force"] = min(force, ctl.PARAMS["contact_force"].maximum)
+        for key, value in p.items():
+            if key in ("approach_speed", "touch_force", "close_timeout"):
+                params[key] = ctl.PARAMS[key].check(value)
+                continue
+            try:
+                params[key] = entry.param(key).check(value)
+            except ValueError as exc:
+                raise CommandError("bad_params", f"grasp: {exc}; nothing moved") from None
         gripper = self._gripper()
         self._require_enabled_velocity(gripper)
-        return await self.d.grasp(gripper, self._boards(), params)
+        return await self.d.grasp(gripper, self._boards(), params, controller=name)
+
+    async def cmd_controllers(self, p: dict) -> dict:
+        """The catalog: every controller with its paper, parameters (unit, default, range, help)
+        and device roles, and whether this rig serves it (else the missing roles)."""
+        return {"rig": self.d.rig_id, "roles": self.d.roles.describe(), "selected": self.d.selected,
+                "grasp_controllers": [n for n in ctl.CONTROLLERS if not ctl.entry_of(n).missing(self.d.roles)],
+                "controllers": [self._with_values(e.describe(self.d.roles)) for e in CATALOG.values()]}
+
+    def _with_values(self, described: dict) -> dict:
+        """Each parameter's value in this daemon (set_params; what a grasp uses unless the
+        request overrides it) next to the catalog's default."""
+        for p in described["params"]:
+            if p["name"] in self.d.params:
+                p["value"] = self.d.params[p["name"]]
+        return described
 
     async def cmd_release(self, p: dict) -> dict:
         self._motion("release")

@@ -109,6 +109,7 @@ class Daemon:
         self.rig_id = topics.check_rig_id(options.rig_id or self.spec.name)
         self.state = StateMachine()
         self.params = {name: p.default for name, p in ctl.PARAMS.items()}
+        self.roles = ctl.rig_roles(self.spec)     # which nodes are the gripper, the fingertips...
         self.selected = "force_servo"
         self.commands = CommandHandlers(self)
         self.rig: Rig | None = None
@@ -174,7 +175,9 @@ class Daemon:
                           "identity": identity, "fault": getattr(drv, "fault", None)})
         return {"api": topics.API_VERSION, "rig": self.rig_id, "rig_name": self.spec.name,
                 "state": self.state.state.value, "reason": self.state.reason, "nodes": nodes,
-                "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()],
+                "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()
+                                if not ctl.entry_of(n).missing(self.roles)],
+                "roles": self.roles.describe(),
                 "selected_controller": self.selected, "active": list(self.loop.active),
                 "params": dict(self.params), "param_specs": [p.describe() for p in ctl.PARAMS.values()],
                 "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,
@@ -304,7 +307,7 @@ class Daemon:
         if current is None or current == name:
             self.status_changed()
             return False
-        new = ctl.build(name, self.commands._gripper().name, self.commands._boards(), self.params, self.rig.period_s)
+        new = ctl.build(name, self.roles, self.params, self.rig.period_s)
         self._switch(current, new)
         self.status_changed()
         return True
@@ -316,21 +319,21 @@ class Daemon:
             if isinstance(c, ctl.ForceHold) and "force" in changed:
                 c.reference = changed["force"]
                 live.append(f"{name}.force")
-            if isinstance(c, ctl.SlipGrasp):
+            if isinstance(c, ctl.SlipGraspController):
                 for key, attr in (("mu", "mu"), ("contact_force", "contact_force"), ("slip_gain", "slip_gain")):
                     if key in changed:
                         setattr(c.law, attr, changed[key])
                         live.append(f"{name}.{key}")
         return live
 
-    async def grasp(self, gripper: ServoAmp, boards: tuple[str, ...], params: dict) -> dict:
-        """Close on the object, then hand over (bumpless) to the selected controller."""
+    async def grasp(self, gripper: ServoAmp, boards: tuple[str, ...], params: dict, controller: str | None = None) -> dict:
+        """Close on the object, then hand over (bumpless) to ``controller`` (default: the selected one)."""
+        # Refuse a rig without the controller's roles, bad parameters and unstable gains
+        # (the catalog entry's own check) before anything moves.
+        controller = ctl.build(controller or self.selected, self.roles, params, self.rig.period_s)
         for name in self.stop_controllers_on(gripper.name):
             log.info("grasp: stopped %s first", name)
-        # Refuse unstable gains before anything moves.
-        controller = ctl.build(self.selected, gripper.name, boards, params, self.rig.period_s)
-        controller.check_stability(self.rig.period_s)
-        close = ctl.CloseOnObject(gripper.name, boards, params["approach_speed"], params["touch_force"])
+        close = ctl.closing(self.roles, params, self.rig.period_s)
         self._activate(close)
         self._update_activity()
         # In rig time: an emulator on a loaded machine runs slower than the wall clock.

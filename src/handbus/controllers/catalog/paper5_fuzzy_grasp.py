@@ -24,7 +24,8 @@ from handbus.controllers.runtime import Controller
 #: The pads' shear stiffness k_t of the reference rig (N/m per pad), when no emulator model
 #: gives it (docs/rig_model.md: 20 kN/m).
 PAD_SHEAR_STIFFNESS = 2.0e4
-#: df/dt over this many samples (10 ms at 2 ms).
+#: df/dt over this many samples (10 ms at 2 ms). One F/T count is 0.0061 N, so a 1-count
+#: step reads 0.6 N/s = 0.015 mm/s: far under FLC2's first slip set.
 SLIP_WINDOW = 5
 
 

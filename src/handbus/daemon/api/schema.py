@@ -22,7 +22,7 @@ _NUMBER = {"type": "number"}
 _NAME = {"type": "string", "minLength": 1, "maxLength": 64}
 
 
-def _object(properties: dict | None = None, required: tuple[str, ...] = (), *, extra: bool = False) -> dict:
+def _object(properties: dict | None = None, required: tuple[str, ...] = (), *, extra: bool | dict = False) -> dict:
     schema: dict[str, Any] = {"type": "object", "properties": properties or {}, "additionalProperties": extra}
     if required:
         schema["required"] = list(required)
@@ -42,7 +42,10 @@ COMMAND_PARAMS: dict[str, dict] = {
     "enable": _object({"device": _NAME}),
     "disable": _object({"device": _NAME}),
     "select_controller": _object({"name": _NAME}, ("name",)),
-    "grasp": _object({"force": {"type": "number", "exclusiveMinimum": 0, "maximum": 10.0}}),
+    # controller: a catalog grasp controller (default: the selected one); any other parameter
+    # is a number checked against that controller's spec (handbus.controllers.catalog).
+    "grasp": _object({"force": {"type": "number", "exclusiveMinimum": 0, "maximum": 10.0}, "controller": _NAME},
+                     extra=_NUMBER),
     "release": _object(),
     # Names and ranges of the settable parameters are in handbus.daemon.controllers.PARAMS;
     # the schema only says "numbers by name".
@@ -71,6 +74,8 @@ COMMAND_PARAMS: dict[str, dict] = {
                         ("device", "registers")),
     "ft_calibration": _object({"device": _NAME, "calibration": {"type": "string", "minLength": 1, "maxLength": 20000}},
                               ("device", "calibration")),
+    # The controller catalog and what this rig serves of it; moves nothing.
+    "controllers": _object(),
     "sim_load": _object({"device": _NAME, "wrench": {**_six(_NUMBER), "type": ["array", "null"]}},
                         ("device", "wrench")),
 }

@@ -23,7 +23,7 @@ ROOT = f"handbus/v{API_VERSION}"
 COMMANDS = (
     "info", "arm", "disarm", "enable", "disable", "select_controller", "grasp", "release",
     "set_params", "tare", "jog", "record_start", "record_stop", "estop", "reset",
-    "tactile_capture", "ft_info", "ft_capture", "ft_gains", "ft_calibration", "sim_load",
+    "tactile_capture", "ft_info", "ft_capture", "ft_gains", "ft_calibration", "sim_load", "controllers",
 )
 #: Commands that can move an axis: refused unless the rig is armed, and only accepted from
 #: accounts the broker's ACL lets publish them (the viewer account cannot).

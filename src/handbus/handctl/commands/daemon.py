@@ -3,6 +3,8 @@
     handctl daemon status                       # the retained status (state, controller, ...)
     handctl daemon arm                          # ready -> armed: motion commands are accepted
     handctl daemon grasp force=2.0              # close on the object and hold 2 N
+    handctl daemon controllers                  # the controller catalog: parameters, roles, what this rig serves
+    handctl daemon grasp controller=fuzzy_slip force_range=8   # close, then run that catalog controller
     handctl daemon release
     handctl daemon set_params kp=0.05 ki=2.0
     handctl daemon estop                        # always accepted; `reset` to leave it
@@ -82,6 +84,8 @@ def run(args) -> int:
     result = run_async(talk())
     if args.json:
         print(json.dumps(result, indent=1))
+    elif args.command == "controllers" and isinstance(result, dict):
+        print(format_controllers(result))
     elif isinstance(result, dict):
         for key, value in result.items():
             shown = json.dumps(value) if isinstance(value, (dict, list)) else value
@@ -89,3 +93,29 @@ def run(args) -> int:
     else:
         print(result)
     return EXIT_PASSED if result is not None else EXIT_FAILED
+
+
+def _range(p: dict) -> str:
+    value = p.get("value", p["default"])
+    shown = "derived" if value is None else f"{value:g}"
+    if value != p["default"]:
+        shown += f" (default {'derived' if p['default'] is None else format(p['default'], 'g')})"
+    return f"{p['name']}={shown} {p['unit']} [{p['minimum']:g}..{p['maximum']:g}]".replace("  ", " ")
+
+
+def format_controllers(result: dict) -> str:
+    """The catalog as an operator reads it: each controller, whether this rig serves it (or
+    the missing roles), its paper, its roles and its parameters with their ranges."""
+    lines = [f"rig {result['rig']}: roles " + ", ".join(f"{r}={'/'.join(n)}" for r, n in result["roles"].items())]
+    for c in result["controllers"]:
+        mark = "*" if c["name"] == result.get("selected") else " "
+        served = "serves" if c["servable"] else "cannot run: " + "; ".join(c["missing"])
+        lines.append(f"{mark}{c['name']} ({c['kind']}, {c['paper']}): {served}")
+        lines.append(f"    {c['summary']}")
+        lines.append("    roles: " + ", ".join(
+            f"{r['role']} x{r['count']}" + (f" reads {'/'.join(r['reads'])}" if r["reads"] else "")
+            + (f" writes {r['writes']}" if r["writes"] else "") for r in c["roles"]))
+        for p in c["params"]:
+            lines.append(f"    {_range(p)}: {p['help']}")
+    return "\n".join(lines)
+
