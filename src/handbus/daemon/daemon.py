@@ -511,7 +511,10 @@ class Daemon:
         await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
         devices = dict(self.rig.drivers)
         self.ticker = DaemonTicker(self.rig, self.opts.spin_s)
-        self.loop = ControlLoop(devices, self.ticker, self.rig.period_s, bus_budget=rig_bus_budget(spec))
+        # Finger joints (role finger_joint: the three-finger hand) are torque-commanded, one RPDO2
+        # each: the budget counts that, not the gripper's velocity RPDO1.
+        budget = rig_bus_budget(spec, torque_commands=bool(self.roles.of("finger_joint")))
+        self.loop = ControlLoop(devices, self.ticker, self.rig.period_s, bus_budget=budget)
         rates = parse_rates(self.opts.telemetry_rates, {n.name: n.kind for n in spec.nodes})
         self.sampler = TelemetrySampler(self.rig, lambda: self.loop.stats, self.ticker, rates, self._emit_telemetry)
         self.events = EventSource(self.rig, self._emit_event, lambda: self.sampler.rig_time, self._on_fault)
