@@ -29,12 +29,15 @@ def test_the_reference_rig_file_names_the_gripper_and_the_fingertips_by_role():
     assert roles.of("gripper") == ("gripper",)
     assert roles.of("finger_ft") == ("ft_left", "ft_right")
     assert roles.of("finger_tactile") == ("tactile_left", "tactile_right")
-    assert set(servable(roles)) == set(CATALOG)
+    # all but the three-finger hand's
+    assert set(servable(roles)) == set(CATALOG) - {"tactile_adaptive_hand", "force_position_finger"}
 
 
 def test_every_entry_builds_on_the_reference_rig_declaring_only_its_roles_devices():
     roles = reference_roles()
     for name, entry in CATALOG.items():
+        if name in ("tactile_adaptive_hand", "force_position_finger"):     # the three-finger hand's
+            continue
         controller = entry.build(roles, {}, 0.002)
         decl = declaration_of(controller)
         allowed = {d for use in entry.roles for d in roles.of(use.role)}
@@ -48,6 +51,8 @@ def test_every_entry_builds_on_the_reference_rig_declaring_only_its_roles_device
 def test_a_rig_without_a_gripper_is_refused_naming_the_missing_role():
     roles = DeviceRoles.from_rig(THREE_FINGER)
     for name in GRASP_CONTROLLERS:
+        if not any(use.role == "gripper" for use in CATALOG[name].roles):
+            continue
         with pytest.raises(MissingRoleError, match="role 'gripper'"):
             CATALOG[name].build(roles, {}, 0.002)
     assert "role 'gripper'" in CATALOG["slip_grasp"].describe(roles)["missing"][0]
@@ -75,8 +80,15 @@ def test_unstable_gains_are_refused_before_anything_runs():
 
 
 def test_the_tactile_contender_needs_the_taxel_layout_from_whoever_binds_the_rig():
-    with pytest.raises(RoleError, match="taxel layout"):
+    with pytest.raises(MissingRoleError, match="rig property 'taxel_layout'"):
         CATALOG["tactile_slip"].build(DeviceRoles.from_rig(REFERENCE), {}, 0.002)
+
+
+def test_the_three_finger_hand_has_the_roles_of_the_tactile_adaptive_hand_but_not_yet_its_kinematics():
+    roles = DeviceRoles.from_rig(THREE_FINGER, properties={"taxel_layout": LAYOUT})
+    assert len(roles.of("finger_joint")) == 12 and roles.of("wrist_ft") == ("ft_wrist",)
+    missing = CATALOG["tactile_adaptive_hand"].missing(roles)
+    assert len(missing) == 1 and "rig property 'finger_wirings'" in missing[0]
 
 
 def test_force_servo_starts_bumpless_from_the_handed_over_command():
@@ -95,3 +107,24 @@ def test_a_rig_file_role_must_be_a_name(tmp_path):
     (tmp_path / "bad.toml").write_text(text)
     with pytest.raises(ConfigError, match="node 'ft_left': role must be a name"):
         load_rig(tmp_path / "bad.toml")
+
+
+def test_the_force_position_finger_binds_to_the_three_finger_hand_with_its_data_sheet_and_checks_its_loop():
+    from handbus.controllers.catalog.paper3_force_position import START_POSTURE, FingerSetup
+    from handbus.firmware_sim.world.hand_world import HandWorld
+
+    setup = FingerSetup.of(HandWorld.packaged(physics_dt=0.001))
+    q = np.asarray(START_POSTURE)
+    frame = {"q": q, "base_R_cnt": setup.contact_frame(q), "base_p_cnt": setup.kinematics().forward(q)[0],
+             "ft": "ft_thumb"}
+    roles = DeviceRoles.from_rig(THREE_FINGER, properties={"finger_setup": setup, "contact_frame": frame})
+    entry = CATALOG["force_position_finger"]
+    ctl = entry.build(roles, {}, THREE_FINGER.clock.period_s)
+    decl = declaration_of(ctl)
+    assert set(decl.writes) == set(setup.joints) and all(c == "torque" for c in decl.writes.values())
+    assert "ft_thumb" in decl.reads
+    # a pad ten times stiffer than the layer is unstable at the rig's 9 ms: refused
+    stiff = FingerSetup(**{**setup.__dict__, "pad_stiffness": 10 * setup.pad_stiffness})
+    stiff_roles = DeviceRoles.from_rig(THREE_FINGER, properties={"finger_setup": stiff, "contact_frame": frame})
+    with pytest.raises(UnstableError, match="force_position_finger"):
+        entry.build(stiff_roles, {}, THREE_FINGER.clock.period_s)

@@ -15,7 +15,7 @@ from handbus.handctl import main as handctl
 from handbus.experiments import get_experiment
 from handbus.experiments import tactile_adaptive_grasp as tag
 from handbus.experiments import tactile_adaptive_report as rep
-from handbus.experiments.tactile_adaptive_control import ADAPTIVE, CONSTANT, EQ21, TactileGraspForce
+from handbus.controllers.catalog.paper3_tactile_adaptive import ADAPTIVE, CONSTANT, EQ21, TactileGraspForce
 
 ROW_COL, XY = corner_cut_grid(9, 10, 0.003)
 

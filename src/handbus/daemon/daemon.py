@@ -353,7 +353,7 @@ class Daemon:
         self._update_activity()
         self.status_changed()
         return {"controller": controller.name, "touched_at_position": round(gripper.position, 4),
-                "force_target": params["force"] if controller.name == "force_servo" else None}
+                "force_target": params["force"] if controller.name in ("force_servo", "pid_grasp") else None}
 
     # -- recording -------------------------------------------------------------------------
     async def start_recording(self, directory: Path | None) -> dict:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from handbus.experiments.base import Experiment, ExperimentContext, ExperimentError, ExperimentResult, Param
 from handbus.experiments import tactile_adaptive_report as report
-from handbus.experiments.tactile_adaptive_control import ADAPTIVE, CONSTANT, EQ21
+from handbus.controllers.catalog.paper3_tactile_adaptive import ADAPTIVE, CONSTANT, EQ21
 from handbus.rig_catalog import packaged_rig
 
 NAME = "tactile-adaptive-grasp"

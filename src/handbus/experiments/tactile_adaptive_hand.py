@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handbus.controllers.laws.paper3_kinematics import ContactSpace, FingerKinematics
-from handbus.experiments.tactile_adaptive_control import FingerWiring
+from handbus.controllers.catalog.paper3_tactile_adaptive import FingerWiring
 
 FINGERS = ("thumb", "index", "middle")
 JOINTS = ("abd", "flex1", "flex2", "flex3")

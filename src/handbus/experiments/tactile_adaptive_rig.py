@@ -39,7 +39,7 @@ from handbus.experiments import tactile_adaptive_hand as hand
 from handbus.experiments.base import ExperimentContext, ExperimentError
 from handbus.experiments.runner import open_rig
 from handbus.rig_budget import rig_bus_budget
-from handbus.experiments.tactile_adaptive_control import (LAW_LABELS, HandGraspController,
+from handbus.controllers.catalog.paper3_tactile_adaptive import (LAW_LABELS, HandGraspController,
                                                               TactileGraspForce)
 from handbus.experiments.tactile_adaptive_report import LiftTrace
 

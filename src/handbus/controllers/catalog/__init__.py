@@ -15,24 +15,28 @@ anything runs). The experiments and the daemon take their controllers from here.
 | pid_grasp         | paper4_pid_grasp        | fourth paper, eqs. 1, 9-11                         |
 | fuzzy_slip        | paper5_fuzzy_grasp      | fifth paper, FLC2 (Table II)                       |
 | tactile_slip      | tactile_slip            | third paper, eqs. 13-20 over Fig. 7                |
+| tactile_adaptive_hand | paper3_tactile_adaptive | third paper, eqs. 1-12 per finger, 13-22 (three fingers) |
+| force_position_finger | paper3_force_position | third paper, eqs. 1-12 on one finger (Figs. 9-10) |
 | jog               | jog                     | the operator's dead-man jog                        |
 
 Rig properties come from the rig: which nodes are the gripper and the fingertips from its
-device roles (`roles`), the taxel layout from the device layer (``DeviceRoles.properties``).
+device roles (`roles`), the taxel layout from the device layer and a hand's kinematics
+from whoever has them (``DeviceRoles.properties``; an entry lists what it needs in ``needs``).
 
 Imports only handbus.controllers (laws, runtime), numpy and the standard library.
 """
 
 from __future__ import annotations
 
-from handbus.controllers.catalog import (close, jog, paper1_slip_grasp, paper2_handover, paper4_pid_grasp,
-                                         paper5_fuzzy_grasp, tactile_slip)
+from handbus.controllers.catalog import (close, jog, paper1_slip_grasp, paper2_handover, paper3_force_position,
+                                         paper3_tactile_adaptive, paper4_pid_grasp, paper5_fuzzy_grasp, tactile_slip)
 from handbus.controllers.catalog.roles import DeviceRoles, RoleError, TwoFingerGripper
 from handbus.controllers.catalog.spec import Entry, MissingRoleError, ParamSpec, RoleUse, UnstableError
 
 CATALOG: dict[str, Entry] = {e.name: e for e in (
     close.ENTRY, paper1_slip_grasp.FORCE_SERVO, paper1_slip_grasp.SLIP_GRASP, paper2_handover.ENTRY,
-    paper4_pid_grasp.ENTRY, paper5_fuzzy_grasp.ENTRY, tactile_slip.ENTRY, jog.ENTRY,
+    paper4_pid_grasp.ENTRY, paper5_fuzzy_grasp.ENTRY, tactile_slip.ENTRY, paper3_tactile_adaptive.ENTRY,
+    paper3_force_position.ENTRY, jog.ENTRY,
 )}
 
 #: The entries that hold an object once the fingers have closed on it (what grasp runs).

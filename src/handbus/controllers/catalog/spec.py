@@ -74,6 +74,9 @@ class Entry:
     roles: tuple[RoleUse, ...]
     factory: Callable[[DeviceRoles, dict, float], Controller]
     kind: str = "grasp"          # grasp (holds an object once closed), closing, jog
+    #: Properties of the rig the binder must give (DeviceRoles.properties): what neither the
+    #: roles nor the parameters say, e.g. a hand's kinematics.
+    needs: tuple[str, ...] = ()
 
     def param(self, name: str) -> ParamSpec:
         for p in self.params:
@@ -96,7 +99,10 @@ class Entry:
 
     def missing(self, roles: DeviceRoles) -> list[str]:
         """Why ``roles``' rig cannot run this controller (empty: it can)."""
-        return [p for p in (roles.missing(u.role, u.count) for u in self.roles) if p]
+        problems = [p for p in (roles.missing(u.role, u.count) for u in self.roles) if p]
+        problems += [f"rig property '{n}' not given for rig '{roles.rig}' (DeviceRoles.properties; the rig file "
+                     f"does not carry it)" for n in self.needs if n not in roles.properties]
+        return problems
 
     def build(self, roles: DeviceRoles, params: Mapping[str, Any] | None = None, period_s: float = 0.002,
               *, ignore_unknown: bool = False) -> Controller:

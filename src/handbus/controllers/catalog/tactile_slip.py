@@ -106,10 +106,7 @@ class TactileSlipGrasp(Controller):
 
 
 def _build(roles: DeviceRoles, params: dict, period_s: float) -> TactileSlipGrasp:
-    layout = roles.properties.get("taxel_layout")
-    if not isinstance(layout, TaxelLayout):
-        raise RoleError(f"tactile_slip needs the tactile arrays' taxel layout; rig '{roles.rig}' was bound without "
-                        f"one (DeviceRoles.properties['taxel_layout'])")
+    layout = roles.properties["taxel_layout"]
     ctl = TactileSlipGrasp(fig7_servo(params, period_s), TwoFingerGripper.of(roles, tactile=True), layout,
                            initial_force=params["initial_force"], maximum_force=params["maximum_force"])
     ctl.name = "tactile_slip"
@@ -127,4 +124,5 @@ ENTRY = Entry(
     roles=(RoleUse(GRIPPER, 1, (), "velocity"), RoleUse(FINGER_FT, 2, ("wrench",)),
            RoleUse(FINGER_TACTILE, 2, ("pressure", "tactile_timestamp"))),
     factory=_build,
+    needs=("taxel_layout",),
 )
