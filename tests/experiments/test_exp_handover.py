@@ -132,7 +132,7 @@ def test_the_giver_ignores_weight_changes_until_armed_then_releases_with_minus_a
 
 
 def test_opening_stops_after_its_angle():
-    opener = ho.OpenGripper(angle=3.0, speed=50.0)
+    opener = ho.OpenGripper(REFERENCE_HAND, angle=3.0, speed=50.0)
     opener.on_activate({"gripper": {"position": 10.0}}, {})
     assert opener.update({"gripper": {"position": 9.0}}, 0.002) == {"gripper": -50.0}
     assert opener.update({"gripper": {"position": 7.0}}, 0.002) == {"gripper": 0.0} and opener.done

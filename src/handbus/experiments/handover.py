@@ -41,9 +41,10 @@ from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.laws.handover import (CONTACT_FILTER_TIME_CONSTANT, CONTACT_THRESHOLD, PAPER_ALPHA, PAPER_MU,
                                        HandoverLaw, HandoverPhase, Role, WeightChangeDetector)
 from handbus.controllers.laws.stability import check_force_servo
+from handbus.controllers.catalog.close import OpenGripper
 from handbus.controllers.catalog.paper2_handover import HandoverGiver
 from handbus.controllers.catalog.roles import TwoFingerGripper
-from handbus.controllers.runtime import Controller, ControlLoop, StepTicker
+from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.firmware_sim.world.receiver_hand import (GRIP_MARGIN, HUMAN_FINGERTIP_MU, LIFT_SHARE, ReceiverHand,
                                               ReceiverPhase, ReceiverProfile)
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
@@ -106,24 +107,7 @@ TRANSFERRED_SHARE = 0.95
 # HandoverGiver: handbus.controllers.catalog.paper2_handover (eq. 9, giver, over the Fig. 7 PI).
 
 
-class OpenGripper(Controller):
-    """Opens the gripper by ``angle`` motor rad at ``speed``, then stands still."""
-
-    def __init__(self, angle: float, speed: float = OPEN_SPEED):
-        self.reads = {"gripper": "position"}
-        self.writes = {"gripper": "velocity"}
-        self.angle, self.speed = angle, speed
-        self._start = 0.0
-        self.done = False
-
-    def on_activate(self, measured, handover) -> None:
-        self._start = float(measured["gripper"]["position"])
-        self.done = False
-
-    def update(self, inputs, dt):
-        opened = self._start - float(inputs["gripper"]["position"])
-        self.done = opened >= self.angle
-        return {"gripper": 0.0 if self.done else -self.speed}
+# OpenGripper (open by an angle, then stand): handbus.controllers.catalog.close.
 
 
 # -- parameters ---------------------------------------------------------------------------
@@ -307,7 +291,7 @@ async def run_handover(ctx: ExperimentContext, params: dict, *, rig_path: Path |
         # Not released in time is a result (failed checks), not a broken run: the robot then
         # keeps its grip (it never felt the receiver) and the record goes on.
         if math.isfinite(trace.released_at):
-            opener = OpenGripper(OPEN_DISTANCE / world.grasp_geometry().k2)
+            opener = OpenGripper(hand, OPEN_DISTANCE / world.grasp_geometry().k2, OPEN_SPEED)
             loop.switch(giver, opener)
             owner[0] = opener
             step_name[0] = "opening"

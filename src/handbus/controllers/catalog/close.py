@@ -60,6 +60,28 @@ class CloseOnObject(Controller):
         return {self.hand.gripper: min(self.approach_speed, braking)}
 
 
+class OpenGripper(Controller):
+    """Opens the gripper by ``angle`` motor rad at ``speed`` (rad/s), then stands still (the
+    second paper's robot letting go once the receiver holds the object)."""
+
+    def __init__(self, hand: TwoFingerGripper, angle: float, speed: float):
+        self.hand = hand
+        self.reads = {hand.gripper: "position"}
+        self.writes = {hand.gripper: "velocity"}
+        self.angle, self.speed = angle, speed
+        self._start = 0.0
+        self.done = False
+
+    def on_activate(self, measured, handover) -> None:
+        self._start = float(measured[self.hand.gripper]["position"])
+        self.done = False
+
+    def update(self, inputs, dt):
+        opened = self._start - float(inputs[self.hand.gripper]["position"])
+        self.done = opened >= self.angle
+        return {self.hand.gripper: 0.0 if self.done else -self.speed}
+
+
 def _build(roles: DeviceRoles, params: dict, period_s: float) -> CloseOnObject:
     return CloseOnObject(TwoFingerGripper.of(roles), touch_speed=params["approach_speed"],
                          touch_force=params["touch_force"])
