@@ -34,7 +34,7 @@ _CLOCK_KEYS = {"mode", "period_s"}
 _SIM_KEYS = {"model", "physics_dt", "seed", "object_mass", "object_friction"}
 _MASTER_KEYS = {"node_id", "heartbeat_ms"}
 _NODE_KEYS = {"name", "kind", "node_id", "serial", "heartbeat_ms", "heartbeat_timeout_s", "watchdog_ms",
-              "consumer_heartbeat_ms", "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
+              "consumer_heartbeat_ms", "rate_hz", "sync", "limits", "sim", "eds", "calibration", "role"}
 #: A drive's RPDO/SYNC watchdog 0x2000 when the rig file does not say (ms): on by default, so
 #: a drive whose host stops sending SYNC and RPDOs stops by itself (0 turns it off).
 DEFAULT_WATCHDOG_MS = 500
@@ -63,6 +63,9 @@ class NodeSpec:
     sim: dict[str, Any] = field(default_factory=dict)
     eds: str | None = None
     calibration: Path | None = None   # explicit calibration file (else found by serial)
+    # What the node is to the controllers (handbus.controllers.catalog.roles: "gripper",
+    # "finger_ft", ...): the catalog's controllers bind their devices by role, not by name.
+    role: str | None = None
 
     @property
     def is_drive(self) -> bool:
@@ -218,6 +221,9 @@ def _node(raw: Any, i: int, source: Path, master: MasterSpec) -> NodeSpec:
     if consumer_ms and consumer_ms <= master.heartbeat_ms:
         raise ConfigError(f"{where}: consumer_heartbeat_ms {consumer_ms} must be longer than [master] "
                           f"heartbeat_ms {master.heartbeat_ms} (CiA 301: else every heartbeat is late)")
+    role = raw.get("role")
+    if role is not None and (not isinstance(role, str) or not role.isidentifier()):
+        raise ConfigError(f"{where}: role must be a name such as \"finger_ft\", got {role!r}")
     return NodeSpec(
         name=name, kind=kind, node_id=node_id, serial=serial,
         heartbeat_ms=_integer(raw.get("heartbeat_ms", 50), f"{where}: heartbeat_ms", 0, 65535),
@@ -228,6 +234,7 @@ def _node(raw: Any, i: int, source: Path, master: MasterSpec) -> NodeSpec:
         rate_hz=_integer(raw.get("rate_hz", 1000), f"{where}: rate_hz", 1, 2000),
         sync=bool(raw.get("sync", True)), limits=limits, sim=dict(sim), eds=raw.get("eds"),
         calibration=None if calibration is None else (source.parent / str(calibration)),
+        role=role,
     )
 
 

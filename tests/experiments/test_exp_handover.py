@@ -15,6 +15,9 @@ import pytest
 from handbus.controllers.laws.handover import HandoverLaw, HandoverPhase, Role
 from handbus.handctl import main as handctl
 from handbus.experiments import handover as ho
+from handbus.controllers.catalog.roles import TwoFingerGripper
+
+REFERENCE_HAND = TwoFingerGripper("gripper", ("ft_left", "ft_right"))
 
 PAPER = ho.EXPERIMENT.resolve({})
 G = ho.GRAVITY
@@ -110,7 +113,7 @@ def _inputs(fx: float, fz: float) -> dict:
 
 
 def test_the_giver_ignores_weight_changes_until_armed_then_releases_with_minus_alpha():
-    giver = ho.HandoverGiver(HandoverLaw(Role.GIVER), ho.servo_for({}))
+    giver = ho.HandoverGiver(HandoverLaw(Role.GIVER), ho.servo_for({}), REFERENCE_HAND)
     giver.on_activate(_inputs(0.0, 1.0), {"gripper": 0.0})
     for fx in np.linspace(0.0, 0.981, 100):          # the table moves away: weight arrives
         giver.update(_inputs(fx, 2.9), 0.002)
@@ -129,7 +132,7 @@ def test_the_giver_ignores_weight_changes_until_armed_then_releases_with_minus_a
 
 
 def test_opening_stops_after_its_angle():
-    opener = ho.OpenGripper(angle=3.0, speed=50.0)
+    opener = ho.OpenGripper(REFERENCE_HAND, angle=3.0, speed=50.0)
     opener.on_activate({"gripper": {"position": 10.0}}, {})
     assert opener.update({"gripper": {"position": 9.0}}, 0.002) == {"gripper": -50.0}
     assert opener.update({"gripper": {"position": 7.0}}, 0.002) == {"gripper": 0.0} and opener.done
