@@ -21,6 +21,7 @@ from handbus.protocol import od_index as odi
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from handbus.ft_calibration import find_calibration, load_calibration
 from handbus.rig_file import NodeSpec, RigSpec
+from handbus.rig_schema import NODE_SIM_KEYS
 from firmware_sim.cia402.ball_screw_table import BallScrewTableFirmware
 from firmware_sim.cia402.plant import WorldMotor, WorldTable
 from firmware_sim.cia402.servo_amp import ServoAmpFirmware
@@ -38,12 +39,9 @@ DEFAULT_TORQUE_CONSTANT = 0.023
 
 MODELS_DIR = Path(str(resources.files("firmware_sim").joinpath("models")))
 
-_SIM_KEYS = {
-    "servo_amp": {"joint", "torque_constant", "reduction"},
-    "ball_screw_table": {"joint"},
-    "ft_board": {"site", "noise_counts"},
-    "tactile_array": {"pad", "noise_pa", "pressure_lsb_pa"},
-}
+# The per-kind sim keys are checked when the rig file is read (handbus.rig_schema); checked
+# again here for a spec built in code.
+_SIM_KEYS = NODE_SIM_KEYS
 
 
 def build_world(spec: RigSpec, **overrides) -> World:

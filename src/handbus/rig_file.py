@@ -16,6 +16,8 @@ from typing import Any
 
 from handbus.errors import ConfigError
 from handbus.protocol.cob_id import MAX_CANOPEN_NODE_ID, MAX_CUSTOM_NODE_ID
+from handbus.rig_schema import (CLOCK_KEYS, LIMIT_KEYS, NODE_KEYS, NODE_SIM_KEYS, REQUIRED_LIMITS, RIG_KEYS,
+                                SIM_KEYS, TOP_KEYS, check_keys)
 
 #: Node kinds a rig may contain -> whether they are CiA 402 drives (ids 1..127) or custom (1..31).
 NODE_KINDS = {
@@ -26,14 +28,8 @@ NODE_KINDS = {
 }
 CLOCK_MODES = ("lock-step", "free-running")
 
-_TOP_KEYS = {"rig", "bus", "clock", "sim", "nodes"}
-# Keys of the tables this module reads itself ([bus] is checked by handbus.bus.config): a
-# typo there would otherwise fall back to the default without a word.
-_RIG_KEYS = {"name", "description", "calibration_dir"}
-_CLOCK_KEYS = {"mode", "period_s"}
-_SIM_KEYS = {"model", "physics_dt", "seed", "object_mass", "object_friction"}
-_NODE_KEYS = {"name", "kind", "node_id", "serial", "heartbeat_ms", "heartbeat_timeout_s", "watchdog_ms",
-              "rate_hz", "sync", "limits", "sim", "eds", "calibration"}
+# Every key a rig file may hold, and the one message for a typo (file, table, key, the
+# nearest known key): handbus.rig_schema. [bus] is checked by handbus.bus.config.
 
 
 @dataclass(frozen=True)
@@ -155,9 +151,7 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{where}: 'name' is required (a non-empty string)")
     where = f"{source}: node '{name}'"
-    unknown = sorted(set(raw) - _NODE_KEYS)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(_NODE_KEYS))})")
+    check_keys(raw, where, "[[nodes]]", NODE_KEYS)
     kind = raw.get("kind")
     if kind not in NODE_KINDS:
         raise ConfigError(f"{where}: unknown node kind {kind!r}; known kinds: {', '.join(NODE_KINDS)}")
@@ -170,13 +164,11 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
         serial = _integer(serial, f"{where}: serial", 0, 2**32 - 1)
     if kind == "ft_board" and serial is None and "calibration" not in raw:
         raise ConfigError(f"{where}: an ft_board needs 'serial' (its calibration is found by serial) or 'calibration' (a file)")
-    limits = raw.get("limits", {})
-    if not isinstance(limits, dict):
-        raise ConfigError(f"{where}: [limits] must be a table")
-    limits = {k: _number(v, f"{where}: limits.{k}") for k, v in limits.items()}
+    limits = _limits(raw.get("limits", {}), kind, where)
     sim = raw.get("sim", {})
     if not isinstance(sim, dict):
-        raise ConfigError(f"{where}: [sim] must be a table")
+        raise ConfigError(f"{where}: sim must be a table")
+    check_keys(sim, where, f"sim ({kind})", NODE_SIM_KEYS[kind])
     calibration = raw.get("calibration")
     return NodeSpec(
         name=name, kind=kind, node_id=node_id, serial=serial,
@@ -189,29 +181,39 @@ def _node(raw: Any, i: int, source: Path) -> NodeSpec:
     )
 
 
+def _limits(limits: Any, kind: str, where: str) -> dict[str, float]:
+    """A node's limits: only the keys its kind knows, the required ones present, finite numbers."""
+    if not isinstance(limits, dict):
+        raise ConfigError(f"{where}: limits must be a table")
+    known = LIMIT_KEYS[kind]
+    check_keys(limits, where, f"limits ({kind})", known)
+    missing = [k for k in REQUIRED_LIMITS[kind] if k not in limits]
+    if missing:
+        need = ", ".join(f"{k} ({known[k]})" for k in missing)
+        raise ConfigError(f"{where}: limits: a {kind} needs {need}")
+    return {k: _number(v, f"{where}: limits.{k}", positive=k not in ("min_position", "max_position"))
+            for k, v in limits.items()}
+
+
 def _table(data: dict[str, Any], name: str, known: set[str], source: Path) -> dict[str, Any]:
     """A copy of the optional table ``[name]``, refusing keys it does not know."""
     table = data.get(name, {})
     if not isinstance(table, dict):
         raise ConfigError(f"{source}: [{name}] must be a table, got {table!r}")
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ConfigError(f"{source}: [{name}] has unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    check_keys(table, str(source), f"[{name}]", known)
     return dict(table)
 
 
 def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
-    unknown = sorted(set(data) - _TOP_KEYS)
-    if unknown:
-        raise ConfigError(f"{source}: unknown table(s) {', '.join(unknown)} (known: {', '.join(sorted(_TOP_KEYS))})")
-    rig = _table(data, "rig", _RIG_KEYS, source)
+    check_keys(data, str(source), "top level", TOP_KEYS)
+    rig = _table(data, "rig", RIG_KEYS, source)
     bus = data.get("bus")
     if not isinstance(bus, dict):
         raise ConfigError(f"{source}: a [bus] table is required (interface, channel, bitrate)")
-    clock_raw = _table(data, "clock", _CLOCK_KEYS, source)
+    clock_raw = _table(data, "clock", CLOCK_KEYS, source)
     clock = ClockSpec(mode=clock_raw.get("mode", "lock-step"), period_s=clock_raw.get("period_s", 0.001))
     _check_clock(clock, source)
-    sim_raw = _table(data, "sim", _SIM_KEYS, source)
+    sim_raw = _table(data, "sim", SIM_KEYS, source)
     sim = SimSpec(
         model=str(sim_raw.pop("model", "reference_rig.xml")),
         physics_dt=_number(sim_raw.pop("physics_dt", 0.0005), f"{source}: [sim] physics_dt", positive=True),

@@ -37,7 +37,8 @@ def test_from_mapping():
         ({"interface": "virtual", "bitrate": -1}, ["bitrate", "rig.toml"]),
         ({"interface": "virtual", "bitrate": True}, ["bitrate"]),
         ({"interface": "virtual", "options": 5}, ["options", "rig.toml"]),
-        ({"interface": "virtual", "bitrat": 5}, ["unknown key 'bitrat'", "rig.toml", "[bus.options]"]),
+        ({"interface": "virtual", "bitrat": 5}, ["unknown key 'bitrat'", "rig.toml", "[bus.options]",
+                                                "did you mean 'bitrate'?"]),
     ],
 )
 def test_from_mapping_errors_name_key_and_source(table, words):

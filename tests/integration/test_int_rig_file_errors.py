@@ -132,19 +132,29 @@ def test_missing_mjcf_model_through_build_world(tmp_path):
     assert "models" in message                        # ...and among the packaged models
 
 
-@pytest.mark.parametrize("name, typo", [("ft_left", "noise"), ("gripper", "jiont"), ("tactile_right", "site")])
-def test_unknown_sim_key_for_the_node_kind(tmp_path, name, typo):
-    spec = load_rig(write_rig(tmp_path, edited(reference_data(), lambda d: node_entry(d, name)["sim"].update({typo: 1}))))
+@pytest.mark.parametrize("name, typo, guess", [("ft_left", "noise", "noise_counts"), ("gripper", "jiont", "joint"),
+                                               ("tactile_right", "site", None)])
+def test_unknown_sim_key_for_the_node_kind(tmp_path, name, typo, guess):
+    # Refused when the rig file is read (every tool), not only when the emulator is built.
+    message = load_broken(tmp_path, lambda d: node_entry(d, name)["sim"].update({typo: 1}))
+    kind = load_rig(REFERENCE_RIG).node(name).kind
+    assert f"node '{name}'" in message and f"sim ({kind})" in message and f"'{typo}'" in message
+    if guess:
+        assert f"did you mean '{guess}'" in message
+
+
+def test_a_spec_built_in_code_is_still_checked_by_the_emulator(tmp_path):
+    import dataclasses
+    spec = load_rig(REFERENCE_RIG)
+    node = dataclasses.replace(spec.node("gripper"), sim={"jiont": "motor"})
+    spec = dataclasses.replace(spec, nodes=tuple(node if n.name == "gripper" else n for n in spec.nodes))
     bus = can.Bus(interface="virtual", channel=f"unused-{tmp_path.name}")
     try:
         with pytest.raises(ConfigError) as info:
             build_emulated_rig(spec, bus=bus)
     finally:
         bus.shutdown()
-    message = str(info.value)
-    assert f"node '{name}'" in message and typo in message
-    kind = spec.node(name).kind
-    assert f"a {kind} knows" in message
+    assert "jiont" in str(info.value) and "a servo_amp knows" in str(info.value)
 
 
 def test_clock_period_not_a_multiple_of_physics_dt(tmp_path):

@@ -31,6 +31,7 @@ from typing import Any
 import can
 
 from handbus.errors import ConfigError
+from handbus.rig_schema import nearest
 
 __all__ = ["BusConfig", "open_bus", "free_udp_port", "DEFAULT_BITRATE", "DEFAULT_UDP_GROUP"]
 
@@ -173,8 +174,11 @@ def _validate_table(d: Mapping[str, Any], source: str) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in d.items():
         if key not in _KEYS:
+            guess = nearest(str(key), _KEYS)
             raise ConfigError(
-                f"unknown key {key!r} in [bus] of {source}; known keys: {', '.join(_KEYS)} "
+                f"unknown key {key!r} in [bus] of {source}"
+                + (f" (did you mean '{guess}'?)" if guess else "")
+                + f"; known keys: {', '.join(_KEYS)} "
                 "(interface-specific settings go in [bus.options])"
             )
         if key == "interface":
