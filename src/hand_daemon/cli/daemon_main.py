@@ -7,6 +7,10 @@
     hand-daemon --rig rigs/reference.toml --sim --telemetry-rate gripper=200 --telemetry-rate tactile_array=0
 
 Credentials: in the URL, or in $HANDBUS_MQTT_URL (keeps the password off the command line).
+An external broker (--mqtt or $HANDBUS_MQTT_URL) and the embedded broker's options
+(--broker-port, --broker-password-file, --broker-acl-file) contradict each other: refused.
+It prints one line when it starts, one when the rig is ready (bus, broker, how to connect)
+and one when it stops (and why); warnings and errors go to stderr.
 Exit: 0 after SIGTERM/SIGINT (axes stopped, recording closed, offline published); 2 for a
 bad option or rig file; 1 if the rig cannot come up.
 """
@@ -16,10 +20,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 import sys
 from pathlib import Path
 
-from handbus.errors import HandbusError
+from handbus.errors import ConfigError, HandbusError
 from hand_daemon.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
 
 
@@ -40,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--telemetry-rate", action="append", default=[], metavar="NAME=HZ",
                    help="telemetry rate of a device, a kind (servo_amp, ft_board, ...), bus or loop; 0 = off; repeatable")
     broker = p.add_argument_group("embedded broker (when no --mqtt)")
-    broker.add_argument("--broker-port", type=int, default=1883, help="port on 127.0.0.1 (0: any free port)")
+    broker.add_argument("--broker-port", type=int, help="port on 127.0.0.1 (default 1883; 0: any free port)")
     broker.add_argument("--broker-password-file", type=Path, help="mosquitto_passwd file for the embedded broker")
     broker.add_argument("--broker-acl-file", type=Path, help="Mosquitto acl file for the embedded broker")
     tls = p.add_argument_group("TLS (mqtts://)")
@@ -54,6 +59,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-backoff", type=float, default=5.0, help="longest wait between broker reconnects, s")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
+
+
+def _refuse_two_brokers(parser, args) -> None:
+    """An external broker URL silently disabled the embedded broker's options: say so instead."""
+    external = "--mqtt" if args.mqtt else ("$HANDBUS_MQTT_URL" if os.environ.get("HANDBUS_MQTT_URL") else None)
+    if external is None:
+        return
+    given = [flag for flag, value in (("--broker-port", args.broker_port),
+                                      ("--broker-password-file", args.broker_password_file),
+                                      ("--broker-acl-file", args.broker_acl_file)) if value is not None]
+    if given:
+        parser.error(f"{' and '.join(given)} configure the embedded broker, but {external} names an external "
+                     f"broker (the embedded one is then not started); drop {given[0]}, or "
+                     + ("drop --mqtt" if external == "--mqtt" else "unset HANDBUS_MQTT_URL"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--sim-port {args.sim_port}: only with --sim (a real rig's port is in its rig file)")
         if not 1 <= args.sim_port <= 65535:
             parser.error(f"--sim-port {args.sim_port}: must be 1..65535")
+    _refuse_two_brokers(parser, args)
+    if args.broker_port is None:
+        args.broker_port = 1883
     if not 0 <= args.broker_port <= 65535:
         parser.error(f"--broker-port {args.broker_port}: must be 0..65535")
     tls = None
@@ -97,14 +119,19 @@ def main(argv: list[str] | None = None) -> int:
     except (HandbusError, ValueError) as exc:
         print(f"hand-daemon: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from hand_daemon.cli import daemon_lines
+    daemon_lines.say(daemon_lines.starting_line(daemon))
+    daemon_lines.announce_ready_once(daemon)
     try:
-        return asyncio.run(daemon.run())
-    except HandbusError as exc:
+        code = asyncio.run(daemon.run())
+    except ConfigError as exc:           # the rig file and the bus disagree: bad input, as --help says
+        print(f"hand-daemon: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (HandbusError, RuntimeError) as exc:
         print(f"hand-daemon: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except RuntimeError as exc:
-        print(f"hand-daemon: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+    daemon_lines.say(daemon_lines.stopped_line(daemon, code))
+    return code
 
 
 if __name__ == "__main__":

@@ -21,6 +21,10 @@ from hand_daemon.cli import commands as _commands
 from hand_daemon.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, BadInput, Parser
 
 
+#: The daemon's error codes (docs/mqtt_api.md) that mean "what you typed is wrong".
+BAD_INPUT_CODES = frozenset({"bad_params", "unknown_device", "unknown_command", "bad_json"})
+
+
 def _command_modules() -> list:
     modules = [importlib.import_module(f"{_commands.__name__}.{info.name}")
                for info in pkgutil.iter_modules(_commands.__path__) if not info.name.startswith("_")]
@@ -57,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
         # (anything else is a bug in a command: its traceback is what to look at)
         what = getattr(args, "name", None) or args.handctl_command
         print(f"handctl: {what}: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+        # The daemon refusing what was typed (an unknown device, a value out of range) is
+        # bad input, 2, exactly as when --direct finds it in the rig file.
+        return EXIT_BAD_INPUT if getattr(exc, "code", None) in BAD_INPUT_CODES else EXIT_FAILED
     except KeyboardInterrupt:
         print("handctl: interrupted", file=sys.stderr)
         return 130

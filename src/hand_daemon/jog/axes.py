@@ -97,6 +97,7 @@ class DaemonServoAxis:
         arm`), then follow its telemetry; returns at its first sample (within the client's
         timeout)."""
         timeout_s = self.daemon.timeout_s if timeout_s is None else timeout_s
+        await self._check_is_a_servo()
         await self.daemon.request("enable", {"device": self.name}, timeout_s=max(timeout_s, 10.0))
         self._task = asyncio.create_task(self._follow())
         deadline = time.monotonic() + timeout_s
@@ -106,6 +107,24 @@ class DaemonServoAxis:
                                         f"within {timeout_s:g} s: is '{self.name}' a device of that rig, and its "
                                         f"telemetry on?")
             await asyncio.sleep(0.02)
+
+    async def _check_is_a_servo(self) -> None:
+        """The daemon's rig must have a servo of this name: else BadInput (exit 2) listing the
+        servos, before the state is looked at (an unknown name is not "not armed"), and a
+        table is pointed to `handctl jog table`, never offered as a servo."""
+        from hand_daemon.cli.common import BadInput
+
+        nodes = (await self.daemon.request("info")).get("nodes", [])
+        kinds = {n.get("name"): n.get("kind") for n in nodes}
+        servos = [name for name, kind in kinds.items() if kind == "servo_amp"]
+        if kinds.get(self.name) == "servo_amp":
+            return
+        if kinds.get(self.name) == "ball_screw_table":
+            raise BadInput(f"'{self.name}' is a ball-screw table, not a servo: handctl jog table {self.name} "
+                           f"--to POS or --by D (m); servos: {', '.join(servos) or 'none'}")
+        what = (f"'{self.name}' is a {kinds[self.name]}, not a servo" if self.name in kinds
+                else f"rig '{self.daemon.rig}' has no device named '{self.name}'")
+        raise BadInput(f"{what}; servos: {', '.join(servos) or 'none'}")
 
     async def _follow(self) -> None:
         async for device, sample in self.daemon.telemetry(self.name):

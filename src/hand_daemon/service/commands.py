@@ -163,7 +163,7 @@ class CommandHandlers:
         if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode not in VELOCITY_MODES:
             state = drv.power_state.name if drv.power_state else "unknown"
             raise CommandError("wrong_state", f"{drv.name} is not enabled for velocity ({state}): "
-                               f"send enable {{\"device\": \"{drv.name}\"}} first")
+                               f"first: handctl daemon enable device={drv.name}")
 
     def _sensing(self, command: str, drv) -> None:
         """The checks of a command that reads a sensor's stream: its health (``device_fault``:
@@ -235,6 +235,11 @@ class CommandHandlers:
             params["force"] = force
             params["contact_force"] = min(force, ctl.PARAMS["contact_force"].maximum)
         gripper = self._gripper()
+        if gripper.fault is None and (gripper.power_state != PowerState.OPERATION_ENABLED
+                                      or gripper.mode not in VELOCITY_MODES):
+            # A grasp on a fresh (armed) daemon enables the gripper itself: the documented
+            # `handctl daemon arm; handctl daemon grasp force=2.0` works without a jog first.
+            await self.d.rig.enable(gripper, Mode.CYCLIC_SYNC_VELOCITY)
         self._require_enabled_velocity(gripper)
         return await self.d.grasp(gripper, self._boards(), params)
 
@@ -318,7 +323,7 @@ class CommandHandlers:
         if ("to" in p) == ("by" in p):
             raise CommandError("bad_params", f"jog {drv.name}: give exactly one of to (m, absolute) or by (m, relative)")
         if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.PROFILE_POSITION:
-            raise CommandError("wrong_state", f"{drv.name} is not enabled: send enable {{\"device\": \"{drv.name}\"}} first")
+            raise CommandError("wrong_state", f"{drv.name} is not enabled; first: handctl daemon enable device={drv.name}")
         target = float(p["to"]) if "to" in p else drv.position + float(p["by"])
         lo, hi = drv.allowed_range()
         if not lo <= target <= hi:

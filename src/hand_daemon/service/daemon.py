@@ -141,6 +141,7 @@ class Daemon:
         self._activities: dict[str, int] = {}
         self.started = time.time()
         self.exit_code = 0
+        self.stop_reason: str | None = None     # why run() returned (a signal's name, ...)
 
     # -- status -----------------------------------------------------------------------------
     def status(self) -> dict:
@@ -461,13 +462,14 @@ class Daemon:
                 await asyncio.sleep(self.rig.period_s)
 
     # -- life cycle ------------------------------------------------------------------------
-    def request_stop(self) -> None:
+    def request_stop(self, reason: str = "stop requested") -> None:
+        self.stop_reason = self.stop_reason or reason
         self._stop.set()
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, self.request_stop)
+            loop.add_signal_handler(sig, self.request_stop, sig.name)
         self.state.add_listener(self._on_state)
         try:
             starting = asyncio.create_task(self._start())
@@ -488,6 +490,8 @@ class Daemon:
             loop_task = self._tasks[0]
             await asyncio.wait({stop, loop_task}, return_when=asyncio.FIRST_COMPLETED)
             stop.cancel()
+            if loop_task.done():
+                self.stop_reason = self.stop_reason or "the control loop ended"
         finally:
             systemd.notify("STOPPING=1")
             await self._shutdown()
@@ -548,7 +552,7 @@ class Daemon:
                 jobs.append(drv.capture_baseline(BASELINE_IMAGES, progress=False, timeout_s=idle_s))
         for name, result in zip(names, await asyncio.gather(*jobs, return_exceptions=True)):
             if isinstance(result, Exception):
-                log.warning("%s not zeroed at start (send tare {\"device\": \"%s\"}): %s", name, name, result)
+                log.warning("%s not zeroed at start (zero it: handctl daemon tare device=%s): %s", name, name, result)
                 self.untared.append(name)
 
     async def _broker_url(self) -> BrokerUrl:
