@@ -1,8 +1,8 @@
 """Rig description: one TOML file says what is on the bus, read by the host, the daemon,
 the CLI tools and the emulator alike (see rigs/reference.toml for an annotated example).
 
-This module only parses and validates; building drivers (devices.rig) or emulated nodes
-(firmware_sim.runner) from it happens in the layers that own them. Every mistake gets a
+This module only parses and validates; building drivers (handbus.devices.rig) or emulated nodes
+(handbus.firmware_sim.runner) from it happens in the layers that own them. Every mistake gets a
 ConfigError naming the file, the node and the key.
 """
 

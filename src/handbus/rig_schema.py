@@ -21,7 +21,7 @@ NODE_KEYS = frozenset({"name", "kind", "node_id", "serial", "heartbeat_ms", "hea
                        "rate_hz", "sync", "limits", "sim", "eds", "calibration"})
 
 #: A node's `limits` table by kind: key -> unit, and the keys a node of that kind must give.
-#: The drivers (devices.cia402.limits) enforce them on the host side.
+#: The drivers (handbus.devices.cia402.limits) enforce them on the host side.
 LIMIT_KEYS: dict[str, dict[str, str]] = {
     "servo_amp": {"max_velocity": "rad/s", "max_current": "A", "max_torque": "N*m", "torque_constant": "N*m/A"},
     "ball_screw_table": {"min_position": "m", "max_position": "m", "max_velocity": "m/s",

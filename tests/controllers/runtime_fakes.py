@@ -1,4 +1,4 @@
-"""Test doubles for the control-loop runtime: devices that implement the devices.interfaces
+"""Test doubles for the control-loop runtime: devices that implement the handbus.devices.interfaces
 Protocols and log every read and command into a shared journal, a fake clock and a ticker
 that advances it, and small example controllers."""
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.runtime import Controller
+from handbus.controllers.runtime import Controller
 
 
 class Journal(list):

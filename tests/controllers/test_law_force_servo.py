@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.laws.force_servo import (EQ7_LAG_TAU, PAPER_KP, REFERENCE_RIG_PLANT, ForceServoPI,
+from handbus.controllers.laws.force_servo import (EQ7_LAG_TAU, PAPER_KP, REFERENCE_RIG_PLANT, ForceServoPI,
                                           ForceServoPlant, critical_proportional_gain,
                                           critically_damped_gains)
 

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from skfuzzy import control as ctrl
 
-from controllers.laws.fuzzy import FLC1, FLC2, centre_of_gravity, trapezoid, triangle
+from handbus.controllers.laws.fuzzy import FLC1, FLC2, centre_of_gravity, trapezoid, triangle
 
 # scikit-fuzzy 0.5 calls np.maximum with a positional out argument on every compute.
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.laws.grasp_force_law import (HUMAN_CONTACT_FORCE, ROBOT_CONTACT_FORCE, SLIP_GAIN,
+from handbus.controllers.laws.grasp_force_law import (HUMAN_CONTACT_FORCE, ROBOT_CONTACT_FORCE, SLIP_GAIN,
                                               GraspForceLaw)
 
 

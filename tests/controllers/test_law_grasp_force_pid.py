@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.laws.grasp_force_pid import (PAPER_KGD, PAPER_KGI, PAPER_KGP, PAPER_KGP_FAST, PAPER_RATE_HZ,
+from handbus.controllers.laws.grasp_force_pid import (PAPER_KGD, PAPER_KGI, PAPER_KGP, PAPER_KGP_FAST, PAPER_RATE_HZ,
                                               GraspForceController, GraspForcePID, grasp_direction,
                                               grasp_force_along, grasp_torque, tangential_compliance_torque)
-from controllers.laws.velocity_torque import VelocityTorqueTransformer
+from handbus.controllers.laws.velocity_torque import VelocityTorqueTransformer
 
 
 def test_eq10_by_hand():

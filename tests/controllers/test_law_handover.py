@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.laws.handover import (PAPER_ALPHA, PAPER_MU, HandoverLaw, HandoverPhase, Role,
+from handbus.controllers.laws.handover import (PAPER_ALPHA, PAPER_MU, HandoverLaw, HandoverPhase, Role,
                                        WeightChangeDetector, handover_grasp_force)
 
 WEIGHT_PER_FINGER = 0.2 * 9.81 / 2         # a 0.2 kg object on two fingers, N

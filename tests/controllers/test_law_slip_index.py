@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.laws.slip_index import PAPER_SAMPLE_PERIOD, SlipIndex
+from handbus.controllers.laws.slip_index import PAPER_SAMPLE_PERIOD, SlipIndex
 
 forces = st.floats(-5.0, 30.0, allow_nan=False)
 

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPlant, critically_damped_gains
-from controllers.laws.grasp_force_pid import PAPER_KGD, PAPER_KGI, PAPER_KGP, PAPER_KGP_FAST
-from controllers.laws.stability import (GraspAxisPlant, UnstableGainsError, check_force_servo,
+from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPlant, critically_damped_gains
+from handbus.controllers.laws.grasp_force_pid import PAPER_KGD, PAPER_KGI, PAPER_KGP, PAPER_KGP_FAST
+from handbus.controllers.laws.stability import (GraspAxisPlant, UnstableGainsError, check_force_servo,
                                         check_grasp_force_pid, force_servo_poles, grasp_pid_poles)
 
 # The test finger of test_law_grasp_force_pid: J_eff 0.025, B_eff 0.524, 1e4 N/m, 0.05 m/rad, 5 ms lag.

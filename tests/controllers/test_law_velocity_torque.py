@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.laws.velocity_torque import VelocityTorqueTransformer
+from handbus.controllers.laws.velocity_torque import VelocityTorqueTransformer
 
 
 def test_effective_parameters():

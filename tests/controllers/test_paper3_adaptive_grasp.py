@@ -19,9 +19,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_adaptive_grasp import (CONSTANT_GAIN, TABLE_II, ConstantGainGraspForce,
+from handbus.controllers.laws.paper3_adaptive_grasp import (CONSTANT_GAIN, TABLE_II, ConstantGainGraspForce,
                                                     GraspForceParameters, SlipAdaptiveGraspForce)
-from controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
+from handbus.controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
 
 STEP = 0.25e-3   # the paper's control step
 

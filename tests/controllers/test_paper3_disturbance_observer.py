@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_disturbance_observer import (PseudoDifferentiator,
+from handbus.controllers.laws.paper3_disturbance_observer import (PseudoDifferentiator,
                                                           RobustAccelerationController,
                                                           stuck_ramp_rate)
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_kinematics import (ContactSpace, FingerKinematics, rot_x, rot_y,
+from handbus.controllers.laws.paper3_kinematics import (ContactSpace, FingerKinematics, rot_x, rot_y,
                                                 rot_z, rotation_vector, wrench_transform)
 
 FINGER = FingerKinematics()

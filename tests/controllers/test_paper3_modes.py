@@ -13,10 +13,10 @@ behind a thin pad), pushing only when penetrated. The controller runs at the pap
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_disturbance_observer import RobustAccelerationController
-from controllers.laws.paper3_kinematics import ContactSpace, FingerKinematics
-from controllers.laws.paper3_modes import (PAPER_K_PF_UNIT, ForcePositionModes, Mode)
-from controllers.laws.paper3_stability import fingertip_mass
+from handbus.controllers.laws.paper3_disturbance_observer import RobustAccelerationController
+from handbus.controllers.laws.paper3_kinematics import ContactSpace, FingerKinematics
+from handbus.controllers.laws.paper3_modes import (PAPER_K_PF_UNIT, ForcePositionModes, Mode)
+from handbus.controllers.laws.paper3_stability import fingertip_mass
 
 PERIOD = 0.25e-3
 KAPPA = 1500.0 * PAPER_K_PF_UNIT

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
+from handbus.controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
 from handbus.protocol import tactile_layout  # the test may read the wire layout; the law may not
 
 ROW_COL, XY = corner_cut_grid(9, 10, 0.003)

@@ -4,10 +4,10 @@ fingertip, passes the paper's gains where they work and refuses them where they 
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_disturbance_observer import RobustAccelerationController
-from controllers.laws.paper3_kinematics import FingerKinematics
-from controllers.laws.paper3_modes import PAPER_K_PF_UNIT, ForcePositionModes, Mode
-from controllers.laws.paper3_stability import (Paper3UnstableGainsError, check_force_position_modes,
+from handbus.controllers.laws.paper3_disturbance_observer import RobustAccelerationController
+from handbus.controllers.laws.paper3_kinematics import FingerKinematics
+from handbus.controllers.laws.paper3_modes import PAPER_K_PF_UNIT, ForcePositionModes, Mode
+from handbus.controllers.laws.paper3_stability import (Paper3UnstableGainsError, check_force_position_modes,
                                                fingertip_mass, loop_poles)
 
 KAPPA = 1500.0 * PAPER_K_PF_UNIT

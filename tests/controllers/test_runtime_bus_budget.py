@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from controllers.runtime import (BusBudget, BusBudgetError, FrameBits, drive_traffic, ft_board_traffic,
+from handbus.controllers.runtime import (BusBudget, BusBudgetError, FrameBits, drive_traffic, ft_board_traffic,
                                  minimum_frame_bits, sync_traffic, tactile_traffic, worst_case_frame_bits)
 from handbus.bus.frame_bits import frame_bits
 

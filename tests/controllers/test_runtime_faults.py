@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from controllers.runtime import ControlLoop, ControlLoopError
+from handbus.controllers.runtime import ControlLoop, ControlLoopError
 from runtime_fakes import FakeAxis, FakeForceSensor, FakeTicker, Journal, Recorder
 
 T = 0.002

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from controllers.runtime import (BusBudget, BusBudgetError, ControlLoop, ControlLoopError, Controller,
+from handbus.controllers.runtime import (BusBudget, BusBudgetError, ControlLoop, ControlLoopError, Controller,
                                  DeclarationError, StabilityError, drive_traffic, ft_board_traffic,
                                  sync_traffic)
-from devices.interfaces import ForceTorqueSensor, MotorAxis
+from handbus.devices.interfaces import ForceTorqueSensor, MotorAxis
 from runtime_fakes import FakeAxis, FakeClock, FakeForceSensor, FakeTicker, Journal, PositionPI, Recorder
 
 T = 0.002

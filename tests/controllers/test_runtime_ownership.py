@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from controllers.runtime import CommandOwnership, ControlLoop, OwnershipError
+from handbus.controllers.runtime import CommandOwnership, ControlLoop, OwnershipError
 from runtime_fakes import FakeAxis, FakeTicker, Journal, PositionPI, Recorder
 
 T = 0.002

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from controllers.runtime import PacedTicker, StepTicker, measure_pacing
+from handbus.controllers.runtime import PacedTicker, StepTicker, measure_pacing
 from runtime_fakes import FakeClock
 
 T = 0.001

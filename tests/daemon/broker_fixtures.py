@@ -17,8 +17,8 @@ from pathlib import Path
 
 import aiomqtt
 
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.broker import packets as p
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.mqtt_broker import packets as p
 
 RIG = "rig1"
 CMD = f"handbus/v1/{RIG}/cmd"

@@ -50,7 +50,7 @@ class DaemonProcess:
         self.log_path = log_dir / f"hand-daemon-{rig}-{uuid.uuid4().hex[:6]}.log"
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hand_daemon.cli.daemon_main", "--rig", str(REFERENCE_RIG), "--sim",
+            [sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
              "--mqtt", url or broker.url("daemon"), "--rig-id", rig, "--max-backoff", "1", "-v", *extra],
             stdout=self._log, stderr=subprocess.STDOUT,
             env={**os.environ, "HANDBUS_LOCK_DIR": str(log_dir / "locks"), **(env or {})})

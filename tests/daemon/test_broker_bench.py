@@ -2,7 +2,7 @@
 
 import pytest
 
-from hand_daemon.broker import bench
+from handbus.mqtt_broker import bench
 
 
 async def test_benchmark_round_trips_through_the_embedded_broker():

@@ -6,8 +6,8 @@ import subprocess
 
 import pytest
 
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.broker import packets as p
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.mqtt_broker import packets as p
 
 from broker_fixtures import RawClient, mosquitto_sub, next_message, read_lines, stop_process, \
     v5_client, wait_for_subscription

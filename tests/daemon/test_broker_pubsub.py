@@ -9,8 +9,8 @@ from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.broker import packets as p
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.mqtt_broker import packets as p
 
 from broker_fixtures import (CMD, REPLY, RawClient, mosquitto_pub, mosquitto_sub, next_message,
                              read_lines, stop_process, v5_client, wait_for_subscription)

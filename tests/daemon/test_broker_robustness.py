@@ -5,8 +5,8 @@ import random
 
 import pytest
 
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.broker import packets as p
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.mqtt_broker import packets as p
 
 from broker_fixtures import RawClient, next_message, v5_client, wait_until
 

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from hand_daemon.broker import AccessControl, AclFileError, PasswordFile, PasswordFileError
-from hand_daemon.broker.topic_match import (filter_covered_by, topic_matches, valid_topic_filter,
+from handbus.mqtt_broker import AccessControl, AclFileError, PasswordFile, PasswordFileError
+from handbus.mqtt_broker.topic_match import (filter_covered_by, topic_matches, valid_topic_filter,
                                             valid_topic_name)
 
 from broker_fixtures import ACL_TEXT

@@ -4,8 +4,8 @@ viewer can watch and receive replies but its commands never reach the daemon."""
 import aiomqtt
 import pytest
 
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.broker import packets as p
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.mqtt_broker import packets as p
 
 from broker_fixtures import (ACL_TEXT, CMD, PASSWORDS, REPLY, RawClient, make_password_file,
                              mosquitto_pub, mosquitto_sub, next_message, read_lines, stop_process,

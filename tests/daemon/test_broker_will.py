@@ -7,8 +7,8 @@ import signal
 
 import pytest
 import aiomqtt
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.broker import packets as p
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.mqtt_broker import packets as p
 
 from broker_fixtures import (RawClient, mosquitto_sub, next_message, stop_process, v5_client,
                              wait_for_subscription, wait_until)

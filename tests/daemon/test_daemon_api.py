@@ -153,7 +153,7 @@ async def test_grasp_holds_the_force_and_release_opens(broker, daemon):
 
 def _handctl_daemon(broker, *words: str) -> subprocess.CompletedProcess:
     """`handctl daemon WORDS` as the README runs it: default --timeout."""
-    return subprocess.run([sys.executable, "-m", "hand_daemon.cli.handctl", "daemon", *words,
+    return subprocess.run([sys.executable, "-m", "handbus.handctl.main", "daemon", *words,
                            "--mqtt", broker.url("operator"), "--rig-id", "t1"],
                           capture_output=True, text=True, timeout=300)
 

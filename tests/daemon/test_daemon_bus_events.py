@@ -39,8 +39,8 @@ import pytest
 
 from daemon_fixtures import REFERENCE_RIG, Api, DaemonProcess, broker  # noqa: F401 - broker is a fixture
 from daemon_fixtures import wait_until as wait_for
-from hand_daemon.api import schema
-from hand_daemon.api.topics import EVENT_KINDS
+from handbus.daemon.api import schema
+from handbus.daemon.api.topics import EVENT_KINDS
 from handbus.bus.config import free_udp_port
 from handbus.rig_file import load_rig
 from mosquitto import Mosquitto
@@ -225,7 +225,7 @@ async def assert_reset_and_usable(api: Api, rig: Rig, *, heartbeats_returning: b
 
 def test_sim_port_is_refused_without_sim_and_out_of_range():
     for argv, says in ((["--sim-port", "43200"], "only with --sim"), (["--sim", "--sim-port", "70000"], "1..65535")):
-        out = subprocess.run([sys.executable, "-m", "hand_daemon.cli.daemon_main", "--rig", str(REFERENCE_RIG), *argv],
+        out = subprocess.run([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), *argv],
                              capture_output=True, text=True, timeout=60)
         assert out.returncode == 2 and says in out.stderr, (argv, out.returncode, out.stderr)
 

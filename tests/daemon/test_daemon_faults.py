@@ -109,7 +109,7 @@ async def test_sigterm_mid_motion_stops_the_axes_and_exits_0(own_broker, tmp_pat
 
 
 def test_recording_survives_sigterm_complete_and_readable(own_broker, tmp_path):
-    pytest.importorskip("hand_daemon.recording", reason="the Recorder (hand_daemon.recording) is not in this tree yet")
+    pytest.importorskip("handbus.recording", reason="the Recorder (handbus.recording) is not in this tree yet")
     import can
     broker = own_broker
     record_dir = tmp_path / "rec"
@@ -122,7 +122,7 @@ def test_recording_survives_sigterm_complete_and_readable(own_broker, tmp_path):
         time.sleep(1.0)                        # mid-motion (the hold is 2 s of loop time)
     finally:
         assert daemon.terminate() == 0, daemon.log()
-    from hand_daemon.recording import read_recording
+    from handbus.recording import read_recording
     recording = read_recording(record_dir)
     assert recording.manifest["complete"] is True, recording.manifest
     frames = list(can.LogReader(str(recording.raw_path)))     # standard python-can tooling
@@ -136,10 +136,10 @@ def test_recording_survives_sigterm_complete_and_readable(own_broker, tmp_path):
 
 
 def test_embedded_broker_when_no_mqtt_url(tmp_path):
-    pytest.importorskip("hand_daemon.broker")
+    pytest.importorskip("handbus.mqtt_broker")
     port = free_tcp_port()
     log = open(tmp_path / "daemon.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "hand_daemon.cli.daemon_main", "--rig", str(REFERENCE_RIG), "--sim",
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
                              "--rig-id", "e1", "--broker-port", str(port), "-v"], stdout=log, stderr=subprocess.STDOUT,
                             env={**os.environ, "HANDBUS_LOCK_DIR": str(tmp_path / "locks")})
     try:

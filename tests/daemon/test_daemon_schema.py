@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hand_daemon.api import schema
-from hand_daemon.api.topics import COMMANDS
-from hand_daemon.service.state_machine import RigState, StateError, StateMachine
+from handbus.daemon.api import schema
+from handbus.daemon.api.topics import COMMANDS
+from handbus.daemon.state_machine import RigState, StateError, StateMachine
 
 
 

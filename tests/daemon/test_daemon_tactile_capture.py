@@ -23,7 +23,7 @@ import sys
 from daemon_fixtures import broker, daemon  # noqa: F401 (fixtures)
 from daemon_fixtures import Api, cli_request, status_of
 
-from hand_daemon.api import schema
+from handbus.daemon.api import schema
 
 TAXELS = 86
 
@@ -109,7 +109,7 @@ async def test_tactile_capture_of_an_array_whose_heartbeat_is_lost_is_a_device_f
 
 
 def _handctl(broker, *args: str, stdin: str = "") -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hand_daemon.cli.handctl", "calibrate", "tactile", *args,
+    return subprocess.run([sys.executable, "-m", "handbus.handctl.main", "calibrate", "tactile", *args,
                            "--mqtt", broker.url("operator"), "--rig-id", "t1", "--timeout", "10", "--no-progress"],
                           input=stdin, capture_output=True, text=True, timeout=180)
 

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_sim.world.test_loads import PadTestPressure
-from hand_daemon.api import schema
-from hand_daemon.calibration.tactile_procedure import DaemonImages
-from hand_daemon.experiments.runner import open_rig
-from hand_daemon.service.daemon import Daemon, DaemonOptions
+from handbus.firmware_sim.world.test_loads import PadTestPressure
+from handbus.daemon.api import schema
+from handbus.calibration.tactile_procedure import DaemonImages
+from handbus.experiments.runner import open_rig
+from handbus.daemon.daemon import Daemon, DaemonOptions
 
 RIGS = Path(__file__).resolve().parents[2] / "rigs"
 

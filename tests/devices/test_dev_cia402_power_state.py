@@ -7,7 +7,7 @@ import itertools
 import pytest
 from test_dev_cia402_peer import slave_transition
 
-from devices.cia402.power_state import HOLD, TARGETS, next_controlword, reached
+from handbus.devices.cia402.power_state import HOLD, TARGETS, next_controlword, reached
 from handbus.protocol.cia402 import Command, PowerState
 
 S = PowerState

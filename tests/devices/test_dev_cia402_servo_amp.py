@@ -8,8 +8,8 @@ import math
 import pytest
 from test_dev_cia402_peer import SYNC, LockStep, bus_with_peer, until
 
-from devices.cia402 import DriveLimits, ServoAmp
-from devices.network import DeviceFault, DeviceTimeout, NotReady, PdoMappingError
+from handbus.devices.cia402 import DriveLimits, ServoAmp
+from handbus.devices.network import DeviceFault, DeviceTimeout, NotReady, PdoMappingError
 from handbus.errors import ConfigError
 from handbus.protocol import od_index as odi
 from handbus.protocol.cia402 import Mode, PowerState

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from devices.cia402.units import linear_scale, per_mille_scale, rotary_scale
+from handbus.devices.cia402.units import linear_scale, per_mille_scale, rotary_scale
 from handbus.errors import ConfigError
 
 I32 = st.integers(-(2**31), 2**31 - 1)
@@ -74,7 +74,7 @@ def test_limit_raw_never_exceeds_the_limit(limit, inc):
 
 
 def test_limit_raw_keeps_decimal_limits_whole():
-    from devices.cia402.units import per_mille_scale
+    from handbus.devices.cia402.units import per_mille_scale
     assert per_mille_scale(50, "torque").limit_raw(1.5 * 0.02) == 600
 
 

@@ -13,8 +13,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from devices.ft_board.assembly import FtCounters, SampleAssembler
-from devices.ft_board.conversion import WrenchConverter
+from handbus.devices.ft_board.assembly import FtCounters, SampleAssembler
+from handbus.devices.ft_board.conversion import WrenchConverter
 from handbus.ft_calibration import load_calibration
 from handbus.protocol.ft_board import SampleHalf
 

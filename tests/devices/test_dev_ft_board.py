@@ -16,10 +16,10 @@ import can
 import numpy as np
 import pytest
 
-from devices.ft_board import (
+from handbus.devices.ft_board import (
     CalibrationMismatch, CommandRejected, CommandTimeout, FtBoard, InvalidArgument, NotConfigured, StreamError,
 )
-from devices.interfaces import ForceTorqueSensor, WrenchReading
+from handbus.devices.interfaces import ForceTorqueSensor, WrenchReading
 from handbus.bus import FramePump
 from handbus.errors import ConfigError, HandbusError
 from handbus.ft_calibration import load_calibration

@@ -7,7 +7,7 @@ import asyncio
 import pytest
 from test_dev_cia402_peer import bus_with_peer, until
 
-from devices.network import DeviceTimeout, EmcyConsumer, HeartbeatConsumer, NmtMaster
+from handbus.devices.network import DeviceTimeout, EmcyConsumer, HeartbeatConsumer, NmtMaster
 from handbus.protocol.emcy import EmcyCode
 from handbus.protocol.nmt import NmtCommand, NmtState
 

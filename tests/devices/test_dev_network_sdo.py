@@ -7,7 +7,7 @@ import asyncio
 import pytest
 from test_dev_cia402_peer import bus_with_peer, until
 
-from devices.network import (
+from handbus.devices.network import (
     SdoAbort,
     SdoClient,
     SdoError,

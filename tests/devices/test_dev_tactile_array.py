@@ -19,8 +19,8 @@ import numpy as np
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 import pytest
 
-from devices.tactile import CommandRejected, CommandTimeout, StreamError, TactileArray, TactileError
-from devices.interfaces import PressureImage, TactileSensor
+from handbus.devices.tactile import CommandRejected, CommandTimeout, StreamError, TactileArray, TactileError
+from handbus.devices.interfaces import PressureImage, TactileSensor
 from handbus.bus import FramePump
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult, decode_command, encode_response

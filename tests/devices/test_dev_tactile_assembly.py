@@ -13,8 +13,8 @@ from handbus.protocol.tactile_layout import PRESSURE_LSB_PA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from devices.tactile.assembly import ImageAssembler, TactileCounters
-from devices.tactile.image import make_image
+from handbus.devices.tactile.assembly import ImageAssembler, TactileCounters
+from handbus.devices.tactile.image import make_image
 from handbus.protocol.tactile import decode_segment, split_image
 from handbus.protocol.tactile_layout import PITCH_M, SEGMENTS_PER_IMAGE, TAXEL_AREA_M2, TAXEL_COUNT, TAXEL_XY
 

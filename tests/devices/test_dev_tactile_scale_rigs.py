@@ -1,6 +1,6 @@
 """Each tactile array's pressure LSB (READ_SCALE) through a real emulator and Rig bring-up.
 
-The rig file's [sim] table sets the emulated array's LSB (firmware_sim.assembly); the host
+The rig file's [sim] table sets the emulated array's LSB (handbus.firmware_sim.assembly); the host
 never reads it: the driver learns it from the array at bring-up (Rig.bring_up ->
 TactileArray.configure -> READ_SCALE). So a rig whose arrays differ, fed the same even test
 pressure, must read the same Pa on each, from different codes.
@@ -15,9 +15,9 @@ import can
 import numpy as np
 import pytest
 
-from firmware_sim.assembly import build_emulated_rig
-from firmware_sim.world.test_loads import PadTestPressure
-from hand_daemon.experiments.runner import open_rig
+from handbus.firmware_sim.assembly import build_emulated_rig
+from handbus.firmware_sim.world.test_loads import PadTestPressure
+from handbus.experiments.runner import open_rig
 from handbus.errors import ConfigError
 from handbus.protocol.tactile_layout import PRESSURE_LSB_PA, TAXEL_AREA_M2, TAXEL_COUNT
 from handbus.rig_file import load_rig

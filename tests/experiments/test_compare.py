@@ -12,10 +12,10 @@ import json
 import numpy as np
 import pytest
 
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import compare, runner
-from hand_daemon.experiments.grasp_contenders import CONTENDERS, PID_DESIRED_N, flc1_touch_force
-from hand_daemon.experiments.grasp_scenario import (FRICTION_RANGE, GRAVITY, MASS_RANGE_KG, CaseTrace, GraspCase,
+from handbus.handctl import handctl
+from handbus.experiments import compare, runner
+from handbus.experiments.grasp_contenders import CONTENDERS, PID_DESIRED_N, flc1_touch_force
+from handbus.experiments.grasp_scenario import (FRICTION_RANGE, GRAVITY, MASS_RANGE_KG, CaseTrace, GraspCase,
                                                     Timeline, case_metrics, sample_cases)
 
 #: Two objects of this seed: an easy one with an added weight (0.30 kg, mu 0.75, F_min 2.5 N),

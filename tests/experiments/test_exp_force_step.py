@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import force_step as fs
-from hand_daemon.experiments.base import ExperimentError
+from handbus.handctl import handctl
+from handbus.experiments import force_step as fs
+from handbus.experiments.base import ExperimentError
 
 PAPER = fs.EXPERIMENT.resolve({})
 REFERENCE = fs.GripperConstants()

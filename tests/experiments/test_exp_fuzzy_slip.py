@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.laws.fuzzy import FLC2
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import fuzzy_slip as fz
-from hand_daemon.experiments.base import ExperimentContext, ExperimentError
+from handbus.controllers.laws.fuzzy import FLC2
+from handbus.handctl import handctl
+from handbus.experiments import fuzzy_slip as fz
+from handbus.experiments.base import ExperimentContext, ExperimentError
 
 PAPER = fz.EXPERIMENT.resolve({})
 

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers.runtime import ControlLoop, StabilityError
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import grasp_under_slip as gus
+from handbus.controllers.runtime import ControlLoop, StabilityError
+from handbus.handctl import handctl
+from handbus.experiments import grasp_under_slip as gus
 
 PAPER = gus.EXPERIMENT.resolve({})
 

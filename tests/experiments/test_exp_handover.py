@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers.laws.handover import HandoverLaw, HandoverPhase, Role
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import handover as ho
+from handbus.controllers.laws.handover import HandoverLaw, HandoverPhase, Role
+from handbus.handctl import handctl
+from handbus.experiments import handover as ho
 
 PAPER = ho.EXPERIMENT.resolve({})
 G = ho.GRAVITY

@@ -8,12 +8,12 @@ import math
 
 import pytest
 
-from controllers.runtime import BusBudgetError
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import EXPERIMENTS, get_experiment
-from hand_daemon.experiments import _load as load_registry
-from hand_daemon.experiments import runner
-from hand_daemon.experiments.base import Check, Experiment, ExperimentError, ExperimentResult, Param
+from handbus.controllers.runtime import BusBudgetError
+from handbus.handctl import handctl
+from handbus.experiments import EXPERIMENTS, get_experiment
+from handbus.experiments import _load as load_registry
+from handbus.experiments import runner
+from handbus.experiments.base import Check, Experiment, ExperimentError, ExperimentResult, Param
 from handbus.rig_file import load_rig
 
 
@@ -77,7 +77,7 @@ def test_list_names_every_experiment_with_paper_summary_and_params(capsys):
 
 
 def test_registry_skips_modules_not_written_yet_but_not_broken_ones(monkeypatch):
-    import hand_daemon.experiments as registry
+    import handbus.experiments as registry
 
     monkeypatch.setattr(registry, "_MODULES", ("grasp_under_slip", "no_such_experiment_module"))
     assert list(load_registry()) == ["grasp-under-slip"]

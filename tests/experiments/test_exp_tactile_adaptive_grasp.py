@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import get_experiment
-from hand_daemon.experiments import tactile_adaptive_grasp as tag
-from hand_daemon.experiments import tactile_adaptive_report as rep
-from hand_daemon.experiments.tactile_adaptive_control import ADAPTIVE, CONSTANT, EQ21, TactileGraspForce
+from handbus.controllers.laws.paper3_slip_extractor import SlipExtractor, corner_cut_grid
+from handbus.handctl import handctl
+from handbus.experiments import get_experiment
+from handbus.experiments import tactile_adaptive_grasp as tag
+from handbus.experiments import tactile_adaptive_report as rep
+from handbus.experiments.tactile_adaptive_control import ADAPTIVE, CONSTANT, EQ21, TactileGraspForce
 
 ROW_COL, XY = corner_cut_grid(9, 10, 0.003)
 
@@ -240,8 +240,8 @@ def test_the_figure_is_written(tmp_path):
 
 # -- the hand's layout against its model ----------------------------------------------------
 def test_layout_matches_the_model_and_balances_the_three_forces():
-    from firmware_sim.world import HandWorld
-    from hand_daemon.experiments import tactile_adaptive_hand as hand
+    from handbus.firmware_sim.world import HandWorld
+    from handbus.experiments import tactile_adaptive_hand as hand
 
     world = HandWorld.packaged()
     geometry = world.hand_geometry()
@@ -274,8 +274,8 @@ def test_the_grasp_posture_keeps_the_finger_away_from_the_aligned_phalanges_sing
     # along the aligned proximal and middle phalanges), F_ref settles in it and the grasp
     # force falls short of its command: the planner keeps every finger's weakest lever >= 4 mm
     # and refuses the old, nearly straight finger.
-    from firmware_sim.world import HandWorld
-    from hand_daemon.experiments import tactile_adaptive_hand as hand
+    from handbus.firmware_sim.world import HandWorld
+    from handbus.experiments import tactile_adaptive_hand as hand
 
     geometry = HandWorld.packaged().hand_geometry()
     layout = hand.hand_layout(geometry, np.asarray(geometry.wrist_position, dtype=float))

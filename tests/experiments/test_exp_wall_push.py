@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from hand_daemon.cli import handctl
-from hand_daemon.experiments import wall_push as wp
-from firmware_sim.world import HandWorld
+from handbus.handctl import handctl
+from handbus.experiments import wall_push as wp
+from handbus.firmware_sim.world import HandWorld
 
 PAPER = wp.EXPERIMENT.resolve({})
 

@@ -1,6 +1,6 @@
-"""handctl finds its commands in hand_daemon/cli/commands/ and checks input before acting."""
+"""handctl finds its commands in handbus/handctl/commands/ and checks input before acting."""
 
-from hand_daemon.cli import handctl
+from handbus.handctl import handctl
 
 
 def test_help_lists_the_commands(capsys):

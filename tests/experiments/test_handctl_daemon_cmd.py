@@ -5,12 +5,12 @@ import asyncio
 
 import pytest
 
-from hand_daemon.broker import EmbeddedBroker
-from hand_daemon.tools.daemon_client import DaemonClient, DaemonUnavailable
+from handbus.mqtt_broker import EmbeddedBroker
+from handbus.handctl.tools.daemon_client import DaemonClient, DaemonUnavailable
 
-from hand_daemon.cli import handctl
-from hand_daemon.cli.commands.daemon import parse_params
-from hand_daemon.cli.common import BadInput
+from handbus.handctl import handctl
+from handbus.handctl.commands.daemon import parse_params
+from handbus.cli_common import BadInput
 
 
 def test_values_are_typed():

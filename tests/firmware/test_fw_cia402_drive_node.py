@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
-from firmware_sim.cia402.harness import DriveHarness
-from firmware_sim.cia402.servo_amp import VELOCITY_WINDOW_RPM
+from handbus.firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
+from handbus.firmware_sim.cia402.harness import DriveHarness
+from handbus.firmware_sim.cia402.servo_amp import VELOCITY_WINDOW_RPM
 from handbus.protocol.cia402 import PowerState, StatusBit, decode_state
 from handbus.protocol.emcy import decode_emcy
 from handbus.protocol.nmt import NmtCommand, NmtState, decode_heartbeat

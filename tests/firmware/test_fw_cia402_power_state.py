@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
-from firmware_sim.cia402.harness import DriveHarness
-from firmware_sim.cia402.power_state import PowerStateMachine
+from handbus.firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
+from handbus.firmware_sim.cia402.harness import DriveHarness
+from handbus.firmware_sim.cia402.power_state import PowerStateMachine
 from handbus.protocol.cia402 import PowerState as S
 from handbus.protocol.cia402 import StatusBit, decode_state
 from handbus.protocol.emcy import decode_emcy

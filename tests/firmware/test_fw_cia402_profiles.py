@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.cia402.motion_profiles import plan_move, plan_stop, ramp_toward
+from handbus.firmware_sim.cia402.motion_profiles import plan_move, plan_stop, ramp_toward
 
 positions = st.floats(-1e5, 1e5)
 velocities = st.floats(-5e4, 5e4)

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.cia402 import BallScrewTableFirmware, NumpyMotorPlant, NumpyTablePlant, ServoAmpFirmware
-from firmware_sim.cia402.harness import DriveHarness
-from firmware_sim.cia402.object_dictionary import RuntimeObjectDictionary
-from firmware_sim.cia402.sdo_server import SdoServer
+from handbus.firmware_sim.cia402 import BallScrewTableFirmware, NumpyMotorPlant, NumpyTablePlant, ServoAmpFirmware
+from handbus.firmware_sim.cia402.harness import DriveHarness
+from handbus.firmware_sim.cia402.object_dictionary import RuntimeObjectDictionary
+from handbus.firmware_sim.cia402.sdo_server import SdoServer
 from handbus.protocol import sdo
 from handbus.protocol.eds import load_eds
 from handbus.protocol.nmt import NmtCommand

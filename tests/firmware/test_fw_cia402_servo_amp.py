@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
-from firmware_sim.cia402.harness import DriveHarness
-from firmware_sim.cia402.velocity_loop import DAMPING_PER_INERTIA
+from handbus.firmware_sim.cia402 import NumpyMotorPlant, ServoAmpFirmware
+from handbus.firmware_sim.cia402.harness import DriveHarness
+from handbus.firmware_sim.cia402.velocity_loop import DAMPING_PER_INERTIA
 from handbus.protocol.cia402 import PowerState, StatusBit
 from handbus.protocol.nmt import NmtCommand
 from handbus.protocol.pdo import decode_tpdo1, decode_tpdo2
@@ -337,7 +337,7 @@ def test_position_and_velocity_from_the_plant_through_0x608f():
 
 
 def test_world_adapter_maps_joint_to_motor_side():
-    from firmware_sim.cia402 import WorldMotor
+    from handbus.firmware_sim.cia402 import WorldMotor
 
     class FakeWorld:
         def __init__(self):

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim.cia402 import BallScrewTableFirmware, NumpyTablePlant
-from firmware_sim.cia402.harness import DriveHarness
+from handbus.firmware_sim.cia402 import BallScrewTableFirmware, NumpyTablePlant
+from handbus.firmware_sim.cia402.harness import DriveHarness
 from handbus.protocol.cia402 import PowerState, StatusBit
 from handbus.protocol.nmt import NmtCommand
 from handbus.protocol.pdo import decode_tpdo1, decode_tpdo2
@@ -265,7 +265,7 @@ def test_tpdos_of_the_table_while_moving():
 
 
 def test_world_table_adapter():
-    from firmware_sim.cia402 import WorldTable
+    from handbus.firmware_sim.cia402 import WorldTable
 
     class FakeWorld:
         target = None

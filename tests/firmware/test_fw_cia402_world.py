@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim.cia402 import BallScrewTableFirmware, ServoAmpFirmware, WorldMotor, WorldTable
-from firmware_sim.cia402.harness import DriveHarness
+from handbus.firmware_sim.cia402 import BallScrewTableFirmware, ServoAmpFirmware, WorldMotor, WorldTable
+from handbus.firmware_sim.cia402.harness import DriveHarness
 
-world_module = pytest.importorskip("firmware_sim.world")
+world_module = pytest.importorskip("handbus.firmware_sim.world")
 
 # Second paper, eq. 7: Theta_m/Omega_r = (99.16 s + 11919.6) / (s (s^2 + 218.36 s + 11919.6)).
 B1, B0, A1, A0 = 99.16, 11919.6, 218.36, 11919.6

@@ -5,9 +5,9 @@ from pathlib import Path
 import can
 import pytest
 
-from firmware_sim.faults import FaultInjector
-from firmware_sim.ft_board import FtBoardFirmware
-from firmware_sim.sensor_sources import ConstantWrench
+from handbus.firmware_sim.faults import FaultInjector
+from handbus.firmware_sim.ft_board import FtBoardFirmware
+from handbus.firmware_sim.sensor_sources import ConstantWrench
 from handbus.ft_calibration import load_calibration
 from handbus.protocol.cob_id import Function
 from handbus.protocol.ft_board import FtCommand, decode_sample_half, encode_command

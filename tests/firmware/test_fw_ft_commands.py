@@ -7,8 +7,8 @@ import cantools
 import numpy as np
 import pytest
 
-from firmware_sim.ft_board import FtBoardFirmware
-from firmware_sim.sensor_sources import ConstantWrench
+from handbus.firmware_sim.ft_board import FtBoardFirmware
+from handbus.firmware_sim.sensor_sources import ConstantWrench
 from handbus.ft_calibration import load_calibration
 from handbus.protocol import definition_path
 from handbus.protocol.ft_board import FtCommand, FtResult, decode_response, encode_command

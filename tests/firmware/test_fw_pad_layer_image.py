@@ -1,5 +1,5 @@
 """The three-finger hand's flat-pad tactile image: the pad's elastic layer, not MuJoCo's
-force split between its contact points (firmware_sim.world.hand_world).
+force split between its contact points (handbus.firmware_sim.world.hand_world).
 
 Why it matters: the slip extractor of the third paper (eq. 13) differences the image's
 centre of pressure at Table II's 0.005-0.1 mm per image; MuJoCo's split of a line contact
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from firmware_sim.world.hand_world import HandWorld, tilt_pressure, winkler_indentation
-from firmware_sim.world.tactile_projection import centre_of_pressure
+from handbus.firmware_sim.world.hand_world import HandWorld, tilt_pressure, winkler_indentation
+from handbus.firmware_sim.world.tactile_projection import centre_of_pressure
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY
 
 

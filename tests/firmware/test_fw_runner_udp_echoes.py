@@ -8,8 +8,8 @@ import socket
 
 import can
 
-from firmware_sim.node import EmulatedNode
-from firmware_sim.runner import NodeHost
+from handbus.firmware_sim.node import EmulatedNode
+from handbus.firmware_sim.runner import NodeHost
 from handbus.bus.config import DEFAULT_UDP_GROUP
 
 

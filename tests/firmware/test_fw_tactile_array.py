@@ -5,8 +5,8 @@ import cantools
 import numpy as np
 import pytest
 
-from firmware_sim.sensor_sources import ConstantPressure, FunctionPressure, WorldPressure
-from firmware_sim.tactile_array import TactileArrayFirmware
+from handbus.firmware_sim.sensor_sources import ConstantPressure, FunctionPressure, WorldPressure
+from handbus.firmware_sim.tactile_array import TactileArrayFirmware
 from handbus.protocol import definition_path
 from handbus.protocol.ft_board import FtCommand, FtResult, decode_response, encode_command
 from handbus.protocol.nmt import NmtCommand, NmtState, encode_nmt

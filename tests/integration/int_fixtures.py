@@ -1,7 +1,7 @@
 """Helpers of the integration tests: the whole stack in one process, and bad input on demand.
 
 - ``running_rig``: the emulated reference rig (firmware_sim NodeHost on its own threads) and
-  the host ``devices.rig.Rig`` on one python-can ``virtual`` channel, brought up in lock-step
+  the host ``handbus.devices.rig.Rig`` on one python-can ``virtual`` channel, brought up in lock-step
   (the pattern of tests/transports/rig_fixtures.py, for the virtual transport only). The
   emulator may be built from a different spec than the host (a node missing, another
   calibration directory), which is how "the rig file and the bus disagree" is tested.
@@ -28,8 +28,8 @@ from typing import Any, Callable, Iterable
 
 import can
 
-from devices.rig import Rig
-from firmware_sim.assembly import build_emulated_rig
+from handbus.devices.rig import Rig
+from handbus.firmware_sim.assembly import build_emulated_rig
 from handbus.rig_file import RigSpec, load_rig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -149,7 +149,7 @@ def on_virtual(spec: RigSpec, channel: str) -> RigSpec:
 @dataclass
 class RigUnderTest:
     rig: Rig
-    host: Any          # firmware_sim.runner.NodeHost (the emulator)
+    host: Any          # handbus.firmware_sim.runner.NodeHost (the emulator)
     channel: str       # the virtual channel both sides are on
 
     def node(self, name: str):

@@ -9,8 +9,8 @@ import sys
 import can
 import pytest
 
-from devices.rig import Rig
-from firmware_sim.assembly import build_emulated_rig
+from handbus.devices.rig import Rig
+from handbus.firmware_sim.assembly import build_emulated_rig
 from handbus.bus import BusConfig, open_bus
 from handbus.errors import ConfigError
 from handbus.rig_file import load_rig
@@ -91,7 +91,7 @@ def test_open_bus_of_a_hand_made_config():
 
 # -- hand-sim ------------------------------------------------------------------------------
 def hand_sim_error(*args: str) -> str:
-    result = subprocess.run([sys.executable, "-m", "firmware_sim.cli", *args], capture_output=True,
+    result = subprocess.run([sys.executable, "-m", "handbus.firmware_sim.cli", *args], capture_output=True,
                             text=True, timeout=60)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()

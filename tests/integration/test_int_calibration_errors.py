@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from devices.ft_board.errors import CalibrationMismatch
-from devices.rig import RigError
+from handbus.devices.ft_board.errors import CalibrationMismatch
+from handbus.devices.rig import RigError
 from handbus.errors import ConfigError
 from handbus.ft_calibration import find_calibration, load_calibration
 from handbus.rig_file import load_rig

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from devices.network.errors import DeviceTimeout, NotReady, SdoTimeout
+from handbus.devices.network.errors import DeviceTimeout, NotReady, SdoTimeout
 from handbus.protocol.cia402 import Mode, PowerState
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.emcy import EmcyCode
@@ -105,7 +105,7 @@ async def test_servo_amp_rebooted_while_enabled(r):
     boot_ups = hb.boot_ups
     node.reboot()
     await wait_until(lambda: hb.boot_ups == boot_ups + 1, "gripper boot-up heartbeat")
-    # devices/cia402/drive.py: a boot-up of a configured drive unconfigures it and latches a fault
+    # handbus/devices/cia402/drive.py: a boot-up of a configured drive unconfigures it and latches a fault
     assert not gripper.configured
     assert gripper.faulted and "rebooted" in gripper.fault and "configure() it again" in gripper.fault
     assert node.nmt_state == NmtState.PRE_OPERATIONAL and node.psm.state == PowerState.SWITCH_ON_DISABLED

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import pytest
 
-from controllers.runtime import BusBudgetError
+from handbus.controllers.runtime import BusBudgetError
 from handbus.bus.config import free_udp_port
-from hand_daemon.bench.free_running import hand_sim_process, run_free_running_grasp
-from hand_daemon.experiments.runner import REFERENCE_RIG
+from handbus.handctl.bench.free_running import hand_sim_process, run_free_running_grasp
+from handbus.experiments.runner import REFERENCE_RIG
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from devices.rig import RigError
+from handbus.devices.rig import RigError
 from handbus.protocol.cia402 import Command, Mode, PowerState
 from handbus.protocol.cob_id import NMT_ID, SYNC_ID, Function, cob_id
 from handbus.protocol.emcy import EmcyCode

@@ -9,7 +9,7 @@ import sys
 import can
 import pytest
 
-from firmware_sim.assembly import build_emulated_rig, build_world
+from handbus.firmware_sim.assembly import build_emulated_rig, build_world
 from handbus.errors import ConfigError
 from handbus.rig_file import NODE_KINDS, load_rig
 from int_fixtures import REFERENCE_RIG, edited, node_entry, reference_data, write_rig
@@ -167,7 +167,7 @@ def test_clock_period_not_a_multiple_of_physics_dt(tmp_path):
 
 # -- hand-sim: exit status 2, one line, no traceback ---------------------------------------
 def hand_sim(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "firmware_sim.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "handbus.firmware_sim.cli", *args], capture_output=True,
                           text=True, timeout=60)
 
 

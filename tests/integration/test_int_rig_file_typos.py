@@ -63,9 +63,9 @@ def run_tool(module: str, *args: str, timeout: float = 60) -> subprocess.Complet
 
 
 @pytest.mark.parametrize("module, extra", [
-    ("firmware_sim.cli", ["--interface", "virtual"]),
-    ("devices.demo", []),
-    ("hand_daemon.cli.daemon_main", ["--sim", "--broker-port", "0"]),
+    ("handbus.firmware_sim.cli", ["--interface", "virtual"]),
+    ("handbus.devices.demo", []),
+    ("handbus.daemon.main", ["--sim", "--broker-port", "0"]),
 ])
 def test_every_tool_refuses_the_typo_with_exit_2_before_starting(tmp_path, module, extra):
     path = typo_rig(tmp_path)

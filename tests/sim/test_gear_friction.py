@@ -1,4 +1,4 @@
-"""The three-finger hand's gear friction with presliding (firmware_sim.world.gear_friction, world
+"""The three-finger hand's gear friction with presliding (handbus.firmware_sim.world.gear_friction, world
 option gear_friction="presliding"): the LuGre bristle's exact update, its hysteresis loop and
 breakaway at Table I's 0.08 N m on the real HandWorld, bounded presliding without creep under a
 torque below breakaway, the stability bound at physics_dt 1 ms, reset/teleport, bad options."""
@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.world import HandWorld
-from firmware_sim.world.gear_friction import (DEFAULT_DAMPING_RATIO, STABILITY_LIMIT, PreslidingGearFriction,
+from handbus.firmware_sim.world import HandWorld
+from handbus.firmware_sim.world.gear_friction import (DEFAULT_DAMPING_RATIO, STABILITY_LIMIT, PreslidingGearFriction,
                                               stability_index)
-from firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS
+from handbus.firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS
 from handbus.errors import ConfigError
 
 DT = 0.001                      # the three-finger rig's physics_dt

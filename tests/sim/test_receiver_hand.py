@@ -11,8 +11,8 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from firmware_sim.world import World
-from firmware_sim.world.receiver_hand import (GRIP_MARGIN, HUMAN_FINGERTIP_MU, LIFT_SHARE, ReceiverHand,
+from handbus.firmware_sim.world import World
+from handbus.firmware_sim.world.receiver_hand import (GRIP_MARGIN, HUMAN_FINGERTIP_MU, LIFT_SHARE, ReceiverHand,
                                               ReceiverPhase, ReceiverProfile, minimum_jerk)
 from handbus.errors import ConfigError
 
@@ -22,7 +22,7 @@ HOLD = MASS * G / (2 * 0.4) + 0.5          # eq. 9 while holding: F/mu + alpha, 
 
 
 def handover_world() -> World:
-    with resources.as_file(resources.files("firmware_sim").joinpath("models", "handover_rig.xml")) as path:
+    with resources.as_file(resources.files("handbus.firmware_sim").joinpath("models", "handover_rig.xml")) as path:
         return World.from_file(path, object_mass=MASS, object_friction=0.4)
 
 

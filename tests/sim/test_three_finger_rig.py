@@ -10,10 +10,10 @@ import can
 import numpy as np
 import pytest
 
-from controllers.runtime import BusBudgetError
-from firmware_sim.assembly import build_emulated_rig, build_world
-from firmware_sim.world import HandWorld
-from hand_daemon.experiments.runner import open_rig, rig_bus_budget
+from handbus.controllers.runtime import BusBudgetError
+from handbus.firmware_sim.assembly import build_emulated_rig, build_world
+from handbus.firmware_sim.world import HandWorld
+from handbus.experiments.runner import open_rig, rig_bus_budget
 from handbus.protocol import od_index as odi
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig

@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.laws.paper3_kinematics import FingerKinematics
-from firmware_sim.world import HandWorld, World, world_class_for
-from firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS, partial_slip_factor
-from firmware_sim.world.tactile_projection import centre_of_pressure, pressure_from_dome
+from handbus.controllers.laws.paper3_kinematics import FingerKinematics
+from handbus.firmware_sim.world import HandWorld, World, world_class_for
+from handbus.firmware_sim.world.hand_world import FINGER_JOINTS, FINGERS, partial_slip_factor
+from handbus.firmware_sim.world.tactile_projection import centre_of_pressure, pressure_from_dome
 from handbus.errors import ConfigError
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2
 
@@ -129,7 +129,7 @@ def test_the_arm_interpolates_between_the_hosts_samples():
 
 
 def test_the_arm_holds_when_the_samples_stop_and_forgets_its_plan_on_reset():
-    from firmware_sim.world.hand_world import ARM_PLAN_HORIZON_S
+    from handbus.firmware_sim.world.hand_world import ARM_PLAN_HORIZON_S
     w, _ = _arm_run(0.009, 0.01, 0.3, resample=False)        # one sample, then nothing
     assert w.arm_position() == pytest.approx(0.01 * ARM_PLAN_HORIZON_S, abs=2e-5)
     assert abs(w.arm_velocity()) < 1e-4

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_sim.world import World
+from handbus.firmware_sim.world import World
 
 # eq. 7 as Omega_m/Omega_r = (b1 s + b0) / (s^2 + a1 s + a0)
 B1, B0, A1, A0 = 99.16, 11919.6, 218.36, 11919.6

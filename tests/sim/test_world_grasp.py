@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_sim.world import World, centre_of_pressure
+from handbus.firmware_sim.world import World, centre_of_pressure
 from handbus.protocol.tactile_layout import TAXEL_AREA_M2
 
 G = 9.81

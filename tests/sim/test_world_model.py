@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_sim.world import World
+from handbus.firmware_sim.world import World
 from handbus.errors import ConfigError
 
 MODEL = Path(__file__).resolve().parents[2] / "src" / "firmware_sim" / "models" / "reference_rig.xml"

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from firmware_sim.world import World, centre_of_pressure, pressure_from_contacts
+from handbus.firmware_sim.world import World, centre_of_pressure, pressure_from_contacts
 from handbus.protocol.tactile_layout import PAD_HEIGHT_M, PAD_WIDTH_M, PITCH_M, TAXEL_AREA_M2, TAXEL_XY
 
 
@@ -81,7 +81,7 @@ def test_reading_from_another_thread_while_stepping():
 def test_divergence_raises_physics_error():
     import mujoco
 
-    from firmware_sim.world import PhysicsError
+    from handbus.firmware_sim.world import PhysicsError
 
     w = World.reference()
     w.set_joint_torque("tip_left", 1e30)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from handbus.ft_calibration import load_calibration
-from hand_daemon.cli.handctl import main
+from handbus.handctl.main import main
 from tools_fixtures import rated_load_utilisation
 
 REPO = Path(__file__).resolve().parents[2]

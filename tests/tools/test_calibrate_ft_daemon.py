@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "daemon"))
 from daemon_fixtures import Api, broker, cli_request, running_daemon, status_of  # noqa: E402,F401 (broker: a fixture)
 
 from handbus.ft_calibration import dump_calibration, load_calibration  # noqa: E402
-from hand_daemon.api import schema  # noqa: E402
-from hand_daemon.calibration.load_plans import RATED  # noqa: E402
+from handbus.daemon.api import schema  # noqa: E402
+from handbus.calibration.load_plans import RATED  # noqa: E402
 from tools_fixtures import rated_load_utilisation  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -51,7 +51,7 @@ def daemon(broker, tmp_path_factory):  # noqa: F811 (the broker fixture)
 
 
 def _handctl(broker, *args: str, cwd: Path | None = None, stdin: str = "") -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hand_daemon.cli.handctl", "calibrate", "ft", *args,
+    return subprocess.run([sys.executable, "-m", "handbus.handctl.main", "calibrate", "ft", *args,
                            "--mqtt", broker.url("operator"), "--rig-id", RIG, "--timeout", "20"],
                           input=stdin, capture_output=True, text=True, timeout=600, cwd=cwd)
 
@@ -174,7 +174,7 @@ async def test_the_daemon_converts_with_the_installed_calibration(calibrated, br
 
 
 def _matrix_of(text: str) -> np.ndarray:
-    from hand_daemon.calibration.calibration_text import calibration_from_toml
+    from handbus.calibration.calibration_text import calibration_from_toml
     return calibration_from_toml(text).matrix
 
 
@@ -333,7 +333,7 @@ def _unused_url() -> str:
      "serial 10002"),
 ])
 def test_bad_input_through_a_daemon_is_refused_before_connecting(args, says, capsys):
-    from hand_daemon.cli.handctl import main
+    from handbus.handctl.main import main
 
     # No broker listens at this URL: a refusal that reached for the daemon would say so instead.
     rc = main(["calibrate", "ft", "ft_left", *args, "--mqtt", _unused_url(), "--timeout", "2"])
@@ -345,7 +345,7 @@ def test_bad_input_through_a_daemon_is_refused_before_connecting(args, says, cap
 async def test_sim_load_is_refused_by_a_daemon_of_a_real_rig():
     """The command layer of a real Daemon object started without --sim (no rig is brought up
     for this: the refusal comes before any device is looked at)."""
-    from hand_daemon.service.daemon import Daemon, DaemonOptions
+    from handbus.daemon.daemon import Daemon, DaemonOptions
 
     d = Daemon(DaemonOptions(rig_path=REPO / "rigs" / "reference.toml", sim=False))
     reply = await d.commands.handle("sim_load", json.dumps({"device": "ft_left", "wrench": [0, 0, 5, 0, 0, 0]}).encode())

@@ -8,14 +8,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.world import World
-from firmware_sim.world.test_loads import FtTestLoad
+from handbus.firmware_sim.world import World
+from handbus.firmware_sim.world.test_loads import FtTestLoad
 from handbus.protocol.ft_board import ADC_MAX
-from hand_daemon.calibration import ft_gain_tuning as gt
-from hand_daemon.calibration.ft_matrix_fit import DegenerateLoads, check_load_set, fit_matrix
-from hand_daemon.calibration.ft_verify import verify
-from hand_daemon.calibration.load_plans import RATED, fit_plan, gain_plan, parse_load, wrench_matrix
-from hand_daemon.calibration.tactile_check import TactileCheckError, classify
+from handbus.calibration import ft_gain_tuning as gt
+from handbus.calibration.ft_matrix_fit import DegenerateLoads, check_load_set, fit_matrix
+from handbus.calibration.ft_verify import verify
+from handbus.calibration.load_plans import RATED, fit_plan, gain_plan, parse_load, wrench_matrix
+from handbus.calibration.tactile_check import TactileCheckError, classify
 from tools_fixtures import synthetic_taxel_codes
 
 

@@ -1,5 +1,5 @@
 """`handctl calibrate tactile` on the emulated rig: dead, stuck and saturated taxels injected
-into the emulated array (firmware_sim.tactile_array fault hooks) are found and named; a
+into the emulated array (handbus.firmware_sim.tactile_array fault hooks) are found and named; a
 healthy array passes."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hand_daemon.cli.handctl import main
+from handbus.handctl.main import main
 from tools_fixtures import tactile_check_with_a_stuck_taxel
 
 RIG = Path(__file__).resolve().parents[2] / "rigs" / "reference.toml"

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hand_daemon.calibration.load_appliers import PromptedPadPressure
-from hand_daemon.calibration.tactile_check import classify, describe
-from hand_daemon.calibration.tactile_procedure import LEVELS_PA, baseline_report, describe_baseline, level_pressures_pa
+from handbus.calibration.load_appliers import PromptedPadPressure
+from handbus.calibration.tactile_check import classify, describe
+from handbus.calibration.tactile_procedure import LEVELS_PA, baseline_report, describe_baseline, level_pressures_pa
 from tools_fixtures import synthetic_taxel_codes, tactile_check_with_a_stuck_taxel
 
 THREE_FINGER = Path(__file__).resolve().parents[2] / "rigs" / "three_finger.toml"

@@ -1,4 +1,4 @@
-"""hand-sim's control socket (firmware_sim/control_socket.py), on a real MuJoCo world of the
+"""hand-sim's control socket (handbus/firmware_sim/control_socket.py), on a real MuJoCo world of the
 reference rig and a real Unix socket: a test load reaches the sensor before the reply, and
 every malformed request is answered with what to fix (the socket keeps serving)."""
 
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from handbus.rig_file import load_rig
-from firmware_sim.assembly import build_world
-from firmware_sim.control_socket import SETTLE_S, ControlSocket
+from handbus.firmware_sim.assembly import build_world
+from handbus.firmware_sim.control_socket import SETTLE_S, ControlSocket
 
 REFERENCE_RIG = Path(__file__).resolve().parents[2] / "rigs" / "reference.toml"
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from handbus.bus.bus_lock import bus_key
-from hand_daemon.cli.handctl import main
-from hand_daemon.jog.jog_session import DeadMan, JogSession
-from hand_daemon.jog.keys import decode
+from handbus.handctl.main import main
+from handbus.handctl.jog.jog_session import DeadMan, JogSession
+from handbus.handctl.jog.keys import decode
 
 REPO = Path(__file__).resolve().parents[2]
 RIG = REPO / "rigs" / "reference.toml"
@@ -151,7 +151,7 @@ def test_direct_is_refused_while_another_process_holds_the_bus_lock(lock_dir, ca
 
 def test_direct_jog_against_hand_sim(lock_dir, capsys):
     port = _free_port()
-    sim = subprocess.Popen([sys.executable, "-m", "firmware_sim.cli", "--rig", str(RIG), "--port", str(port),
+    sim = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(RIG), "--port", str(port),
                             "--duration", "120"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 60

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import pytest
 
-from hand_daemon.cli.handctl import main
-from hand_daemon.tools.daemon_client import DaemonClient, DaemonUnavailable
+from handbus.handctl.main import main
+from handbus.handctl.tools.daemon_client import DaemonClient, DaemonUnavailable
 
 from test_jog_interactive import PtyJog
 
@@ -48,7 +48,7 @@ def daemon(tmp_path_factory):
     port = _free_tcp_port()
     url = f"mqtt://127.0.0.1:{port}"
     log = open(tmp / "hand-daemon.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "hand_daemon.cli.daemon_main", "--rig", str(RIG), "--sim",
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(RIG), "--sim",
                              "--broker-port", str(port), "--rig-id", RIG_ID],
                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "HANDBUS_LOCK_DIR": str(tmp / "locks")})
     try:
@@ -82,7 +82,7 @@ async def _status(url: str) -> dict:
 async def _arm_and_enable(url: str, device: str) -> None:
     """arm + enable, as an operator would; a rig the starved daemon faulted is reset first
     (the fault is the daemon's heartbeat monitoring, not the tool under test)."""
-    from hand_daemon.tools.daemon_client import DaemonError
+    from handbus.handctl.tools.daemon_client import DaemonError
 
     last = None
     for _ in range(3):

@@ -33,7 +33,7 @@ class PtyJog:
         master, slave = pty.openpty()
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hand_daemon.cli.handctl", "jog", "servo", "gripper", *mode, *extra],
+            [sys.executable, "-m", "handbus.handctl.main", "jog", "servo", "gripper", *mode, *extra],
             stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True, start_new_session=True)
         os.close(slave)
         self.master = master

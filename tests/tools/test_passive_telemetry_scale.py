@@ -1,7 +1,7 @@
 """The passive decoder (handctl record --direct) and the tactile LSB: it never asks, it learns
 the LSB from READ_SCALE answers it hears, and labels every row with the scale it used.
 
-The frames are the emulated array's own (firmware_sim.tactile_array): its READ_SCALE answer
+The frames are the emulated array's own (handbus.firmware_sim.tactile_array): its READ_SCALE answer
 to a host's command and its image segments, fed to the decoder as a bus listener sees them.
 """
 
@@ -11,9 +11,9 @@ import can
 import numpy as np
 import pytest
 
-from firmware_sim.sensor_sources import ConstantPressure
-from firmware_sim.tactile_array import TactileArrayFirmware
-from hand_daemon.tools.passive_telemetry import PassiveTelemetry
+from handbus.firmware_sim.sensor_sources import ConstantPressure
+from handbus.firmware_sim.tactile_array import TactileArrayFirmware
+from handbus.handctl.tools.passive_telemetry import PassiveTelemetry
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.ft_board import FtCommand, FtResult, encode_command, encode_response
 from handbus.protocol.nmt import NmtCommand, encode_nmt

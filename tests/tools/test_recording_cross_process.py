@@ -13,10 +13,10 @@ import os
 import numpy as np
 import pytest
 
-from devices.rig import Rig
+from handbus.devices.rig import Rig
 from handbus.protocol.cob_id import SYNC_ID
 from handbus.rig_file import load_rig
-from hand_daemon.recording import read_recording
+from handbus.recording import read_recording
 from tools_fixtures import REFERENCE_RIG, Stepper, free_udp_port, start_hand_sim, stop_process
 
 
@@ -40,7 +40,7 @@ async def test_record_direct_in_its_own_process_has_every_frame(udp_rig, tmp_pat
     env = {**os.environ, "HANDBUS_LOCK_DIR": str(tmp_path / "locks")}
     async with Stepper(rig) as stepper:
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "hand_daemon.cli.handctl", "record", "--direct", "--rig", str(REFERENCE_RIG),
+            sys.executable, "-m", "handbus.handctl.main", "record", "--direct", "--rig", str(REFERENCE_RIG),
             "--port", str(port), "--out", str(out), "--for", "3",
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
         stdout, stderr = await asyncio.wait_for(proc.communicate(), 120)

@@ -18,9 +18,9 @@ import pytest
 
 from handbus.bus import FramePump
 from handbus.protocol.cob_id import SYNC_ID
-from hand_daemon.experiments.runner import open_rig
-from hand_daemon.recording import Recorder, read_recording
-from hand_daemon.tools.passive_telemetry import PassiveTelemetry
+from handbus.experiments.runner import open_rig
+from handbus.recording import Recorder, read_recording
+from handbus.handctl.tools.passive_telemetry import PassiveTelemetry
 
 
 async def test_recording_a_running_rig_keeps_every_frame_and_every_row(tmp_path):
@@ -156,7 +156,7 @@ _KILLED_WRITER = r"""
 import os, sys, time, signal
 from pathlib import Path
 import can
-from hand_daemon.recording import Recorder
+from handbus.recording import Recorder
 rec = Recorder(Path(sys.argv[1]), rig_name="doomed", group_rows=100)
 rec.start(None)
 for i in range(1050):

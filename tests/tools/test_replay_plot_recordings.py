@@ -12,11 +12,11 @@ import pytest
 from handbus.bus import FramePump
 from handbus.bus.bus_lock import BusLock, bus_key
 from handbus.rig_file import load_rig
-from hand_daemon.cli.handctl import main as handctl_main
-from hand_daemon.experiments.runner import open_rig
-from hand_daemon.recording import Recorder, read_recording
-from hand_daemon.tools.passive_telemetry import PassiveTelemetry
-from hand_daemon.tools.plot_data import raw_log_series
+from handbus.handctl.main import main as handctl_main
+from handbus.experiments.runner import open_rig
+from handbus.recording import Recorder, read_recording
+from handbus.handctl.tools.passive_telemetry import PassiveTelemetry
+from handbus.handctl.tools.plot_data import raw_log_series
 from tools_fixtures import REFERENCE_RIG, Stepper, listener_bus
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -15,8 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from hand_daemon.recording import read_recording
-from hand_daemon.tools.daemon_client import DaemonClient, DaemonError, DaemonUnavailable
+from handbus.recording import read_recording
+from handbus.handctl.tools.daemon_client import DaemonClient, DaemonError, DaemonUnavailable
 from tools_fixtures import REFERENCE_RIG, handctl, stop_process
 
 if shutil.which("mosquitto") is None:
@@ -44,7 +44,7 @@ def daemon(tmp_path_factory):
     broker = subprocess.Popen(["mosquitto", "-c", str(conf)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"mqtt://127.0.0.1:{port}"
     log = open(root / "daemon.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "hand_daemon.cli.daemon_main", "--rig", str(REFERENCE_RIG), "--sim",
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
                              "--mqtt", url, "--rig-id", RIG_ID],
                             stdout=log, stderr=subprocess.STDOUT)
     try:

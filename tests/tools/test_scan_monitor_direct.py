@@ -10,9 +10,9 @@ import pytest
 
 from handbus.bus.bus_lock import BusLock, bus_key
 from handbus.protocol.tactile_layout import FRAME_RATE_HZ, SEGMENTS_PER_IMAGE
-from hand_daemon.cli.commands.monitor import monitor_pump
-from hand_daemon.experiments.runner import open_rig
-from hand_daemon.tools.direct_bus import open_direct, resolve_bus
+from handbus.handctl.commands.monitor import monitor_pump
+from handbus.experiments.runner import open_rig
+from handbus.handctl.tools.direct_bus import open_direct, resolve_bus
 from tools_fixtures import REFERENCE_RIG, Stepper, free_udp_port, handctl, listener_bus, start_hand_sim, \
     stop_process, with_extra_node
 
@@ -163,7 +163,7 @@ def test_monitor_redraws_in_place_on_a_terminal(hand_sim, tmp_path):
 
     master, slave = pty.openpty()
     env = {**os.environ, "HANDBUS_LOCK_DIR": str(tmp_path), "COLUMNS": "120", "LINES": "40"}
-    proc = subprocess.Popen([sys.executable, "-m", "hand_daemon.cli.handctl", "monitor", "--direct", "--rig",
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.handctl.main", "monitor", "--direct", "--rig",
                              str(REFERENCE_RIG), "--port", str(hand_sim), "--for", "2.5"],
                             stdout=slave, stderr=subprocess.PIPE, env=env)
     os.close(slave)

@@ -21,7 +21,7 @@ REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
 
 
 def start_hand_sim(rig_path: Path, port: int, *extra: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "firmware_sim.cli", "--rig", str(rig_path),
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(rig_path),
                              "--interface", "udp_multicast", "--port", str(port), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in proc.stdout:
@@ -43,7 +43,7 @@ def stop_process(proc: subprocess.Popen) -> None:
 
 def handctl(*argv: str, lock_dir: Path, timeout: float = 120, **kwargs) -> subprocess.CompletedProcess:
     env = {**os.environ, "HANDBUS_LOCK_DIR": str(lock_dir)}
-    return subprocess.run([sys.executable, "-m", "hand_daemon.cli.handctl", *argv], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "handbus.handctl.main", *argv], capture_output=True,
                           text=True, timeout=timeout, env=env, **kwargs)
 
 
@@ -100,7 +100,7 @@ def rated_load_utilisation(registers, true_calibration: Path):
 
     from handbus.ft_calibration import load_calibration
     from handbus.protocol.ft_board import ADC_MAX
-    from hand_daemon.calibration.load_plans import RATED, gain_plan
+    from handbus.calibration.load_plans import RATED, gain_plan
 
     true = load_calibration(true_calibration)
     gains = np.asarray(registers, dtype=float) / 100.0
@@ -116,9 +116,9 @@ def rated_load_utilisation(registers, true_calibration: Path):
 def tactile_check_with_a_stuck_taxel(array: str, *, rig_path: Path | None = None, taxel: int = 50, code: int = 40):
     """The library's tactile check (check_tactile) on an emulated rig in this process, with
     ``taxel`` of ``array`` stuck at ``code``; returns its TaxelReport."""
-    from hand_daemon.calibration.load_appliers import EmulatedPadPressure
-    from hand_daemon.calibration.tactile_procedure import check_tactile
-    from hand_daemon.experiments.runner import open_rig
+    from handbus.calibration.load_appliers import EmulatedPadPressure
+    from handbus.calibration.tactile_procedure import check_tactile
+    from handbus.experiments.runner import open_rig
 
     async def run():
         emu = await (open_rig() if rig_path is None else open_rig(rig_path=rig_path, period_s=None))

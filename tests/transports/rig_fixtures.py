@@ -2,7 +2,7 @@
 
 - virtual: emulator in this process (its own threads), one python-can virtual channel.
 - udp_multicast: `hand-sim` in a separate process, a free UDP port isolates the bus.
-- slcan: emulated USB-CAN adapter on a pty (firmware_sim.slcan_adapter), host on the pty slave.
+- slcan: emulated USB-CAN adapter on a pty (handbus.firmware_sim.slcan_adapter), host on the pty slave.
 - socketcan: vcan0 (only inside the QEMU guest, see scripts/vcan-guest.sh).
 """
 
@@ -26,7 +26,7 @@ REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
 
 
 def start_hand_sim(rig_path: Path, *extra: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "firmware_sim.cli", "--rig", str(rig_path), *extra],
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(rig_path), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in proc.stdout:
         if line.strip() == "ready":
@@ -57,7 +57,7 @@ def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **wor
     """Yields (spec for the host, host bus or None, emulator NodeHost or None)."""
     spec = load_rig(rig_path)
     if transport == "virtual":
-        from firmware_sim.assembly import build_emulated_rig, build_world
+        from handbus.firmware_sim.assembly import build_emulated_rig, build_world
         channel = f"test-{uuid.uuid4()}"
         spec = spec.with_bus(interface="virtual", channel=channel, options={})
         host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel),
@@ -80,8 +80,8 @@ def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **wor
         finally:
             stop_process(proc)
     elif transport == "slcan":
-        from firmware_sim.assembly import build_emulated_rig, build_world
-        from firmware_sim.slcan_adapter import SlcanAdapterBus, open_pty
+        from handbus.firmware_sim.assembly import build_emulated_rig, build_world
+        from handbus.firmware_sim.slcan_adapter import SlcanAdapterBus, open_pty
         master, slave = open_pty()
         spec = spec.with_bus(interface="slcan", channel=slave, options={"sleep_after_open": 0})
         host = build_emulated_rig(spec, bus=SlcanAdapterBus(master), world=build_world(spec, **world_overrides))
@@ -92,7 +92,7 @@ def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **wor
             host.stop()
             host.bus.shutdown()
     elif transport == "socketcan":
-        from firmware_sim.assembly import build_emulated_rig, build_world
+        from handbus.firmware_sim.assembly import build_emulated_rig, build_world
         channel = os.environ.get("HANDBUS_VCAN", "vcan0")
         spec = relaxed_timers(spec.with_bus(interface="socketcan", channel=channel, options={}))
         host = build_emulated_rig(spec, bus=can.Bus(interface="socketcan", channel=channel),

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from devices.network.errors import SdoAbort
-from devices.rig import Rig
+from handbus.devices.network.errors import SdoAbort
+from handbus.devices.rig import Rig
 from handbus.protocol.cia402 import Mode, PowerState
 from handbus.protocol.sdo import AbortCode
 from rig_fixtures import emulated_reference_rig

@@ -8,7 +8,7 @@ import asyncio
 
 import pytest
 
-from devices.rig import Rig
+from handbus.devices.rig import Rig
 from handbus.protocol.cia402 import Mode, PowerState
 from handbus.rig_file import load_rig
 from rig_fixtures import REFERENCE_RIG, free_udp_port, start_hand_sim, stop_process

@@ -1,4 +1,4 @@
-"""The emulated SLCAN USB-CAN adapter (firmware_sim.slcan_adapter) against python-can's slcan host.
+"""The emulated SLCAN USB-CAN adapter (handbus.firmware_sim.slcan_adapter) against python-can's slcan host.
 
 Host side: python-can's ``slcan`` interface (or raw bytes) on the pty slave. Adapter side:
 ``SlcanAdapterBus`` on the master, as NodeHost uses it.
@@ -20,7 +20,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from firmware_sim.slcan_adapter import BELL, OK, SlcanAdapterBus, encode_frame, open_pty
+from handbus.firmware_sim.slcan_adapter import BELL, OK, SlcanAdapterBus, encode_frame, open_pty
 
 REFERENCE_RIG = Path(__file__).resolve().parents[2] / "rigs" / "reference.toml"
 SAFETY_S = 5.0  # upper bound on any single wait; never an assertion on timing
@@ -311,8 +311,8 @@ def test_encode_frame_refuses_what_classic_slcan_cannot_carry():
 # -- end to end: reference rig behind the emulated adapter ---------------------------------------
 
 async def test_reference_rig_over_slcan_answers_sdo_and_sends_heartbeats():
-    from devices.network.sdo_client import SdoClient
-    from firmware_sim.assembly import build_emulated_rig
+    from handbus.devices.network.sdo_client import SdoClient
+    from handbus.firmware_sim.assembly import build_emulated_rig
     from handbus.bus import BusConfig, FramePump, open_bus
     from handbus.protocol.eds import packaged_eds
     from handbus.rig_file import load_rig

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from rig_validation import cli
+from handbus.rig_validation import cli
 
 
 def test_only_one_experiment_writes_its_figure_and_report(tmp_path, capsys):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig_validation import eq7, plant_response
+from handbus.rig_validation import eq7, plant_response
 
 
 def test_eq7_closed_form_solves_the_papers_differential_equation():

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from rig_validation import slip_threshold as st
+from handbus.rig_validation import slip_threshold as st
 
 
 def test_slips_at_the_minimum_force_and_holds_with_margin(tmp_path):

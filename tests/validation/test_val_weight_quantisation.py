@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig_validation import weight_quantisation as wq
+from handbus.rig_validation import weight_quantisation as wq
 
 
 def test_weight_is_felt_and_fx_is_quantised(tmp_path):

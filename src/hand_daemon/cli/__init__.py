@@ -1,1 +1,0 @@
-"""handctl and the other command-line tools of hand_daemon."""

@@ -1,1 +1,0 @@
-"""The handctl commands, one module each (see hand_daemon/cli/handctl.py)."""

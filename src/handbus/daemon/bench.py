@@ -1,0 +1,234 @@
+"""Benchmarks of hand-daemon on the emulated rig: ``python -m handbus.daemon.bench``.
+
+For each broker (a Mosquitto started here on a free port, and the daemon's embedded
+broker) it starts ``hand-daemon --sim`` and measures, from an aiomqtt client:
+
+- command round trip: ``info`` requests one after the other (MQTT v5 response topic +
+  correlation data), p50/p99/max over ``--requests`` (300);
+- telemetry messages/s received over ``--window`` s at the default rates, and at high
+  rates (every node at 500 Hz), with the daemon's own count of dropped telemetry;
+- the daemon's resident memory (VmRSS) and CPU (utime+stime over the window, % of one
+  core) from /proc/<pid>, while streaming at the default rates.
+
+The machine's other load counts in every figure: run it on a quiet machine for numbers
+to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import aiomqtt
+import numpy as np
+from paho.mqtt.packettypes import PacketTypes
+from paho.mqtt.properties import Properties
+
+from handbus.daemon.mqtt_link import NO_DELAY
+
+REFERENCE_RIG = Path(__file__).resolve().parents[3] / "rigs" / "reference.toml"
+HIGH_RATES = ["servo_amp=500", "ball_screw_table=500", "ft_board=500", "tactile_array=500"]
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_mosquitto(directory: Path, port: int) -> subprocess.Popen:
+    binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    conf = directory / "bench-mosquitto.conf"
+    lines = [f"listener {port} 127.0.0.1", "allow_anonymous true", "persistence false", "log_type error",
+             "set_tcp_nodelay true"]
+    if os.geteuid() == 0:
+        lines.append("user root")
+    conf.write_text("\n".join(lines) + "\n")
+    proc = subprocess.Popen([binary, "-c", str(conf)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_port(port)
+    return proc
+
+
+def wait_port(port: int, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.1)
+    raise RuntimeError(f"nothing listens on 127.0.0.1:{port} after {timeout_s:g} s")
+
+
+def proc_figures(pid: int) -> tuple[float, int]:
+    """(CPU seconds used so far, resident kB) of ``pid``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    cpu = (int(fields[11]) + int(fields[12])) / CLK_TCK
+    rss = next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+               if line.startswith("VmRSS:"))
+    return cpu, rss
+
+
+class Client:
+    def __init__(self, port: int, rig: str):
+        self.port, self.rig = port, rig
+        self.reply_topic = f"handbus/v1/{rig}/reply/bench-{uuid.uuid4().hex[:6]}"
+        self.pending: dict[bytes, asyncio.Future] = {}
+        self.telemetry = 0
+
+    async def run(self, body):
+        async with aiomqtt.Client("127.0.0.1", self.port, protocol=aiomqtt.ProtocolVersion.V5,
+                                  socket_options=NO_DELAY) as client:
+            await client.subscribe(self.reply_topic, qos=1)
+            reader = asyncio.create_task(self._read(client))
+            try:
+                return await body(client)
+            finally:
+                reader.cancel()
+
+    async def _read(self, client) -> None:
+        async for message in client.messages:
+            if str(message.topic) == self.reply_topic:
+                fut = self.pending.pop(message.properties.CorrelationData, None)
+                if fut is not None:
+                    fut.set_result(json.loads(message.payload))
+            else:
+                self.telemetry += 1
+
+    async def request(self, client, command: str, params: dict | None = None) -> dict:
+        corr = uuid.uuid4().bytes
+        fut = asyncio.get_running_loop().create_future()
+        self.pending[corr] = fut
+        props = Properties(PacketTypes.PUBLISH)
+        props.ResponseTopic, props.CorrelationData = self.reply_topic, corr
+        await client.publish(f"handbus/v1/{self.rig}/cmd/{command}", json.dumps(params or {}), qos=1, properties=props)
+        return await asyncio.wait_for(fut, 30)
+
+
+async def wait_ready(port: int, rig: str, daemon: subprocess.Popen, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if daemon.poll() is not None:
+            raise RuntimeError(f"hand-daemon exited with {daemon.returncode}")
+        try:
+            async with aiomqtt.Client("127.0.0.1", port, protocol=aiomqtt.ProtocolVersion.V5) as client:
+                await client.subscribe(f"handbus/v1/{rig}/status")
+                async with asyncio.timeout(2):
+                    async for message in client.messages:
+                        if json.loads(message.payload).get("state") == "ready":
+                            return
+        except (aiomqtt.MqttError, TimeoutError, OSError):
+            pass
+        await asyncio.sleep(0.5)
+    raise RuntimeError("hand-daemon not ready in time")
+
+
+async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, args) -> dict:
+    await wait_ready(port, rig, daemon)
+    client = Client(port, rig)
+
+    async def round_trips(mqtt):
+        for _ in range(10):                                    # warm-up
+            await client.request(mqtt, "info")
+        times = []
+        for _ in range(args.requests):
+            start = time.perf_counter()
+            reply = await client.request(mqtt, "info")
+            times.append(time.perf_counter() - start)
+            assert reply["ok"], reply
+        return np.asarray(times) * 1e3
+
+    async def streaming(mqtt):
+        await mqtt.subscribe(f"handbus/v1/{rig}/telemetry/#")
+        await asyncio.sleep(1.0)
+        client.telemetry = 0
+        cpu0, _ = proc_figures(daemon.pid)
+        t0 = time.perf_counter()
+        await asyncio.sleep(args.window)
+        elapsed = time.perf_counter() - t0
+        cpu1, rss = proc_figures(daemon.pid)
+        info = await client.request(mqtt, "info")
+        return client.telemetry / elapsed, 100.0 * (cpu1 - cpu0) / elapsed, rss, info["result"]
+
+    rtt = await client.run(round_trips)
+    rate, cpu, rss, info = await client.run(streaming)
+    out = {"broker": label, "rtt_p50_ms": round(float(np.percentile(rtt, 50)), 2),
+           "rtt_p99_ms": round(float(np.percentile(rtt, 99)), 2), "rtt_max_ms": round(float(rtt.max()), 2),
+           "telemetry_msgs_per_s": round(rate, 1), "daemon_cpu_percent": round(cpu, 1), "daemon_rss_mb": round(rss / 1024, 1),
+           "telemetry_dropped": info["mqtt"]["telemetry_dropped"], "expected_msgs_per_s": round(sum(info["telemetry_rates"].values()), 1)}
+    return out
+
+
+def spawn_daemon(rig: str, *extra: str, log: Path) -> subprocess.Popen:
+    env = {**os.environ, "HANDBUS_LOCK_DIR": str(log.parent / "locks")}
+    return subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
+                             "--rig-id", rig, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+async def run(args) -> list[dict]:
+    results = []
+    with tempfile.TemporaryDirectory(prefix="hand-daemon-bench-") as tmp:
+        tmp = Path(tmp)
+        for label, rates in (("default", []), ("high", HIGH_RATES)):
+            extra = [a for r in rates for a in ("--telemetry-rate", r)]
+            if "mosquitto" in args.brokers:
+                port = free_port()
+                broker = start_mosquitto(tmp, port)
+                daemon = spawn_daemon("bench", "--mqtt", f"mqtt://127.0.0.1:{port}", *extra, log=tmp / "d1.log")
+                try:
+                    results.append({"rates": label, **await measure("mosquitto", port, daemon, "bench", args)})
+                finally:
+                    stop(daemon)
+                    stop(broker)
+            if "embedded" in args.brokers:
+                port = free_port()
+                daemon = spawn_daemon("bench", "--broker-port", str(port), *extra, log=tmp / "d2.log")
+                try:
+                    wait_port(port)
+                    results.append({"rates": label, **await measure("embedded", port, daemon, "bench", args)})
+                finally:
+                    stop(daemon)
+            print(json.dumps(results[-2:] if len(args.brokers) == 2 else results[-1:], indent=None), flush=True)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m handbus.daemon.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--requests", type=int, default=300, help="info round trips per broker")
+    p.add_argument("--window", type=float, default=10.0, help="s of telemetry counted")
+    p.add_argument("--brokers", nargs="+", default=["mosquitto", "embedded"], choices=["mosquitto", "embedded"])
+    args = p.parse_args(argv)
+    results = asyncio.run(run(args))
+    print()
+    print(f"{'broker':10} {'rates':8} {'rtt p50':>9} {'rtt p99':>9} {'telemetry/s':>12} {'expected':>9} "
+          f"{'dropped':>8} {'CPU %':>6} {'RSS MB':>7}")
+    for r in results:
+        print(f"{r['broker']:10} {r['rates']:8} {r['rtt_p50_ms']:7.2f}ms {r['rtt_p99_ms']:7.2f}ms "
+              f"{r['telemetry_msgs_per_s']:12.1f} {r['expected_msgs_per_s']:9.1f} {r['telemetry_dropped']:8d} "
+              f"{r['daemon_cpu_percent']:6.1f} {r['daemon_rss_mb']:7.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

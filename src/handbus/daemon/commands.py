@@ -1,0 +1,468 @@
+"""One handler per command of the API (docs/mqtt_api.md), each checking its parameters
+before anything moves.
+
+Order of checks for every request: JSON (``bad_json``), command name (``unknown_command``),
+parameters against the schema (``bad_params``, api/schema.py), the state machine
+(``not_armed``, ``wrong_state``), then the rig-specific checks in the handler (device names:
+``unknown_device``; limits from the rig file: ``bad_params``), and only then an action.
+
+Concurrency: quick commands run at once. Commands that take a while (enable, disable,
+grasp, tare, ft_gains, table jogs, recording) hold the daemon's "long command" slot; a
+second one meanwhile is refused with ``busy`` (naming the one in progress) rather than
+queued behind it. ``estop`` never waits for anything.
+
+The F/T calibration through the daemon (handctl calibrate ft; the procedure is
+handbus.calibration.ft_procedure with its DaemonBoard): ``ft_info``, ``ft_capture``
+(raw counts), ``ft_gains`` (new gain registers), ``ft_calibration`` (install a new file in
+the running driver) and, under --sim, ``sim_load`` (a known test load on the emulated
+sensor, through the hand-sim child's control socket).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from handbus.controllers.runtime.errors import ControlLoopError
+from handbus.devices.cia402.ball_screw_table import BallScrewTable
+from handbus.devices.cia402.servo_amp import VELOCITY_MODES, ServoAmp
+from handbus.devices.ft_board import FtBoard
+from handbus.devices.tactile import TactileArray
+from handbus.errors import ConfigError, HandbusError
+from handbus.protocol.cia402 import Mode, PowerState
+from handbus.daemon.api import schema
+from handbus.daemon.api.topics import COMMANDS, LONG_COMMANDS
+from handbus.calibration.calibration_text import calibration_from_toml, calibration_to_toml
+from handbus.calibration.ft_procedure import CalibrationFailed, collect
+from handbus.calibration.tactile_check import CODE_MAX
+from handbus.calibration.tactile_procedure import TactileCheckFailed, collect_codes
+from handbus.daemon import controllers as ctl
+from handbus.daemon.sim_child import SimControlError
+from handbus.daemon.state_machine import RigState, StateError
+
+if TYPE_CHECKING:
+    from handbus.daemon.daemon import Daemon
+
+log = logging.getLogger(__name__)
+
+TABLE_SPEED_M_S = 0.01        # default table jog speed
+TABLE_ACCEL_M_S2 = 0.5
+
+
+class CommandError(Exception):
+    def __init__(self, code: str, message: str):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+def ok(result: dict | None = None) -> dict:
+    return {"ok": True, "result": result or {}}
+
+
+def error(code: str, message: str) -> dict:
+    return {"ok": False, "error": {"code": code, "message": message}}
+
+
+def parse_payload(payload: bytes) -> dict:
+    text = payload.decode("utf-8", errors="strict").strip() if payload else ""
+    if not text:
+        return {}
+    value = json.loads(text)
+    if not isinstance(value, dict):
+        raise schema.SchemaError(f"the parameters must be a JSON object ({{...}}), got {schema.json_type(value)}")
+    return value
+
+
+class CommandHandlers:
+    def __init__(self, daemon: "Daemon"):
+        self.d = daemon
+        self._long: str | None = None      # the long command in progress
+
+    # -- dispatch --------------------------------------------------------------------------
+    async def handle(self, name: str, payload: bytes) -> dict:
+        """The reply to one request (never raises)."""
+        try:
+            params = parse_payload(payload)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            return error("bad_json", f"the payload of {name} is not valid JSON ({exc}); send an object "
+                         f"such as {{}} or {{\"axis\": \"gripper\", \"velocity\": 2.0}}")
+        except schema.SchemaError as exc:
+            return error("bad_params", f"{name}: {exc}")
+        if name not in COMMANDS:
+            return error("unknown_command", f"no command '{name}'; the commands are: {', '.join(COMMANDS)}")
+        try:
+            schema.check_params(name, params)
+        except schema.SchemaError as exc:
+            return error("bad_params", f"{name}: {exc}; nothing done")
+        handler = getattr(self, f"cmd_{name}")
+        try:
+            if name in LONG_COMMANDS or (name == "jog" and self._is_table(params.get("axis"))):
+                if self._long is not None:
+                    raise CommandError("busy", f"{name} refused: '{self._long}' is still in progress; "
+                                       f"retry when it has answered (estop is always accepted)")
+                self._long = name
+                try:
+                    return ok(await handler(params))
+                finally:
+                    self._long = None
+            return ok(await handler(params))
+        except CommandError as exc:
+            return error(exc.code, exc.message)
+        except StateError as exc:
+            return error(exc.code, exc.message)
+        except ValueError as exc:            # a law or a driver refusing a value: nothing sent
+            return error("bad_params", f"{name}: {exc}")
+        except asyncio.TimeoutError as exc:
+            return error("timeout", f"{name}: timed out ({exc or 'no answer in time'})")
+        except HandbusError as exc:
+            return error("device_fault", f"{name}: {exc}")
+        except ControlLoopError as exc:
+            return error("wrong_state", f"{name}: {exc}")
+        except Exception as exc:
+            log.exception("command %s failed", name)
+            return error("internal", f"{name}: internal error {type(exc).__name__}: {exc}")
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _is_table(self, axis) -> bool:
+        return isinstance(self.d.rig.drivers.get(axis), BallScrewTable) if isinstance(axis, str) else False
+
+    def _device(self, name: str, kinds: tuple[type, ...], what: str):
+        drv = self.d.rig.drivers.get(name)
+        if drv is None or not isinstance(drv, kinds):
+            names = [n for n, dv in self.d.rig.drivers.items() if isinstance(dv, kinds)]
+            raise CommandError("unknown_device", f"no {what} named '{name}' on rig '{self.d.rig_id}' "
+                               f"({what}s: {', '.join(names) or 'none'})")
+        return drv
+
+    def _motion(self, command: str) -> None:
+        self.d.state.require_motion(command)
+
+    def _gripper(self) -> ServoAmp:
+        servos = [d for d in self.d.rig.drivers.values() if isinstance(d, ServoAmp)]
+        if len(servos) != 1:
+            raise CommandError("wrong_state", f"grasping needs exactly one servo on the rig, it has {len(servos)}")
+        return servos[0]
+
+    def _boards(self) -> tuple[str, ...]:
+        boards = tuple(n for n, d in self.d.rig.drivers.items() if isinstance(d, FtBoard))
+        if not boards:
+            raise CommandError("wrong_state", "grasping needs an F/T board on the rig; it has none")
+        return boards
+
+    @staticmethod
+    def _require_enabled_velocity(drv: ServoAmp) -> None:
+        if drv.fault is not None:
+            raise CommandError("device_fault", f"{drv.name} is faulted ({drv.fault}): send reset, then enable")
+        if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode not in VELOCITY_MODES:
+            state = drv.power_state.name if drv.power_state else "unknown"
+            raise CommandError("wrong_state", f"{drv.name} is not enabled for velocity ({state}): "
+                               f"first: handctl daemon enable device={drv.name}")
+
+    def _sensing(self, command: str, drv) -> None:
+        """The checks of a command that reads a sensor's stream: its health (``device_fault``:
+        lost heartbeat, stream off), then the state (``wrong_state`` in fault/estop: the
+        samples cannot be trusted)."""
+        hb = self.d.rig.presence.get(drv.name)
+        if hb is not None and hb.timeouts and not hb.alive:
+            raise CommandError("device_fault", f"{command} refused: {drv.name}'s heartbeat is lost; "
+                               f"check its cable and power, then reset")
+        if not drv.streaming:
+            raise CommandError("device_fault", f"{command} refused: {drv.name} is not streaming "
+                               f"(restart the daemon to bring it up again)")
+        state = self.d.state.state
+        if state not in (RigState.READY, RigState.ARMED, RigState.RUNNING):
+            raise StateError("wrong_state", f"{command} refused: the rig is in {state.value} "
+                             f"({self.d.state.reason}); send reset first")
+
+    # -- commands --------------------------------------------------------------------------
+    async def cmd_info(self, p: dict) -> dict:
+        return self.d.info()
+
+    async def cmd_arm(self, p: dict) -> dict:
+        self.d.state.arm()
+        self.d.status_changed()
+        return {"state": self.d.state.state.value}
+
+    async def cmd_disarm(self, p: dict) -> dict:
+        self.d.stop_motion("disarmed", quick=False)
+        self.d.state.disarm()
+        self.d.status_changed()
+        return {"state": self.d.state.state.value}
+
+    async def cmd_enable(self, p: dict) -> dict:
+        self._motion("enable")
+        drives = ([self._device(p["device"], (ServoAmp, BallScrewTable), "drive")] if "device" in p
+                  else list(self.d.rig.drives))
+        done = {}
+        for drv in drives:
+            if isinstance(drv, ServoAmp):
+                await self.d.rig.enable(drv, Mode.CYCLIC_SYNC_VELOCITY)
+                done[drv.name] = "CYCLIC_SYNC_VELOCITY"
+            else:
+                await self.d.enable_table(drv)
+                done[drv.name] = "PROFILE_POSITION"
+        return {"enabled": done}
+
+    async def cmd_disable(self, p: dict) -> dict:
+        drives = ([self._device(p["device"], (ServoAmp, BallScrewTable), "drive")] if "device" in p
+                  else list(self.d.rig.drives))
+        for drv in drives:
+            self.d.stop_controllers_on(drv.name)
+        for drv in drives:
+            await drv.disable()
+        return {"disabled": [d.name for d in drives]}
+
+    async def cmd_select_controller(self, p: dict) -> dict:
+        name = p["name"]
+        if name not in ctl.CONTROLLERS:
+            raise CommandError("bad_params", f"select_controller: no controller '{name}' "
+                               f"(controllers: {', '.join(ctl.CONTROLLERS)})")
+        switched = self.d.select_controller(name)
+        return {"controller": name, "switched_live": switched}
+
+    async def cmd_grasp(self, p: dict) -> dict:
+        self._motion("grasp")
+        params = dict(self.d.params)
+        if "force" in p:
+            force = ctl.PARAMS["force"].check(p["force"])
+            params["force"] = force
+            params["contact_force"] = min(force, ctl.PARAMS["contact_force"].maximum)
+        gripper = self._gripper()
+        if gripper.fault is None and (gripper.power_state != PowerState.OPERATION_ENABLED
+                                      or gripper.mode not in VELOCITY_MODES):
+            # A grasp on a fresh (armed) daemon enables the gripper itself: the documented
+            # `handctl daemon arm; handctl daemon grasp force=2.0` works without a jog first.
+            await self.d.rig.enable(gripper, Mode.CYCLIC_SYNC_VELOCITY)
+        self._require_enabled_velocity(gripper)
+        return await self.d.grasp(gripper, self._boards(), params)
+
+    async def cmd_release(self, p: dict) -> dict:
+        self._motion("release")
+        gripper = self._gripper()
+        self._require_enabled_velocity(gripper)
+        stopped = self.d.stop_controllers_on(gripper.name)
+        opening = self.d.params["open_time"] > 0
+        if opening:
+            self.d.start_jog(gripper.name, -self.d.params["open_speed"], self.d.params["open_time"])
+        return {"stopped": stopped, "opening_s": self.d.params["open_time"] if opening else 0.0}
+
+    async def cmd_set_params(self, p: dict) -> dict:
+        checked = {}
+        for key, value in p.items():
+            spec = ctl.PARAMS.get(key)
+            if spec is None:
+                raise CommandError("bad_params", f"set_params: no parameter '{key}' (parameters: "
+                                   f"{', '.join(ctl.PARAMS)})")
+            if value is None:
+                if spec.default is not None:
+                    raise CommandError("bad_params", f"set_params: {key} cannot be null (default {spec.default:g})")
+                checked[key] = None
+            else:
+                try:
+                    checked[key] = spec.check(value)
+                except ValueError as exc:
+                    raise CommandError("bad_params", f"set_params: {exc}; nothing changed") from None
+        self.d.params.update(checked)
+        live = self.d.apply_params_live(checked)
+        return {"params": dict(self.d.params), "applied_live": live}
+
+    async def cmd_tare(self, p: dict) -> dict:
+        drv = self._device(p["device"], (FtBoard, TactileArray), "F/T board or tactile array")
+        users = self.d.controllers_using(drv.name)
+        if users:
+            raise CommandError("busy", f"tare refused: {drv.name} is read by {', '.join(users)}; release first")
+        if isinstance(drv, FtBoard):
+            offset = await drv.tare(p.get("samples", 100), progress=False, timeout_s=self.d.sensor_idle_timeout_s)
+            if drv.name in self.d.untared:
+                self.d.untared.remove(drv.name)
+            return {"device": drv.name, "offset": [round(float(v), 6) for v in offset]}
+        await drv.capture_baseline(p.get("samples", 10), progress=False, timeout_s=self.d.sensor_idle_timeout_s)
+        if drv.name in self.d.untared:
+            self.d.untared.remove(drv.name)
+        return {"device": drv.name, "baseline_images": p.get("samples", 10)}
+
+    async def cmd_jog(self, p: dict) -> dict:
+        self._motion("jog")
+        drv = self._device(p["axis"], (ServoAmp, BallScrewTable), "axis")
+        if isinstance(drv, ServoAmp):
+            return self._jog_servo(drv, p)
+        return await self._jog_table(drv, p)
+
+    def _jog_servo(self, drv: ServoAmp, p: dict) -> dict:
+        extra = sorted({"to", "by", "speed"} & p.keys())
+        if extra:
+            raise CommandError("bad_params", f"jog {drv.name}: {', '.join(extra)} are for the table; a servo "
+                               f"jogs with velocity (rad/s) and hold_s (s)")
+        if "velocity" not in p:
+            raise CommandError("bad_params", f"jog {drv.name}: missing velocity (rad/s, |v| <= "
+                               f"{drv.limits.max_velocity:g})")
+        velocity = float(p["velocity"])
+        if abs(velocity) > drv.limits.max_velocity:
+            raise CommandError("bad_params", f"jog {drv.name}: velocity {velocity:g} rad/s exceeds the limit "
+                               f"{drv.limits.max_velocity:g} rad/s of the rig file; nothing moved")
+        hold_s = float(p.get("hold_s", 0.3))
+        self._require_enabled_velocity(drv)
+        owner = self.d.loop.owner_of(drv.name)
+        if owner is not None and not owner.startswith("jog:"):
+            raise CommandError("busy", f"jog {drv.name}: the axis is driven by '{owner}'; send release first")
+        renewed = self.d.start_jog(drv.name, velocity, hold_s)
+        return {"axis": drv.name, "velocity": velocity, "hold_s": hold_s, "renewed": renewed}
+
+    async def _jog_table(self, drv: BallScrewTable, p: dict) -> dict:
+        extra = sorted({"velocity", "hold_s"} & p.keys())
+        if extra:
+            raise CommandError("bad_params", f"jog {drv.name}: {', '.join(extra)} are for a servo; the table "
+                               f"jogs with to (m) or by (m), optionally speed (m/s)")
+        if ("to" in p) == ("by" in p):
+            raise CommandError("bad_params", f"jog {drv.name}: give exactly one of to (m, absolute) or by (m, relative)")
+        if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.PROFILE_POSITION:
+            raise CommandError("wrong_state", f"{drv.name} is not enabled; first: handctl daemon enable device={drv.name}")
+        target = float(p["to"]) if "to" in p else drv.position + float(p["by"])
+        lo, hi = drv.allowed_range()
+        if not lo <= target <= hi:
+            raise CommandError("bad_params", f"jog {drv.name}: target {target:.4f} m is outside the travel "
+                               f"[{lo:.4f}, {hi:.4f}] m; nothing moved")
+        speed = float(p.get("speed", TABLE_SPEED_M_S))
+        if speed > drv.limits.max_velocity:
+            raise CommandError("bad_params", f"jog {drv.name}: speed {speed:g} m/s exceeds the limit "
+                               f"{drv.limits.max_velocity:g} m/s; nothing moved")
+        started = time.monotonic()
+        with self.d.activity(f"jog:{drv.name}"):
+            await drv.move_to(target, velocity=speed, acceleration=TABLE_ACCEL_M_S2)
+        return {"axis": drv.name, "position": round(drv.position, 6), "target": round(target, 6),
+                "wall_s": round(time.monotonic() - started, 3)}
+
+    async def cmd_record_start(self, p: dict) -> dict:
+        directory = Path(p["dir"]) if "dir" in p else None
+        return await self.d.start_recording(directory)
+
+    async def cmd_record_stop(self, p: dict) -> dict:
+        return await self.d.stop_recording()
+
+    async def cmd_estop(self, p: dict) -> dict:
+        self.d.estop(p.get("reason", "estop command"))
+        return {"state": self.d.state.state.value}
+
+    async def cmd_tactile_capture(self, p: dict) -> dict:
+        """The mean and spread of ``images`` raw images of a tactile array, for calibration
+        (handctl calibrate tactile). It only listens to the stream the driver already
+        receives, so it moves nothing and needs no arming, and is no long command: captures
+        of both arrays may run at once. Checks: the device (``unknown_device``), its health
+        (``device_fault``: lost heartbeat, stream off), then the state (``wrong_state``
+        outside ready/armed/running: after a fault the images cannot be trusted)."""
+        drv = self._device(p["device"], (TactileArray,), "tactile array")
+        self._sensing("tactile_capture", drv)
+        n = p.get("images", 20)
+        try:
+            # discard=1: the first image after the request may have been scanned half before it.
+            codes = await collect_codes(drv, n, discard=1, timeout_s=self.d.sensor_idle_timeout_s)
+        except TactileCheckFailed as exc:
+            raise CommandError("device_fault", f"tactile_capture: {exc}") from None
+        lsb = drv.pressure_lsb_pa  # the array's own (READ_SCALE at bring-up), not a constant
+        pressure = codes * lsb
+        return {"device": drv.name, "images": n, "pressure_lsb_pa": lsb,
+                "mean": [round(float(v), 1) for v in pressure.mean(axis=0)],
+                "std": [round(float(v), 1) for v in pressure.std(axis=0)],
+                "saturated": [int(t) for t in np.flatnonzero((codes >= CODE_MAX).any(axis=0))],
+                "timestamp": round(time.time(), 3)}
+
+    # -- F/T calibration ---------------------------------------------------------------
+    def _not_read_by_controllers(self, command: str, drv) -> None:
+        users = self.d.controllers_using(drv.name)
+        if users:
+            raise StateError("wrong_state", f"{command} refused: {drv.name} is read by {', '.join(users)} "
+                             f"(running); send release (or disarm) first")
+
+    async def cmd_ft_info(self, p: dict) -> dict:
+        """What handctl calibrate ft needs to compute with: the serial, the board's gain
+        registers, the calibration the driver converts with (the file's TOML text) and the
+        tare. Reads nothing from the bus; any state."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        cal = drv.calibration
+        return {"device": drv.name, "serial": drv.serial, "gain_registers": list(drv.gain_registers),
+                "streaming": drv.streaming, "tare": [round(float(v), 6) for v in drv.tare_offset],
+                "calibration": calibration_to_toml(cal), "calibration_source": cal.source,
+                "sim": self.d.sim_child is not None}
+
+    async def cmd_ft_capture(self, p: dict) -> dict:
+        """The next ``samples`` raw samples of an F/T board after ``discard`` were let go by:
+        counts and saturation flags per gauge, saturated samples included (a clipped channel
+        is what the gain tuning must see). Moves nothing, not a long command."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        self._sensing("ft_capture", drv)
+        n, discard = p.get("samples", 40), p.get("discard", 0)
+        try:
+            m = await collect(drv, n, discard=discard, timeout_s=self.d.sensor_idle_timeout_s)
+        except CalibrationFailed as exc:
+            raise CommandError("device_fault", f"ft_capture: {exc}") from None
+        return {"device": drv.name, "samples": n, "counts": m.counts.astype(int).tolist(),
+                "saturated": m.saturated.tolist(), "gain_registers": list(drv.gain_registers),
+                "t": round(self.d.sampler.rig_time, 6), "timestamp": round(time.time(), 3)}
+
+    async def cmd_ft_gains(self, p: dict) -> dict:
+        """Write the six gain registers: stop the board's stream (it takes gains only while
+        stopped), write them, start it again as the rig does (SYNC or free-running at the rig
+        file's rate). Refused while a controller reads the board: its forces would jump."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        self._sensing("ft_gains", drv)
+        self._not_read_by_controllers("ft_gains", drv)
+        node = self.d.rig.spec.node(drv.name)
+        sync = self.d.rig.lock_step and node.sync
+        previous = list(drv.gain_registers)
+        await drv.write_gains([int(r) for r in p["registers"]], sync=sync, rate_hz=None if sync else node.rate_hz)
+        return {"device": drv.name, "gain_registers": list(drv.gain_registers), "previous": previous}
+
+    async def cmd_ft_calibration(self, p: dict) -> dict:
+        """Install a calibration (the TOML text of docs/calibration.md) in the running driver:
+        checked by the file loader, then against the board (serial, ADC). The tare is cleared
+        (it belonged to the old calibration): send tare with the sensor unloaded."""
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        self._not_read_by_controllers("ft_calibration", drv)
+        try:
+            cal = calibration_from_toml(p["calibration"], source=f"ft_calibration for {drv.name}")
+        except ConfigError as exc:
+            raise CommandError("bad_params", f"ft_calibration: {exc}; nothing changed") from None
+        if cal.serial != drv.serial:
+            raise CommandError("bad_params", f"ft_calibration: the calibration is for sensor serial {cal.serial}, "
+                               f"but {drv.name} is serial {drv.serial}; nothing changed")
+        try:
+            await drv.use_calibration(cal)
+        except ConfigError as exc:
+            raise CommandError("bad_params", f"ft_calibration: {exc}; nothing changed") from None
+        if drv.name not in self.d.untared:
+            self.d.untared.append(drv.name)
+        return {"device": drv.name, "serial": cal.serial, "gain_registers": list(drv.gain_registers),
+                "calibration_source": cal.source, "tared": False}
+
+    async def cmd_sim_load(self, p: dict) -> dict:
+        """A known test load across the emulated F/T sensor (a load frame: the sensor feels it,
+        nothing moves), or none (``wrench: null``). Only under --sim; the reply comes once the
+        emulator has stepped past the change (handbus.firmware_sim.control_socket)."""
+        sim = self.d.sim_child
+        if sim is None:
+            raise CommandError("not_sim", "sim_load refused: this daemon drives a real rig (started without "
+                               "--sim); a person applies the loads there (handctl calibrate ft prompts for each)")
+        drv = self._device(p["device"], (FtBoard,), "F/T board")
+        wrench = p["wrench"]
+        request = ({"op": "ft_unload", "node": drv.name} if wrench is None
+                   else {"op": "ft_load", "node": drv.name, "wrench": [float(v) for v in wrench]})
+        try:
+            reply = await sim.control(request)
+        except SimControlError as exc:
+            raise CommandError("device_fault", f"sim_load: {exc}") from None
+        return {"device": drv.name, "wrench": reply["wrench"], "sim_time": reply["sim_time"]}
+
+    async def cmd_reset(self, p: dict) -> dict:
+        if self.d.state.state not in (RigState.FAULT, RigState.ESTOP):
+            raise StateError("wrong_state", f"reset is for fault or estop; the rig is {self.d.state.state.value}")
+        still = await self.d.reset_devices()
+        self.d.state.reset(still)
+        self.d.status_changed()
+        return {"state": self.d.state.state.value}

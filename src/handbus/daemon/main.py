@@ -1,0 +1,138 @@
+"""hand-daemon: own a rig and serve its MQTT API (docs/mqtt_api.md).
+
+    hand-daemon --rig rigs/reference.toml --sim                    # emulated rig, embedded broker
+    hand-daemon --rig rigs/reference.toml --mqtt mqtt://daemon:PASS@127.0.0.1:1883
+    hand-daemon --rig lab.toml --mqtt mqtts://daemon:PASS@broker.lab:8883 --tls-ca ca.crt
+    hand-daemon --rig rigs/reference.toml --sim --sim-port 43200   # emulated bus on a known udp port
+    hand-daemon --rig rigs/reference.toml --sim --telemetry-rate gripper=200 --telemetry-rate tactile_array=0
+
+Credentials: in the URL, or in $HANDBUS_MQTT_URL (keeps the password off the command line).
+An external broker (--mqtt or $HANDBUS_MQTT_URL) and the embedded broker's options
+(--broker-port, --broker-password-file, --broker-acl-file) contradict each other: refused.
+It prints one line when it starts, one when the rig is ready (bus, broker, how to connect)
+and one when it stops (and why); warnings and errors go to stderr.
+Exit: 0 after SIGTERM/SIGINT (axes stopped, recording closed, offline published); 2 for a
+bad option or rig file; 1 if the rig cannot come up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import sys
+from pathlib import Path
+
+from handbus.errors import ConfigError, HandbusError
+from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = Parser(prog="hand-daemon", description=__doc__.split("\n\n")[0],
+               formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--rig", required=True, type=Path, help="rig TOML file (rigs/reference.toml)")
+    p.add_argument("--mqtt", metavar="URL", help="broker: mqtt://user:pass@host:port or mqtts://... "
+                   "(default $HANDBUS_MQTT_URL, else an embedded broker on 127.0.0.1)")
+    p.add_argument("--sim", action="store_true", help="run the emulated rig (hand-sim child, private "
+                   "udp_multicast port, free-running clock) behind the same drivers")
+    p.add_argument("--sim-port", type=int, metavar="PORT",
+                   help="with --sim: the udp_multicast port of the hand-sim child (default: a free port, "
+                        "private to this daemon); give one to attach a bus monitor or a test node "
+                        "to the emulated bus (emulated rigs on one port hear each other)")
+    p.add_argument("--rig-id", help="the rig's topic level handbus/v1/<id>/... (default: the rig file's name)")
+    p.add_argument("--record", type=Path, metavar="DIR", help="record the bus and telemetry into DIR from the start")
+    p.add_argument("--telemetry-rate", action="append", default=[], metavar="NAME=HZ",
+                   help="telemetry rate of a device, a kind (servo_amp, ft_board, ...), bus or loop; 0 = off; repeatable")
+    broker = p.add_argument_group("embedded broker (when no --mqtt)")
+    broker.add_argument("--broker-port", type=int, help="port on 127.0.0.1 (default 1883; 0: any free port)")
+    broker.add_argument("--broker-password-file", type=Path, help="mosquitto_passwd file for the embedded broker")
+    broker.add_argument("--broker-acl-file", type=Path, help="Mosquitto acl file for the embedded broker")
+    tls = p.add_argument_group("TLS (mqtts://)")
+    tls.add_argument("--tls-ca", type=Path, help="CA certificate that signed the broker's certificate")
+    tls.add_argument("--tls-cert", type=Path, help="client certificate (brokers that require one)")
+    tls.add_argument("--tls-key", type=Path, help="client key")
+    tls.add_argument("--tls-insecure", action="store_true", help="do not check the broker's host name (lab CAs on IPs)")
+    p.add_argument("--presence-timeout", type=float, default=15.0, help="s to wait for every node's heartbeat")
+    p.add_argument("--no-tare", action="store_true", help="do not tare the F/T boards / baseline the tactile arrays at start")
+    p.add_argument("--spin-s", type=float, default=0.0005, help="loop pacing: s of yield-spin before each deadline")
+    p.add_argument("--max-backoff", type=float, default=5.0, help="longest wait between broker reconnects, s")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def _refuse_two_brokers(parser, args) -> None:
+    """An external broker URL silently disabled the embedded broker's options: say so instead."""
+    external = "--mqtt" if args.mqtt else ("$HANDBUS_MQTT_URL" if os.environ.get("HANDBUS_MQTT_URL") else None)
+    if external is None:
+        return
+    given = [flag for flag, value in (("--broker-port", args.broker_port),
+                                      ("--broker-password-file", args.broker_password_file),
+                                      ("--broker-acl-file", args.broker_acl_file)) if value is not None]
+    if given:
+        parser.error(f"{' and '.join(given)} configure the embedded broker, but {external} names an external "
+                     f"broker (the embedded one is then not started); drop {given[0]}, or "
+                     + ("drop --mqtt" if external == "--mqtt" else "unset HANDBUS_MQTT_URL"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
+                        format="hand-daemon %(levelname)s %(name)s: %(message)s")
+    from handbus.daemon.daemon import Daemon, DaemonOptions
+    from handbus.daemon.mqtt_link import TlsOptions, parse_broker_url
+    for path, flag in ((args.rig, "--rig"), (args.tls_ca, "--tls-ca"), (args.tls_cert, "--tls-cert"), (args.tls_key, "--tls-key")):
+        if path is not None and not path.is_file():
+            parser.error(f"{flag} {path}: no such file")
+    if args.mqtt:
+        try:
+            parse_broker_url(args.mqtt)
+        except ValueError as exc:
+            parser.error(str(exc))
+    if args.sim_port is not None:
+        if not args.sim:
+            parser.error(f"--sim-port {args.sim_port}: only with --sim (a real rig's port is in its rig file)")
+        if not 1 <= args.sim_port <= 65535:
+            parser.error(f"--sim-port {args.sim_port}: must be 1..65535")
+    _refuse_two_brokers(parser, args)
+    if args.broker_port is None:
+        args.broker_port = 1883
+    if not 0 <= args.broker_port <= 65535:
+        parser.error(f"--broker-port {args.broker_port}: must be 0..65535")
+    tls = None
+    if args.tls_ca or args.tls_cert or args.tls_key or args.tls_insecure:
+        if bool(args.tls_cert) != bool(args.tls_key):
+            parser.error("--tls-cert and --tls-key go together")
+        tls = TlsOptions(str(args.tls_ca) if args.tls_ca else None, str(args.tls_cert) if args.tls_cert else None,
+                         str(args.tls_key) if args.tls_key else None, args.tls_insecure)
+    options = DaemonOptions(rig_path=args.rig, mqtt_url=args.mqtt, sim=args.sim, rig_id=args.rig_id,
+                            record_dir=args.record, telemetry_rates=args.telemetry_rate, broker_port=args.broker_port,
+                            broker_password_file=args.broker_password_file, broker_acl_file=args.broker_acl_file,
+                            tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
+                            spin_s=args.spin_s, max_backoff_s=args.max_backoff,
+                            sim_port=args.sim_port)
+    try:
+        daemon = Daemon(options)
+        from handbus.daemon.telemetry import parse_rates
+        parse_rates(args.telemetry_rate, {n.name: n.kind for n in daemon.spec.nodes})
+    except (HandbusError, ValueError) as exc:
+        print(f"hand-daemon: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    from handbus.handctl import daemon_lines
+    daemon_lines.say(daemon_lines.starting_line(daemon))
+    daemon_lines.announce_ready_once(daemon)
+    try:
+        code = asyncio.run(daemon.run())
+    except ConfigError as exc:           # the rig file and the bus disagree: bad input, as --help says
+        print(f"hand-daemon: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (HandbusError, RuntimeError) as exc:
+        print(f"hand-daemon: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    daemon_lines.say(daemon_lines.stopped_line(daemon, code))
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

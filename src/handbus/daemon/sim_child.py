@@ -1,0 +1,155 @@
+"""--sim: the emulated rig as a `hand-sim` child process, behind the same drivers.
+
+The child runs the rig file's nodes on udp_multicast on a private port (free, chosen here,
+so two daemons or a test run never share a bus) with the free-running clock: its physics
+paces itself to wall time, as hardware would, and the daemon talks to it over a real socket
+exactly as to hardware. The child's output goes to the daemon's log. ``stop()`` sends
+SIGTERM and, if it does not end in time, SIGKILL; the child is also asked to die with the
+daemon (PR_SET_PDEATHSIG) so a daemon killed with -9 leaves no emulator behind.
+
+The child also serves its control socket (handbus.firmware_sim.control_socket; a Unix socket in a
+private temporary directory): ``await control({"op": "ft_load", ...})`` puts a known test
+load on an emulated F/T sensor, how the daemon's ``sim_load`` command calibrates over MQTT.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import json
+import logging
+import shutil
+import signal
+import sys
+import tempfile
+from pathlib import Path
+
+from handbus.bus.config import free_udp_port
+
+log = logging.getLogger(__name__)
+
+PR_SET_PDEATHSIG = 1
+#: Host-side communication timers on the emulated rig: the emulator is a Python process on
+#: a possibly shared machine, not real-time hardware, and a 0.5 s heartbeat timeout trips on
+#: a scheduling stall there. Both timers are the host's (it writes the producer heartbeat and
+#: the drive watchdog over SDO at bring-up), so the relaxed values stay consistent.
+SIM_HEARTBEAT_TIMEOUT_S = 2.0
+SIM_WATCHDOG_MS = 2000
+
+
+def relaxed_timers(spec):
+    """``spec`` with heartbeat timeouts and drive watchdogs of at least the SIM_ values."""
+    return spec.with_comm_timeouts(heartbeat_timeout_s=SIM_HEARTBEAT_TIMEOUT_S, watchdog_ms=SIM_WATCHDOG_MS)
+
+
+def _die_with_parent() -> None:   # runs in the child between fork and exec
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except Exception:
+        pass
+
+
+class SimControlError(Exception):
+    """The child refused a control request or could not be reached; the message says why."""
+
+
+class SimChild:
+    def __init__(self, rig_path: Path, *, port: int | None = None, ready_timeout_s: float = 60.0):
+        self.rig_path = Path(rig_path)
+        self.port = port or free_udp_port()
+        self.ready_timeout_s = ready_timeout_s
+        self._control_dir = Path(tempfile.mkdtemp(prefix="hand-sim-"))   # 0700: only this user
+        self.control_socket = self._control_dir / "control.sock"
+        self.proc: asyncio.subprocess.Process | None = None
+        self._drain: list[asyncio.Task] = []
+
+    @property
+    def bus_overrides(self) -> dict:
+        """What the daemon's rig spec must use to reach the child."""
+        return {"interface": "udp_multicast", "options": {"port": self.port}}
+
+    async def start(self) -> None:
+        self.proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(self.rig_path),
+            "--interface", "udp_multicast", "--port", str(self.port), "--clock", "free-running",
+            "--control-socket", str(self.control_socket),
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, preexec_fn=_die_with_parent,
+            start_new_session=True)   # a Ctrl-C to the terminal reaches the daemon only; it stops the child
+        log.info("hand-sim pid %d on udp_multicast port %d (free-running)", self.proc.pid, self.port)
+        try:
+            await asyncio.wait_for(self._wait_ready(), self.ready_timeout_s)
+        except BaseException:
+            err = b""
+            if self.proc.returncode is not None:
+                err = await self.proc.stderr.read()
+            await self.stop()
+            tail = err.decode(errors="replace").strip()[-2000:]
+            raise RuntimeError(f"hand-sim did not get ready within {self.ready_timeout_s:g} s"
+                               + (f": {tail}" if tail else "")) from None
+        self._drain = [asyncio.create_task(self._log_lines(self.proc.stdout, logging.DEBUG)),
+                       asyncio.create_task(self._log_lines(self.proc.stderr, logging.WARNING))]
+
+    async def _wait_ready(self) -> None:
+        while True:
+            line = await self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError("hand-sim exited")
+            text = line.decode(errors="replace").strip()
+            log.info("hand-sim: %s", text)
+            if text == "ready":
+                return
+
+    @staticmethod
+    async def _log_lines(stream, level: int) -> None:
+        while line := await stream.readline():
+            log.log(level, "hand-sim: %s", line.decode(errors="replace").rstrip())
+
+    async def control(self, request: dict, *, timeout_s: float = 15.0) -> dict:
+        """One request on the child's control socket (handbus.firmware_sim.control_socket); its reply
+        without ``ok``, or SimControlError with the child's message."""
+        if not self.alive:
+            raise SimControlError("the hand-sim child is not running (see the daemon's log)")
+        try:
+            reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(self.control_socket)), timeout_s)
+        except (OSError, asyncio.TimeoutError) as exc:
+            raise SimControlError(f"cannot reach hand-sim's control socket {self.control_socket}: {exc}") from None
+        try:
+            writer.write(json.dumps(request).encode() + b"\n")
+            await writer.drain()
+            line = await asyncio.wait_for(reader.readline(), timeout_s)
+        except (OSError, asyncio.TimeoutError) as exc:
+            raise SimControlError(f"hand-sim's control socket did not answer {request.get('op')!r} "
+                                  f"within {timeout_s:g} s: {exc or 'timeout'}") from None
+        finally:
+            writer.close()
+        try:
+            reply = json.loads(line)
+        except ValueError:
+            raise SimControlError(f"hand-sim's control socket answered {line[:200]!r}, not JSON") from None
+        if not reply.get("ok"):
+            raise SimControlError(str(reply.get("error", "refused without a reason")))
+        reply.pop("ok")
+        return reply
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.returncode is None
+
+    async def stop(self, timeout_s: float = 5.0) -> int | None:
+        proc = self.proc
+        if proc is None:
+            shutil.rmtree(self._control_dir, ignore_errors=True)
+            return None
+        if proc.returncode is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                await asyncio.wait_for(proc.wait(), timeout_s)
+            except asyncio.TimeoutError:
+                log.warning("hand-sim pid %d ignored SIGTERM for %g s: killing it", proc.pid, timeout_s)
+                proc.kill()
+                await proc.wait()
+        for task in self._drain:
+            task.cancel()
+        await asyncio.gather(*self._drain, return_exceptions=True)
+        shutil.rmtree(self._control_dir, ignore_errors=True)
+        return proc.returncode

@@ -1,0 +1,447 @@
+"""Rig: the host side of a whole rig, built from a rig file.
+
+Opens the bus and its frame pump, creates one driver per node, brings the nodes up in
+order (presence by heartbeat, configuration by SDO/commands, NMT start, streams on), owns
+the SYNC producer, and exposes the typed drivers. Nothing above the rig sees a frame.
+
+Lock-step: ``await rig.step()`` sends one SYNC and returns when every drive's TPDO2 for
+it arrived (the emulator answers tactile, F/T, TPDO1, TPDO2 in that order, so all inputs
+of the cycle are in). While something waits on the drives (enabling, homing, a table
+move), ``async with rig.ticking():`` keeps stepping in the background.
+Free-running: ``rig.start_sync()`` sends SYNC every period from a paced task.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from dataclasses import dataclass, field
+
+import can
+
+from handbus.bus import BusConfig, FramePump, open_bus
+from handbus.errors import ConfigError, HandbusError
+from handbus.protocol.cob_id import SYNC_ID
+from handbus.protocol.nmt import NmtState, encode_sync, next_sync_counter
+from handbus.rig_file import NodeSpec, RigSpec
+from handbus.devices.cia402.ball_screw_table import BallScrewTable
+from handbus.devices.cia402.limits import DriveLimits, TableLimits
+from handbus.devices.cia402.servo_amp import ServoAmp
+from handbus.devices.ft_board import FtBoard
+from handbus.devices.network.errors import DeviceTimeout
+from handbus.devices.network.heartbeat import HeartbeatConsumer
+from handbus.devices.network.nmt import NmtMaster
+from handbus.devices.tactile import TactileArray
+
+log = logging.getLogger(__name__)
+
+#: Lock-step: how long (wall s) a step waits, after the drives answered, for the F/T boards'
+#: samples of the same SYNC (they come in the same burst; see Rig.step).
+SAMPLE_GRACE_S = 0.05
+#: Lock-step: the longest a step waits for SDO transfers / sensor commands in flight (s),
+#: and how often it looks while one is (see Rig._settle_requests).
+REQUEST_SETTLE_S = 2.0
+SETTLE_POLL_S = 5e-5
+
+
+class RigError(HandbusError):
+    """The rig cannot come up or run: the message names the nodes at fault."""
+
+
+@dataclass
+class SyncStats:
+    syncs: int = 0
+    step_timeouts: int = 0
+    late_syncs: int = 0           # free-running: SYNCs sent more than one period late
+    late_samples: int = 0         # lock-step: steps whose F/T samples were not in within the grace
+    period_errors_s: list[float] = field(default_factory=list)
+
+
+def _describe(node: NodeSpec) -> str:
+    return f"{node.name} ({node.kind}, node {node.node_id})"
+
+
+def _drive_limits(node: NodeSpec) -> DriveLimits:
+    lim = dict(node.limits)
+    try:
+        return DriveLimits(max_velocity=lim.pop("max_velocity"), max_current=lim.pop("max_current"),
+                           max_torque=lim.pop("max_torque", None), torque_constant=lim.pop("torque_constant", None))
+    except KeyError as exc:
+        raise ConfigError(f"node '{node.name}': limits need {exc.args[0]} (servo_amp: max_velocity rad/s, max_current A)") from None
+    finally:
+        if lim:
+            raise ConfigError(f"node '{node.name}': unknown limit(s) {', '.join(lim)}")
+
+
+def _table_limits(node: NodeSpec) -> TableLimits:
+    lim = dict(node.limits)
+    known = {"min_position": None, "max_position": None, "max_velocity": 1.0, "max_acceleration": 5.0, "max_current": 4.0}
+    unknown = set(lim) - set(known)
+    if unknown:
+        raise ConfigError(f"node '{node.name}': unknown limit(s) {', '.join(sorted(unknown))}")
+    for key in ("min_position", "max_position"):
+        if key not in lim:
+            raise ConfigError(f"node '{node.name}': limits need {key} (m)")
+    return TableLimits(**{k: lim.get(k, default) for k, default in known.items()})
+
+
+class Rig:
+    def __init__(self, spec: RigSpec, pump: FramePump, *, owns_pump: bool = True):
+        self.spec = spec
+        self.pump = pump
+        self._owns_pump = owns_pump
+        self.lock_step = spec.clock.mode == "lock-step"
+        self.period_s = spec.clock.period_s
+        self.nmt = NmtMaster(pump)
+        self.drivers: dict[str, object] = {}
+        self.presence: dict[str, HeartbeatConsumer] = {}
+        self.sync_stats = SyncStats()
+        self._sync_counter = 1
+        self._cycle_waiters: dict[str, asyncio.Future] = {}
+        self._sample_waiters: dict[str, asyncio.Future] = {}
+        #: Lock-step: SDO transfers in flight finish before a step's SYNC (`_settle_requests`).
+        self.settle_sdo_in_step = True
+        self._sync_task: asyncio.Task | None = None
+        self._ticking = 0
+        self._tick_task: asyncio.Task | None = None
+        self._step_lock = asyncio.Lock()
+        for node in spec.nodes:
+            self._add(node)
+
+    # -- construction --------------------------------------------------------------------
+    @classmethod
+    async def open(cls, spec: RigSpec, *, bus: can.BusABC | None = None, bus_config: BusConfig | None = None) -> "Rig":
+        """Open the rig's bus (or use ``bus``), start the pump, create the drivers (no traffic yet)."""
+        # The rig file's [bus], completed from python-can's own config (CAN_INTERFACE,
+        # CAN_CHANNEL, ~/.canrc) for whatever the file leaves out.
+        cfg = bus_config or BusConfig.resolve(spec.bus, source=str(spec.source))
+        owns_bus = bus is None
+        bus = bus or open_bus(cfg)
+        pump = FramePump(bus, bitrate=cfg.bitrate, owns_bus=owns_bus)
+        pump.start()
+        try:
+            return cls(spec, pump)
+        except Exception:
+            await pump.stop()
+            raise
+
+    def _add(self, node: NodeSpec) -> None:
+        pump = self.pump
+        if node.kind == "servo_amp":
+            drv = ServoAmp(pump, node.node_id, name=node.name, limits=_drive_limits(node),
+                           heartbeat_timeout_s=node.heartbeat_timeout_s, watchdog_s=node.watchdog_ms / 1000.0,
+                           **({"eds": node.eds} if node.eds else {}))
+            drv.add_feedback_listener(lambda *_a, n=node.name: self._on_cycle(n))
+            self.presence[node.name] = drv.heartbeat
+        elif node.kind == "ball_screw_table":
+            drv = BallScrewTable(pump, node.node_id, name=node.name, limits=_table_limits(node),
+                                 heartbeat_timeout_s=node.heartbeat_timeout_s, watchdog_s=node.watchdog_ms / 1000.0,
+                                 **({"eds": node.eds} if node.eds else {}))
+            drv.add_feedback_listener(lambda *_a, n=node.name: self._on_cycle(n))
+            self.presence[node.name] = drv.heartbeat
+        elif node.kind == "ft_board":
+            cal = None
+            if node.calibration is not None:
+                from handbus.ft_calibration import load_calibration
+                cal = load_calibration(node.calibration)
+            drv = FtBoard(pump, node.node_id, name=node.name, calibration=cal, calibration_dir=self.spec.calibration_dir)
+            drv.add_listener(lambda _sample, n=node.name: self._on_sample(n), valid_only=False)
+            self.presence[node.name] = HeartbeatConsumer(pump, node.node_id, name=node.name, timeout_s=node.heartbeat_timeout_s)
+        elif node.kind == "tactile_array":
+            drv = TactileArray(pump, node.node_id, name=node.name)
+            self.presence[node.name] = HeartbeatConsumer(pump, node.node_id, name=node.name, timeout_s=node.heartbeat_timeout_s)
+        else:  # the rig file parser already refused unknown kinds
+            raise ConfigError(f"node '{node.name}': no driver for kind '{node.kind}'")
+        self.drivers[node.name] = drv
+
+    # -- typed access --------------------------------------------------------------------
+    def _one(self, kind: str, name: str | None, cls):
+        if name is not None:
+            drv = self.drivers.get(name)
+            if not isinstance(drv, cls):
+                raise RigError(f"rig '{self.spec.name}' has no {kind} named '{name}' "
+                               f"({kind}s: {', '.join(n.name for n in self.spec.nodes_of(kind)) or 'none'})")
+            return drv
+        nodes = self.spec.nodes_of(kind)
+        if len(nodes) != 1:
+            raise RigError(f"rig '{self.spec.name}' has {len(nodes)} {kind} nodes: name the one you mean")
+        return self.drivers[nodes[0].name]
+
+    def servo(self, name: str | None = None) -> ServoAmp:
+        return self._one("servo_amp", name, ServoAmp)
+
+    def table(self, name: str | None = None) -> BallScrewTable:
+        return self._one("ball_screw_table", name, BallScrewTable)
+
+    def ft(self, name: str) -> FtBoard:
+        return self._one("ft_board", name, FtBoard)
+
+    def tactile(self, name: str) -> TactileArray:
+        return self._one("tactile_array", name, TactileArray)
+
+    @property
+    def ft_boards(self) -> list:
+        return [d for d in self.drivers.values() if isinstance(d, FtBoard)]
+
+    @property
+    def drives(self) -> list:
+        return [d for d in self.drivers.values() if isinstance(d, (ServoAmp, BallScrewTable))]
+
+    # -- bring-up ------------------------------------------------------------------------
+    async def wait_for_nodes(self, timeout_s: float = 3.0) -> None:
+        """Wait until every node of the rig file has sent a heartbeat; name the missing ones."""
+        for hb in self.presence.values():
+            hb.start_monitoring()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(hb.state is not None for hb in self.presence.values()):
+                return
+            await asyncio.sleep(0.01)
+        missing = [_describe(n) for n in self.spec.nodes if self.presence[n.name].state is None]
+        heard = [n.name for n in self.spec.nodes if self.presence[n.name].state is not None]
+        raise RigError(f"rig '{self.spec.name}': no heartbeat within {timeout_s:g} s from "
+                       f"{', '.join(missing)}" + (f" (present: {', '.join(heard)})" if heard else
+                                                  " (no node answered: is the emulator running on the same bus and port?)"))
+
+    def missing_nodes(self) -> list[str]:
+        return [n.name for n in self.spec.nodes if not self.presence[n.name].alive]
+
+    async def bring_up(self, *, presence_timeout_s: float = 3.0, state_timeout_s: float = 2.0,
+                       start_streams: bool = True) -> None:
+        """Presence -> configure every node (drives first) -> NMT start -> streams on."""
+        await self.wait_for_nodes(presence_timeout_s)
+        self.nmt.enter_pre_operational(0)
+        for node in self.spec.nodes:
+            drv = self.drivers[node.name]
+            try:
+                if isinstance(drv, (ServoAmp, BallScrewTable, FtBoard, TactileArray)):
+                    await drv.configure()  # a tactile array: serial and its pressure LSB (READ_SCALE)
+            except HandbusError as exc:
+                raise RigError(f"bringing up {_describe(node)}: {exc}") from exc
+        self.nmt.start(0)
+        for node in self.spec.nodes:
+            await self.presence[node.name].wait_for_state(NmtState.OPERATIONAL, state_timeout_s)
+        if start_streams:
+            await self.start_streams()
+
+    async def start_streams(self) -> None:
+        for node in self.spec.nodes:
+            drv = self.drivers[node.name]
+            if isinstance(drv, FtBoard):
+                if not (self.lock_step and node.sync):
+                    await drv.set_rate(node.rate_hz)
+                await drv.start(sync=self.lock_step and node.sync)
+            elif isinstance(drv, TactileArray):
+                await drv.start()
+
+    async def stop_streams(self) -> None:
+        for drv in self.drivers.values():
+            if isinstance(drv, (FtBoard, TactileArray)) and drv.streaming:
+                with contextlib.suppress(HandbusError, asyncio.TimeoutError):
+                    await drv.stop()
+
+    # -- SYNC ----------------------------------------------------------------------------
+    def _on_sample(self, name: str) -> None:
+        fut = self._sample_waiters.pop(name, None)
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
+    def _on_cycle(self, name: str) -> None:
+        fut = self._cycle_waiters.pop(name, None)
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
+    def send_sync(self) -> None:
+        self.pump.send(can.Message(arbitration_id=SYNC_ID, data=encode_sync(self._sync_counter), is_extended_id=False))
+        self._sync_counter = next_sync_counter(self._sync_counter)
+        self.sync_stats.syncs += 1
+
+    async def step(self, timeout_s: float = 1.0) -> None:
+        """Lock-step: one SYNC; returns when every live drive has answered it with TPDO2 and
+        every F/T board streaming on SYNC has delivered its sample of it.
+
+        The samples are waited for only briefly (SAMPLE_GRACE_S, and never an error: a lost
+        sample frame is the board's counters' business, not a stalled cycle): the emulator
+        sends them in the same burst as the TPDOs, and a controller reading a board must see
+        this cycle's sample in every run, not the previous one when the machine is busy."""
+        async with self._step_lock:
+            loop = asyncio.get_running_loop()
+            if self.settle_sdo_in_step:
+                await self._settle_requests(loop)
+            waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
+            samples = {b.name: loop.create_future() for b in self.ft_boards if b.sync_stream and not b.faulted}
+            self._cycle_waiters = dict(waiting)
+            self._sample_waiters = dict(samples)
+            self.send_sync()
+            if not waiting:
+                # Nothing closes the cycle: pace SYNC at the period rather than flood the
+                # emulator with SYNCs it can only work off long after this step "ended".
+                await asyncio.sleep(self.period_s)
+                self._sample_waiters.clear()
+                return
+            done, pending = await asyncio.wait(waiting.values(), timeout=timeout_s)
+            if pending:
+                self.sync_stats.step_timeouts += 1
+                late = [n for n, f in waiting.items() if not f.done()]
+                self._cycle_waiters.clear()
+                self._sample_waiters.clear()
+                raise DeviceTimeout(f"rig '{self.spec.name}': no TPDO2 answer to SYNC within {timeout_s:g} s from {', '.join(late)}")
+            if samples:
+                _, late_samples = await asyncio.wait(samples.values(), timeout=SAMPLE_GRACE_S)
+                if late_samples:
+                    self.sync_stats.late_samples += 1
+                self._sample_waiters.clear()
+
+    def _request_channels(self) -> list:
+        # SDO clients only: a sensor command (an F/T board's or a tactile array's) may be
+        # answered only as the world moves on (seen on the three-finger rig), and holding
+        # the world for it stalled the step instead of settling it.
+        return [drv.sdo for drv in self.drivers.values() if hasattr(getattr(drv, "sdo", None), "busy")]
+
+    async def _settle_requests(self, loop) -> None:
+        """Lock-step: let the SDO transfers in flight finish before the world advances. On a real bus such an exchange takes a few hundred microseconds, well
+        inside one period; here it would take however many SYNCs the machine's scheduling let
+        pass, so a table move (three SDO writes, then its start) began a varying number of
+        periods later from run to run. Bounded by REQUEST_SETTLE_S (a transfer that never
+        answers times out on its own clock first)."""
+        channels = self._request_channels()
+        deadline = loop.time() + REQUEST_SETTLE_S
+        quiet = 0
+        # Quiet for two yields in a row: a transfer that just ended may have woken a task that
+        # starts the next one in its very next step.
+        while quiet < 2 and loop.time() < deadline:
+            if any(c.busy for c in channels):
+                quiet = 0
+                await asyncio.sleep(SETTLE_POLL_S)
+            else:
+                quiet += 1
+                await asyncio.sleep(0)
+
+    @staticmethod
+    def _answers_sync(drive) -> bool:
+        """Whether ``drive`` answers the next SYNC with its TPDOs. An unfaulted drive must. A
+        faulted one still does while its heartbeat says alive and OPERATIONAL (a CiA 402 fault,
+        an EMCY, stops the motor, not the PDOs); one that rebooted (pre-operational) or
+        vanished (heartbeat lost) is not waited for."""
+        if not drive.faulted:
+            return True
+        return drive.heartbeat.alive and drive.heartbeat.state == NmtState.OPERATIONAL
+
+    async def run_for(self, seconds: float) -> None:
+        """Let ``seconds`` of rig time pass: SYNC steps in lock-step, wall time otherwise."""
+        if self.lock_step:
+            for _ in range(max(1, round(seconds / self.period_s))):
+                await self.step()
+        else:
+            await asyncio.sleep(seconds)
+
+    @contextlib.asynccontextmanager
+    async def ticking(self):
+        """Lock-step: keep the world running (SYNC steps back to back) while the body awaits
+        something the drives must do. Free-running: nothing to do (the SYNC task runs)."""
+        if not self.lock_step:
+            yield
+            return
+        self._ticking += 1
+        if self._tick_task is None:
+            self._tick_task = asyncio.create_task(self._tick_loop())
+        try:
+            yield
+        finally:
+            self._ticking -= 1
+            if self._ticking == 0 and self._tick_task is not None:
+                # Let the step in flight finish rather than cancel it: a cancelled step's
+                # TPDO2s still arrive, and would complete the NEXT step one cycle early.
+                task, self._tick_task = self._tick_task, None
+                await task
+
+    async def _tick_loop(self) -> None:
+        me = asyncio.current_task()
+        while self._tick_task is me:  # ticking() ends it by letting go of the task
+            try:
+                await self.step()
+            except DeviceTimeout as exc:
+                log.warning("%s", exc)
+                await asyncio.sleep(self.period_s)
+
+    def start_sync(self) -> None:
+        """Free-running: a paced SYNC producer at the rig's period (absolute deadlines, so
+        errors do not accumulate; each period's error is recorded for the benchmarks)."""
+        if self.lock_step:
+            raise RigError("start_sync() is for the free-running clock; in lock-step call step()")
+        if self._sync_task is None:
+            self._sync_task = asyncio.create_task(self._sync_loop())
+
+    async def _sync_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = self.period_s
+        next_t = loop.time()
+        errors = self.sync_stats.period_errors_s
+        while True:
+            now = loop.time()
+            if now - next_t > period:
+                self.sync_stats.late_syncs += 1
+                next_t = now
+            self.send_sync()
+            errors.append(now - next_t)
+            if len(errors) > 100_000:
+                del errors[:50_000]
+            next_t += period
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
+
+    # -- drives --------------------------------------------------------------------------
+    async def enable(self, drive, mode, *, timeout_s: float = 2.0) -> None:
+        async with self.ticking():
+            await drive.enable(mode, timeout_s=timeout_s)
+
+    # -- shutdown ------------------------------------------------------------------------
+    async def close(self) -> None:
+        """Quick-stop the drives, stop the streams and SYNC, leave the nodes pre-operational."""
+        if self._sync_task is not None:
+            self._sync_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._sync_task
+            self._sync_task = None
+        for drv in self.drives:
+            with contextlib.suppress(Exception):
+                drv.quick_stop()
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(self.stop_streams(), 2.0)
+        self.nmt.enter_pre_operational(0)
+        await asyncio.sleep(0.01)
+        for drv in self.drivers.values():
+            with contextlib.suppress(Exception):
+                drv.close()
+        for hb in self.presence.values():
+            with contextlib.suppress(Exception):
+                hb.close()
+        if self._owns_pump:
+            await self.pump.stop()
+
+    async def __aenter__(self):
+        return self
+
+    async def __aexit__(self, *exc):
+        await self.close()
+
+    def cycle_load(self) -> dict:
+        """Bits on the wire per control period, as a fraction of what the bit rate carries in
+        one period. In lock-step this is the load the same traffic would put on a real bus at
+        this period (wall-time bus load means little when the world waits for SYNC)."""
+        c = self.pump.counters
+        syncs = max(1, self.sync_stats.syncs)
+        bits = (c.bits_in + c.bits_out) / syncs
+        capacity = c.bitrate * self.period_s
+        return {"bits_per_cycle": round(bits, 1), "capacity_bits_per_cycle": round(capacity, 1),
+                "load_at_period": round(bits / capacity, 3), "period_s": self.period_s}
+
+    def counters(self) -> dict:
+        out = {"bus": self.pump.counters.snapshot(), "cycle_load": self.cycle_load(), "sync": {"syncs": self.sync_stats.syncs,
+               "step_timeouts": self.sync_stats.step_timeouts, "late_syncs": self.sync_stats.late_syncs}}
+        for name, drv in self.drivers.items():
+            c = getattr(drv, "counters", None)
+            if c is not None:
+                out[name] = dict(vars(c)) if hasattr(c, "__dict__") else str(c)
+        return out

@@ -1,0 +1,279 @@
+"""Running an experiment of `handctl run`: the emulated rig it runs on, and the run itself.
+
+`open_rig` builds the emulated reference rig (rigs/reference.toml: its nodes, model and
+calibration) in this process, on a python-can ``virtual`` channel of its own, lock-step at
+the rig period: the emulator's NodeHost runs its threads here, the host `handbus.devices.rig.Rig`
+opens the same channel and brings every node up through the drivers. Each ``await
+rig.step()`` is then one SYNC and one control period of simulated time, so a run gives the
+same numbers however loaded the machine is. Everything a controller sees still crosses the
+wire as CAN frames; the MuJoCo world is handed to the experiment as well, for ground truth no
+driver can see (how far the object slipped, whether it is still between the fingers).
+
+`run_experiment` checks the parameters (before anything is built or moves), runs the
+experiment with a progress callback, and writes ``metrics.json`` next to its figure.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import can
+
+from handbus.controllers.runtime import (BusBudget, drive_traffic, ft_board_traffic, sync_traffic,
+                                 tactile_traffic)
+from handbus.devices.rig import Rig
+from handbus.firmware_sim.assembly import build_emulated_rig, build_world
+from handbus.firmware_sim.runner import NodeHost
+from handbus.firmware_sim.world import World
+from handbus.errors import ConfigError
+from handbus.protocol.cia402 import Mode
+from handbus.rig_file import RigSpec, load_rig
+from handbus.experiments.base import Experiment, ExperimentContext, ExperimentResult
+
+#: The reference rig file of the repository (rigs/reference.toml next to src/).
+REFERENCE_RIG = Path(__file__).resolve().parents[3] / "rigs" / "reference.toml"
+#: The experiments' control period: the reference rig's SYNC period (500 Hz; what its bus
+#: carries, see the rig file's [clock]).
+RIG_PERIOD_S = 0.002
+#: The only clock an in-process run offers: free-running would pace physics to wall time,
+#: which two shared cores cannot promise for a 2 ms loop.
+CLOCKS = ("lock-step",)
+#: Samples averaged by each F/T board's tare (fingers open, nothing touching).
+TARE_SAMPLES = 100
+#: Images averaged for each tactile array's baseline.
+BASELINE_IMAGES = 5
+
+
+@dataclass
+class EmulatedRig:
+    """A brought-up host rig (`rig`) on the emulated rig (`host`, `world`) in this process.
+
+    Attribute access falls through to the Rig (``emu.step()``, ``emu.servo()``,
+    ``emu.period_s``), so code written for a Rig runs on it; `close()` closes the host rig
+    and then the emulator (also as ``async with``)."""
+
+    spec: RigSpec
+    rig: Rig
+    host: NodeHost
+    world: World
+    _host_bus: can.BusABC | None = None
+    _closed: bool = False
+
+    def __getattr__(self, name: str):
+        # Only reached for names EmulatedRig does not have itself: those are the Rig's.
+        if name.startswith("_") or name in ("rig", "spec", "host", "world"):
+            raise AttributeError(name)
+        return getattr(self.rig, name)
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s) of the state the drivers last reported."""
+        return self.world.time
+
+    async def prepare(self, *, gripper_mode: Mode | None = Mode.CYCLIC_SYNC_VELOCITY,
+                      servo_modes: dict[str, Mode] | None = None) -> None:
+        """Home the table where it stands and enable it in profile position, tare the F/T
+        boards with the fingers open, baseline the tactile arrays, and enable the gripper in
+        ``gripper_mode`` (None: leave it disabled). A rig without a table (the three-finger
+        hand) skips the table; ``gripper_mode`` applies to a rig with one servo amp, and
+        ``servo_modes`` ({servo name: mode}) enables the named servos of any rig."""
+        rig = self.rig
+        async with rig.ticking():
+            if self.spec.nodes_of("ball_screw_table"):
+                table = rig.table()
+                await table.enable(Mode.HOMING)
+                await table.home(method=35)
+                await table.enable(Mode.PROFILE_POSITION)
+            # All at once: each averages its own stream, and one after the other would cost
+            # 0.2 s of simulated time per board and 0.13 s per array.
+            await asyncio.gather(
+                *(rig.ft(n.name).tare(TARE_SAMPLES, progress=False) for n in self.spec.nodes_of("ft_board")),
+                *(rig.tactile(n.name).capture_baseline(BASELINE_IMAGES, progress=False)
+                  for n in self.spec.nodes_of("tactile_array")))
+            if gripper_mode is not None and len(self.spec.nodes_of("servo_amp")) == 1:
+                await rig.servo().enable(gripper_mode)
+            for name, mode in (servo_modes or {}).items():
+                await rig.servo(name).enable(mode)
+
+    def bus_budget(self) -> BusBudget:
+        return rig_bus_budget(self.spec)
+
+    async def close(self) -> None:
+        """Close the host rig (quick stop, streams off), then stop the emulator."""
+        if self._closed:
+            return
+        try:
+            await self.rig.close()
+        finally:
+            self.close_emulator()
+
+    def close_emulator(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._host_bus is not None:
+            self._host_bus.shutdown()
+        self.host.stop()
+        self.host.bus.shutdown()
+
+    async def __aenter__(self) -> "EmulatedRig":
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
+
+
+#: Communication timers of an in-process lock-step run, at least (heartbeat consumer s,
+#: drive watchdog ms). They run on wall time (docs/design-decisions.md), and here the
+#: emulator and the host share one interpreter: on a loaded machine one of them can stall
+#: the other for more than a real rig's 0.5 s (seen at load averages of 13-16 on 2 cores),
+#: which would fault a drive in the middle of an experiment about grasping, not timers.
+IN_PROCESS_HEARTBEAT_TIMEOUT_S = 3.0
+IN_PROCESS_WATCHDOG_MS = 3000
+
+
+def lock_step_virtual(spec: RigSpec, channel: str, period_s: float, *, comms_timeout_s: float | None = None) -> RigSpec:
+    """The rig file's rig on a private virtual channel, lock-step at ``period_s``, with its
+    communication timers relaxed for one process. The [bus] bit rate stays: the bus budget
+    is checked against the real bus this rig would have. ``comms_timeout_s``: relax the
+    heartbeats and drive watchdogs to at least this (s) instead (a long run of many nodes)."""
+    heartbeat_s = max(IN_PROCESS_HEARTBEAT_TIMEOUT_S, comms_timeout_s or 0.0)
+    watchdog_ms = max(IN_PROCESS_WATCHDOG_MS, round(1000 * (comms_timeout_s or 0.0)))
+    spec = spec.with_comm_timeouts(heartbeat_timeout_s=heartbeat_s, watchdog_ms=watchdog_ms)
+    return spec.with_bus(interface="virtual", channel=channel, options={}).with_clock("lock-step", period_s)
+
+
+async def open_rig(*, object_mass: float | None = None, object_friction: float | None = None,
+                   rig_path: Path | str | None = None, period_s: float | None = RIG_PERIOD_S,
+                   presence_timeout_s: float = 10.0, world_options: dict | None = None,
+                   comms_timeout_s: float | None = None) -> EmulatedRig:
+    """The emulated reference rig (or ``rig_path``'s) with the object's mass (kg) and Coulomb
+    friction overriding the rig file's [sim], brought up through the drivers. Close it with
+    ``await emu.close()``. ``period_s`` None: the rig file's [clock] period (the three-finger
+    rig's is 9 ms, what its bus carries). ``world_options``: the world's own construction
+    options (three-finger hand: ``object_shape`` "cylinder"/"cube", ``added_mass`` kg).
+    ``comms_timeout_s``: heartbeats and drive watchdogs at least this (s; see lock_step_virtual)."""
+    path = Path(rig_path) if rig_path is not None else REFERENCE_RIG
+    if not path.is_file():
+        raise ConfigError(f"rig file not found: {path} (the experiments run on rigs/reference.toml "
+                          f"of the repository: install it editable with pip install -e .)")
+    channel = f"handctl-{uuid.uuid4()}"     # private: parallel runs never hear each other
+    loaded = load_rig(path)
+    spec = lock_step_virtual(loaded, channel, loaded.clock.period_s if period_s is None else period_s,
+                             comms_timeout_s=comms_timeout_s)
+    world = build_world(spec, object_mass=object_mass, object_friction=object_friction, **(world_options or {}))
+    host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel), world=world)
+    host.start()
+    host_bus = None
+    try:
+        host_bus = can.Bus(interface="virtual", channel=channel)
+        rig = await Rig.open(spec, bus=host_bus)
+    except BaseException:
+        if host_bus is not None:
+            host_bus.shutdown()
+        host.stop()
+        host.bus.shutdown()
+        raise
+    emu = EmulatedRig(spec, rig, host, world, host_bus)
+    try:
+        await rig.bring_up(presence_timeout_s=presence_timeout_s)
+    except BaseException:
+        await emu.close()
+        raise
+    return emu
+
+
+def rig_bus_budget(spec: RigSpec, *, torque_commands: bool = False) -> BusBudget:
+    """The frames of ``spec``'s rig per control period against its [bus] bit rate: SYNC, each
+    drive's TPDO1 + TPDO2 and RPDO1 (every commanded axis), the F/T boards' two sample
+    frames per SYNC, the tactile arrays' images, every heartbeat. ``torque_commands``: the
+    servo amps are commanded in cyclic synchronous torque, one RPDO2 each instead of the
+    RPDO1 (the three-finger rig)."""
+    nodes = [sync_traffic()]
+    for node in spec.nodes:
+        heartbeat_s = node.heartbeat_ms / 1000.0 if node.heartbeat_ms else None
+        if node.kind == "servo_amp" and torque_commands:
+            nodes.append(drive_traffic(node.name, commanded=False, torque_commands=True, heartbeat_s=heartbeat_s))
+        elif node.kind in ("servo_amp", "ball_screw_table"):
+            nodes.append(drive_traffic(node.name, heartbeat_s=heartbeat_s))
+        elif node.kind == "ft_board":
+            nodes.append(ft_board_traffic(node.name, sync=node.sync, rate_hz=node.rate_hz, heartbeat_s=heartbeat_s))
+        elif node.kind == "tactile_array":
+            nodes.append(tactile_traffic(node.name, heartbeat_s=heartbeat_s))
+    return BusBudget(nodes, float(spec.bus.get("bitrate", 1_000_000)))
+
+
+# -- the run ---------------------------------------------------------------------------------
+@dataclass
+class RunOutcome:
+    experiment: Experiment
+    params: dict[str, float | None]
+    result: ExperimentResult
+    wall_s: float
+    metrics_path: Path
+
+
+def resolve_params(experiment: Experiment, given: dict[str, str], clock: str = "lock-step") -> dict[str, float | None]:
+    """The parameters of a run, or ValueError naming what is wrong (before anything moves)."""
+    if clock not in CLOCKS:
+        raise ValueError(f"--clock {clock}: experiments run in-process only in {', '.join(CLOCKS)}")
+    return experiment.resolve(given)
+
+
+def _jsonable(value):
+    """metrics.json holds numbers, strings, lists and dicts; NaN/inf become null (valid JSON)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "item") and callable(value.item):      # numpy scalars
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_metrics(path: Path, experiment: Experiment, params: dict, result: ExperimentResult, wall_s: float) -> None:
+    document = {
+        "experiment": experiment.name,
+        "paper": experiment.paper,
+        "params": params,
+        "passed": result.passed,
+        "checks": [{"name": c.name, "passed": c.passed, "measured": c.measured, "expected": c.expected}
+                   for c in result.checks],
+        "metrics": result.metrics,
+        "figure": result.figure.name if result.figure is not None else None,
+        "simulated_s": result.simulated_s,
+        "wall_s": wall_s,
+        "clock": "lock-step",
+    }
+    path.write_text(json.dumps(_jsonable(document), indent=1) + "\n")
+
+
+async def run_experiment_async(experiment: Experiment, params: dict[str, float | None], out_dir: Path, *,
+                               progress: Callable[[str, float], None] | None = None) -> RunOutcome:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ctx = ExperimentContext(out_dir=out_dir, progress=progress or (lambda phase, fraction: None), open_rig=open_rig)
+    started = time.perf_counter()
+    result = await experiment.run(ctx, params)
+    wall_s = time.perf_counter() - started
+    metrics_path = out_dir / "metrics.json"
+    write_metrics(metrics_path, experiment, params, result, wall_s)
+    return RunOutcome(experiment, params, result, wall_s, metrics_path)
+
+
+def run_experiment(experiment: Experiment, given: dict[str, str], out_dir: Path | str, *,
+                   clock: str = "lock-step", progress: Callable[[str, float], None] | None = None) -> RunOutcome:
+    """Check ``given`` (--param NAME VALUE as text), run, write metrics.json and the figure."""
+    params = resolve_params(experiment, given, clock)
+    return asyncio.run(run_experiment_async(experiment, params, Path(out_dir), progress=progress))

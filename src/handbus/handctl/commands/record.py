@@ -1,0 +1,146 @@
+"""handctl record: record the bus (raw frames) and its decoded telemetry to a directory.
+
+    handctl record --rig rigs/reference.toml --direct --out rec/run1 --for 10
+    handctl record --rig rigs/reference.toml --out rec/run1 --for 10    # the daemon records
+    handctl record --rig rigs/reference.toml --stop                     # stop the daemon's recording
+
+--direct listens on the bus itself (taking the bus lock, so not while a daemon owns it) and
+writes raw.blf (every frame, python-can BLF: can.LogReader, CANalyzer, asammdf read it),
+telemetry/<device>/part-*.parquet decoded from the frames in wire units (see
+handbus/handctl/tools/passive_telemetry.py) and manifest.json. Through a daemon it sends
+record_start (with --out as the daemon's directory, if given) and, after --for seconds or on
+Ctrl-C, record_stop, and prints what the daemon wrote. Ctrl-C or SIGTERM stop a recording
+cleanly: everything queued is written. A recorder that fell behind says so and exits 1; so
+does a --direct recording on udp_multicast whose socket the kernel dropped datagrams from
+(counted in manifest.json, "transport").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import sys
+from pathlib import Path
+
+from handbus.cli_common import EXIT_FAILED, EXIT_PASSED, BadInput
+from handbus.handctl.tools.cli_support import add_target_arguments, daemon_client, run_async
+
+NAME = "record"
+HELP = "record the raw bus and decoded telemetry (or start/stop the daemon's recorder)"
+ORDER = 32
+
+
+def add_arguments(parser) -> None:
+    add_target_arguments(parser)
+    parser.add_argument("--out", type=Path, metavar="DIR", help="directory for the recording (--direct: required)")
+    parser.add_argument("--for", dest="duration", type=float, metavar="SECONDS",
+                        help="stop after this many seconds (default: until Ctrl-C)")
+    parser.add_argument("--stop", action="store_true", help="through a daemon: stop its recording and report it")
+    parser.add_argument("--queue-limit", type=int, default=100_000, metavar="N",
+                        help="--direct: frames (and rows) the recorder may hold before it drops (default 100000)")
+
+
+def _check(args) -> None:
+    if args.duration is not None and args.duration <= 0:
+        raise BadInput(f"--for {args.duration:g}: give a positive number of seconds")
+    if args.direct:
+        if args.stop:
+            raise BadInput("--stop is for a daemon's recording; a --direct recording stops with --for or Ctrl-C")
+        if args.out is None:
+            raise BadInput("--direct needs --out DIR, the directory to record into")
+    if args.out is not None:
+        if args.out.exists() and not args.out.is_dir():
+            raise BadInput(f"--out {args.out}: exists and is not a directory")
+        if args.out.is_dir() and (args.out / "manifest.json").exists():
+            raise BadInput(f"--out {args.out}: already holds a recording; choose a new directory")
+    if args.queue_limit < 1:
+        raise BadInput(f"--queue-limit {args.queue_limit}: must be at least 1")
+
+
+async def _until_stopped(duration: float | None) -> None:
+    """Return after ``duration`` seconds, or at Ctrl-C / SIGTERM, whichever is first."""
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    installed = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            loop.add_signal_handler(sig, stop.set)
+            installed.append(sig)
+    try:
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(stop.wait(), duration)
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+
+def _print_summary(where: str, frames: int, rows: int | None, dropped: int, files: list) -> None:
+    print(f"recorded {frames} frames" + (f", {rows} telemetry rows" if rows is not None else "")
+          + f" to {where}" + (f"; DROPPED {dropped} (the recorder fell behind)" if dropped else ""))
+    for f in files:
+        print(f"  {f}")
+
+
+async def _direct(args) -> int:
+    from handbus.recording import Recorder
+    from handbus.handctl.tools.direct_bus import open_direct, resolve_bus, udp_kernel_drops
+    from handbus.handctl.tools.passive_telemetry import PassiveTelemetry
+
+    target = resolve_bus(args)
+    rig_name = target.rig_name or "bus"
+    behind_said = []
+
+    def on_behind(stats) -> None:
+        if not behind_said:
+            print(f"handctl record: the recorder is falling behind (backlog {stats.backlog}, "
+                  f"dropped {stats.dropped}); the recording will be incomplete", file=sys.stderr)
+            behind_said.append(stats)
+
+    async with open_direct(target, f"handctl record (rig {rig_name})") as direct:
+        rec = Recorder(args.out, rig_name=rig_name, queue_limit=args.queue_limit)
+        rec.on_behind = on_behind
+        decoder = PassiveTelemetry(rec.telemetry, direct.spec)
+        drops_before = udp_kernel_drops(direct.pump.bus)
+        rec.start(direct.pump)
+        untap = direct.pump.subscribe_all(decoder.on_frame)
+        try:
+            print(f"recording {rig_name} into {args.out}"
+                  + (f" for {args.duration:g} s" if args.duration else " (Ctrl-C stops)"), file=sys.stderr)
+            await _until_stopped(args.duration)
+        finally:
+            untap()
+            drops_after = udp_kernel_drops(direct.pump.bus)
+            transport_drops = None if drops_before is None or drops_after is None else drops_after - drops_before
+            if transport_drops is not None:
+                rec.manifest_extra["transport"] = {"udp_kernel_drops": transport_drops}
+            summary = await rec.stop()
+    files = [str(f) for f in summary.files if f.suffix != ".parquet"] + [
+        f"{args.out / 'telemetry' / d}/ ({n} rows)" for d, n in sorted(summary.telemetry.items())]
+    _print_summary(str(args.out), summary.frames, summary.telemetry_rows, summary.dropped, files)
+    if transport_drops:
+        print(f"handctl record: the kernel dropped {transport_drops} datagrams on the udp_multicast socket "
+              f"before they reached the recorder (this process was starved of CPU); the recording has gaps",
+              file=sys.stderr)
+    return EXIT_FAILED if summary.dropped or transport_drops else EXIT_PASSED
+
+
+async def _through_daemon(args) -> int:
+    async with daemon_client(args) as daemon:
+        if not args.stop:
+            params = {"dir": str(args.out)} if args.out is not None else {}
+            started = await daemon.request("record_start", params)
+            where = started.get("dir") or args.out or "the daemon's recording directory"
+            print(f"the daemon of rig {daemon.rig} is recording into {where}"
+                  + (f" for {args.duration:g} s" if args.duration else " (Ctrl-C stops)"), file=sys.stderr)
+            await _until_stopped(args.duration)
+        result = await daemon.request("record_stop")
+    dropped = int(result.get("dropped", 0))
+    _print_summary(str(result.get("dir", "the daemon's directory")), int(result.get("frames", 0)),
+                   result.get("telemetry_rows"), dropped, result.get("files", []))
+    return EXIT_FAILED if dropped else EXIT_PASSED
+
+
+def run(args) -> int:
+    _check(args)
+    return run_async(_direct(args) if args.direct else _through_daemon(args))
