@@ -40,9 +40,6 @@ from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import load_rig
 from handbus.daemon.api import topics
-# Imported here, not where it is used: importing it (MuJoCo, via the experiments' runner)
-# blocks for a second, and inside the running event loop that is long enough for the
-# heartbeat monitors to time out.
 from handbus.rig_budget import rig_bus_budget
 from handbus.daemon import controllers as ctl
 from handbus.daemon import systemd
@@ -505,7 +502,7 @@ class Daemon:
         self._load_recorder()        # before the rig: importing it (pyarrow) blocks the event loop
         spec = self.spec
         if self.opts.sim:
-            self._sim = SimChild(self.opts.rig_path, port=self.opts.sim_port)
+            self._sim = SimChild(self.spec.source, port=self.opts.sim_port)
             await self._sim.start()
             spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock("free-running"))
         cfg = BusConfig.resolve(spec.bus, source=str(spec.source))

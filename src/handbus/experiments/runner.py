@@ -26,8 +26,8 @@ from typing import Callable
 
 import can
 
-from handbus.controllers.runtime import (BusBudget, drive_traffic, ft_board_traffic, sync_traffic,
-                                 tactile_traffic)
+from handbus.controllers.runtime import BusBudget
+from handbus.rig_budget import rig_bus_budget
 from handbus.devices.rig import Rig
 from handbus.firmware_sim.assembly import build_emulated_rig, build_world
 from handbus.firmware_sim.runner import NodeHost
@@ -36,9 +36,10 @@ from handbus.errors import ConfigError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import RigSpec, load_rig
 from handbus.experiments.base import Experiment, ExperimentContext, ExperimentResult
+from handbus.rig_catalog import packaged_rig
 
-#: The reference rig file of the repository (rigs/reference.toml next to src/).
-REFERENCE_RIG = Path(__file__).resolve().parents[3] / "rigs" / "reference.toml"
+#: The packaged reference rig (handbus/rigs/reference.toml).
+REFERENCE_RIG = packaged_rig("reference")
 #: The experiments' control period: the reference rig's SYNC period (500 Hz; what its bus
 #: carries, see the rig file's [clock]).
 RIG_PERIOD_S = 0.002
@@ -188,26 +189,6 @@ async def open_rig(*, object_mass: float | None = None, object_friction: float |
         await emu.close()
         raise
     return emu
-
-
-def rig_bus_budget(spec: RigSpec, *, torque_commands: bool = False) -> BusBudget:
-    """The frames of ``spec``'s rig per control period against its [bus] bit rate: SYNC, each
-    drive's TPDO1 + TPDO2 and RPDO1 (every commanded axis), the F/T boards' two sample
-    frames per SYNC, the tactile arrays' images, every heartbeat. ``torque_commands``: the
-    servo amps are commanded in cyclic synchronous torque, one RPDO2 each instead of the
-    RPDO1 (the three-finger rig)."""
-    nodes = [sync_traffic()]
-    for node in spec.nodes:
-        heartbeat_s = node.heartbeat_ms / 1000.0 if node.heartbeat_ms else None
-        if node.kind == "servo_amp" and torque_commands:
-            nodes.append(drive_traffic(node.name, commanded=False, torque_commands=True, heartbeat_s=heartbeat_s))
-        elif node.kind in ("servo_amp", "ball_screw_table"):
-            nodes.append(drive_traffic(node.name, heartbeat_s=heartbeat_s))
-        elif node.kind == "ft_board":
-            nodes.append(ft_board_traffic(node.name, sync=node.sync, rate_hz=node.rate_hz, heartbeat_s=heartbeat_s))
-        elif node.kind == "tactile_array":
-            nodes.append(tactile_traffic(node.name, heartbeat_s=heartbeat_s))
-    return BusBudget(nodes, float(spec.bus.get("bitrate", 1_000_000)))
 
 
 # -- the run ---------------------------------------------------------------------------------

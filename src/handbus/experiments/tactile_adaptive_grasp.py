@@ -26,6 +26,7 @@ from pathlib import Path
 from handbus.experiments.base import Experiment, ExperimentContext, ExperimentError, ExperimentResult, Param
 from handbus.experiments import tactile_adaptive_report as report
 from handbus.experiments.tactile_adaptive_control import ADAPTIVE, CONSTANT, EQ21
+from handbus.rig_catalog import packaged_rig
 
 NAME = "tactile-adaptive-grasp"
 GRAVITY = 9.81
@@ -37,7 +38,7 @@ THUMB_MAX_FORCE_N = 4.0
 #: 1/(2 cos 35 deg) of its force, so the three radial forces balance (tactile_adaptive_hand).
 FORCE_SHARES = (1.0, 0.6104, 0.6104)
 #: The rig the experiment needs (built by the three-finger rig's own work).
-THREE_FINGER_RIG = Path(__file__).resolve().parents[3] / "rigs" / "three_finger.toml"
+THREE_FINGER_RIG = packaged_rig("three_finger")
 
 PARAMS = (
     Param("cylinder_mass", 0.052, "kg", "the cylinder without weights (paper: 52 g)", exclusive_minimum=0.0,

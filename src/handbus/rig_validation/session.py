@@ -25,9 +25,10 @@ from handbus.firmware_sim.world import World
 from handbus.errors import ConfigError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import RigSpec, load_rig
+from handbus.rig_catalog import packaged_rig
 
 #: The reference rig file of the repository (rigs/reference.toml next to src/).
-REFERENCE_RIG = Path(__file__).resolve().parents[2] / "rigs" / "reference.toml"
+REFERENCE_RIG = packaged_rig("reference")
 #: Samples averaged by each F/T board's tare (unloaded, fingers open).
 TARE_SAMPLES = 100
 
