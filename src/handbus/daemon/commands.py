@@ -2,9 +2,10 @@
 before anything moves.
 
 Order of checks for every request: JSON (``bad_json``), command name (``unknown_command``),
-parameters against the schema (``bad_params``, api/schema.py), the state machine
-(``not_armed``, ``wrong_state``), then the rig-specific checks in the handler (device names:
-``unknown_device``; limits from the rig file: ``bad_params``), and only then an action.
+parameters against the schema (``bad_params``, api/schema.py), the device names
+(``unknown_device``: arming would not make a typo right), the state machine (``not_armed``,
+``wrong_state``), then the limits from the rig file (``bad_params``), and only then an action.
+Hints say what to type next in handctl's syntax (daemon.hints).
 
 Concurrency: quick commands run at once. Commands that take a while (enable, disable,
 grasp, tare, ft_gains, table jogs, recording) hold the daemon's "long command" slot; a
@@ -36,6 +37,7 @@ from handbus.devices.ft_board import FtBoard
 from handbus.devices.tactile import TactileArray
 from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.cia402 import Mode, PowerState
+from handbus.daemon import hints
 from handbus.daemon.api import schema
 from handbus.daemon.api.topics import COMMANDS, LONG_COMMANDS
 from handbus.calibration.calibration_text import calibration_from_toml, calibration_to_toml
@@ -138,7 +140,7 @@ class CommandHandlers:
         if drv is None or not isinstance(drv, kinds):
             names = [n for n, dv in self.d.rig.drivers.items() if isinstance(dv, kinds)]
             raise CommandError("unknown_device", f"no {what} named '{name}' on rig '{self.d.rig_id}' "
-                               f"({what}s: {', '.join(names) or 'none'})")
+                               f"(on this rig: {', '.join(names) or 'none'})")
         return drv
 
     def _motion(self, command: str) -> None:
@@ -159,11 +161,12 @@ class CommandHandlers:
     @staticmethod
     def _require_enabled_velocity(drv: ServoAmp) -> None:
         if drv.fault is not None:
-            raise CommandError("device_fault", f"{drv.name} is faulted ({drv.fault}): send reset, then enable")
+            raise CommandError("device_fault", f"{drv.name} is faulted ({drv.fault}): {hints.cli('reset')}, then "
+                               f"{hints.cli('enable', device=drv.name)}")
         if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode not in VELOCITY_MODES:
             state = drv.power_state.name if drv.power_state else "unknown"
             raise CommandError("wrong_state", f"{drv.name} is not enabled for velocity ({state}): "
-                               f"first: handctl daemon enable device={drv.name}")
+                               f"first: {hints.cli('enable', device=drv.name)}")
 
     def _sensing(self, command: str, drv) -> None:
         """The checks of a command that reads a sensor's stream: its health (``device_fault``:
@@ -179,7 +182,7 @@ class CommandHandlers:
         state = self.d.state.state
         if state not in (RigState.READY, RigState.ARMED, RigState.RUNNING):
             raise StateError("wrong_state", f"{command} refused: the rig is in {state.value} "
-                             f"({self.d.state.reason}); send reset first")
+                             f"({self.d.state.reason}); first: {hints.cli('reset')}")
 
     # -- commands --------------------------------------------------------------------------
     async def cmd_info(self, p: dict) -> dict:
@@ -197,9 +200,10 @@ class CommandHandlers:
         return {"state": self.d.state.state.value}
 
     async def cmd_enable(self, p: dict) -> dict:
-        self._motion("enable")
+        # the name before the state: an unknown drive is not "not armed" (arming would not help)
         drives = ([self._device(p["device"], (ServoAmp, BallScrewTable), "drive")] if "device" in p
                   else list(self.d.rig.drives))
+        self._motion("enable")
         done = {}
         for drv in drives:
             if isinstance(drv, ServoAmp):
@@ -289,8 +293,8 @@ class CommandHandlers:
         return {"device": drv.name, "baseline_images": p.get("samples", 10)}
 
     async def cmd_jog(self, p: dict) -> dict:
+        drv = self._device(p["axis"], (ServoAmp, BallScrewTable), "axis")   # before the state, as enable
         self._motion("jog")
-        drv = self._device(p["axis"], (ServoAmp, BallScrewTable), "axis")
         if isinstance(drv, ServoAmp):
             return self._jog_servo(drv, p)
         return await self._jog_table(drv, p)
@@ -311,7 +315,7 @@ class CommandHandlers:
         self._require_enabled_velocity(drv)
         owner = self.d.loop.owner_of(drv.name)
         if owner is not None and not owner.startswith("jog:"):
-            raise CommandError("busy", f"jog {drv.name}: the axis is driven by '{owner}'; send release first")
+            raise CommandError("busy", f"jog {drv.name}: the axis is driven by '{owner}'; first: {hints.cli('release')}")
         renewed = self.d.start_jog(drv.name, velocity, hold_s)
         return {"axis": drv.name, "velocity": velocity, "hold_s": hold_s, "renewed": renewed}
 
@@ -323,7 +327,7 @@ class CommandHandlers:
         if ("to" in p) == ("by" in p):
             raise CommandError("bad_params", f"jog {drv.name}: give exactly one of to (m, absolute) or by (m, relative)")
         if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.PROFILE_POSITION:
-            raise CommandError("wrong_state", f"{drv.name} is not enabled; first: handctl daemon enable device={drv.name}")
+            raise CommandError("wrong_state", f"{drv.name} is not enabled; first: {hints.cli('enable', device=drv.name)}")
         target = float(p["to"]) if "to" in p else drv.position + float(p["by"])
         lo, hi = drv.allowed_range()
         if not lo <= target <= hi:
@@ -378,7 +382,7 @@ class CommandHandlers:
         users = self.d.controllers_using(drv.name)
         if users:
             raise StateError("wrong_state", f"{command} refused: {drv.name} is read by {', '.join(users)} "
-                             f"(running); send release (or disarm) first")
+                             f"(running); first: {hints.cli('release')} (or {hints.cli('disarm')})")
 
     async def cmd_ft_info(self, p: dict) -> dict:
         """What handctl calibrate ft needs to compute with: the serial, the board's gain

@@ -356,7 +356,7 @@ class Daemon:
     # -- recording -------------------------------------------------------------------------
     async def start_recording(self, directory: Path | None) -> dict:
         if self.recorder is not None:
-            raise CommandError("wrong_state", f"already recording into {self.recording_dir}; send record_stop first")
+            raise CommandError("wrong_state", f"already recording into {self.recording_dir}; first: handctl daemon record_stop")
         Recorder = self._recorder_class
         if Recorder is None:
             raise CommandError("internal", f"recording is not available in this installation ({self._recorder_error})")
@@ -378,7 +378,7 @@ class Daemon:
     async def stop_recording(self) -> dict:
         rec = self.recorder
         if rec is None:
-            raise CommandError("wrong_state", "not recording; send record_start first")
+            raise CommandError("wrong_state", "not recording; first: handctl daemon record_start")
         self.recorder = None
         summary = await rec.stop()
         self.status_changed()

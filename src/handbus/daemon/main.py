@@ -20,12 +20,12 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import os
 import sys
 from pathlib import Path
 
 from handbus.errors import ConfigError, HandbusError
 from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
+from handbus.daemon.broker_choice import refuse_two_brokers
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -62,20 +62,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _refuse_two_brokers(parser, args) -> None:
-    """An external broker URL silently disabled the embedded broker's options: say so instead."""
-    external = "--mqtt" if args.mqtt else ("$HANDBUS_MQTT_URL" if os.environ.get("HANDBUS_MQTT_URL") else None)
-    if external is None:
-        return
-    given = [flag for flag, value in (("--broker-port", args.broker_port),
-                                      ("--broker-password-file", args.broker_password_file),
-                                      ("--broker-acl-file", args.broker_acl_file)) if value is not None]
-    if given:
-        parser.error(f"{' and '.join(given)} configure the embedded broker, but {external} names an external "
-                     f"broker (the embedded one is then not started); drop {given[0]}, or "
-                     + ("drop --mqtt" if external == "--mqtt" else "unset HANDBUS_MQTT_URL"))
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
@@ -104,9 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--sim-port {args.sim_port}: only with --sim (a real rig's port is in its rig file)")
         if not 1 <= args.sim_port <= 65535:
             parser.error(f"--sim-port {args.sim_port}: must be 1..65535")
-    _refuse_two_brokers(parser, args)
-    if args.broker_port is None:
-        args.broker_port = 1883
+    refuse_two_brokers(parser, args)      # an external URL would silently drop the embedded broker's options
     if not 0 <= args.broker_port <= 65535:
         parser.error(f"--broker-port {args.broker_port}: must be 0..65535")
     tls = None
@@ -128,18 +112,19 @@ def main(argv: list[str] | None = None) -> int:
     except (HandbusError, ValueError) as exc:
         print(f"hand-daemon: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    from handbus.handctl import daemon_lines
-    daemon_lines.say(daemon_lines.starting_line(daemon))
-    daemon_lines.announce_ready_once(daemon)
+    from handbus.daemon.daemon_lines import StatusLines
+    lines = StatusLines(daemon)          # starting now, ready once up, stopped (and why) at the end
     try:
         code = asyncio.run(daemon.run())
     except ConfigError as exc:           # the rig file and the bus disagree: bad input, as --help says
         print(f"hand-daemon: {exc}", file=sys.stderr)
+        lines.stopped(EXIT_BAD_INPUT, exc)
         return EXIT_BAD_INPUT
     except (HandbusError, RuntimeError) as exc:
         print(f"hand-daemon: {exc}", file=sys.stderr)
+        lines.stopped(EXIT_FAILED, exc)
         return EXIT_FAILED
-    daemon_lines.say(daemon_lines.stopped_line(daemon, code))
+    lines.stopped(code)
     return code
 
 

@@ -17,6 +17,8 @@ import logging
 import time
 from typing import Callable
 
+from handbus.daemon.hints import cli
+
 log = logging.getLogger(__name__)
 
 
@@ -75,9 +77,9 @@ class StateMachine:
             return
         if self.state in (RigState.FAULT, RigState.ESTOP):
             raise StateError("not_armed", f"{command} refused: the rig is in {self.state.value} "
-                             f"({self.reason}); send reset, then arm")
+                             f"({self.reason}); first: {cli('reset')}, then {cli('arm')}")
         raise StateError("not_armed", f"{command} refused: the rig is {self.state.value}, not armed; "
-                         f"send arm first")
+                         f"first: {cli('arm')}")
 
     # -- transitions -------------------------------------------------------------------
     def rig_up(self) -> None:
@@ -89,7 +91,7 @@ class StateMachine:
             return
         if self.state != RigState.READY:
             raise StateError("wrong_state", f"arm refused: the rig is in {self.state.value} "
-                             f"({self.reason}); " + ("send reset first" if self.state in
+                             f"({self.reason}); " + (f"first: {cli('reset')}" if self.state in
                                                       (RigState.FAULT, RigState.ESTOP) else "wait for ready"))
         self._go(RigState.ARMED, "armed")
 
