@@ -30,7 +30,7 @@ from handbus.devices.cia402.ball_screw_table import BallScrewTable
 from handbus.devices.cia402.limits import DriveLimits, TableLimits
 from handbus.devices.cia402.servo_amp import ServoAmp
 from handbus.devices.ft_board import FtBoard
-from handbus.devices.network.errors import DeviceTimeout
+from handbus.devices.network.errors import DeviceTimeout, DuplicateNodeId
 from handbus.devices.network.heartbeat import HeartbeatConsumer
 from handbus.devices.network.nmt import NmtMaster
 from handbus.devices.tactile import TactileArray
@@ -40,6 +40,9 @@ log = logging.getLogger(__name__)
 #: Lock-step: how long (wall s) a step waits, after the drives answered, for the F/T boards'
 #: samples of the same SYNC (they come in the same burst; see Rig.step).
 SAMPLE_GRACE_S = 0.05
+#: After configuration, how long a second node with the same id is given to repeat the last
+#: answer (an emulator answers within 1-2 ms; a loaded machine is slower).
+DOUBLE_ANSWER_GRACE_S = 0.05
 #: Lock-step: the longest a step waits for SDO transfers / sensor commands in flight (s),
 #: and how often it looks while one is (see Rig._settle_requests).
 REQUEST_SETTLE_S = 2.0
@@ -220,11 +223,24 @@ class Rig:
                     await drv.configure()  # a tactile array: serial and its pressure LSB (READ_SCALE)
             except HandbusError as exc:
                 raise RigError(f"bringing up {_describe(node)}: {exc}") from exc
+        await self._refuse_doubled_nodes()
         self.nmt.start(0)
         for node in self.spec.nodes:
             await self.presence[node.name].wait_for_state(NmtState.OPERATIONAL, state_timeout_s)
         if start_streams:
             await self.start_streams()
+
+    async def _refuse_doubled_nodes(self) -> None:
+        """A node id that answered a request twice during configuration is two nodes (a
+        second hand-sim on this bus): refuse now, before NMT start, with what to do (the
+        SDO/command clients count the repeats; the last answer is given a moment to repeat)."""
+        await asyncio.sleep(DOUBLE_ANSWER_GRACE_S)
+        for node in self.spec.nodes:
+            drv = self.drivers[node.name]
+            channel = getattr(drv, "sdo", None) or getattr(drv, "_commands", None)
+            if getattr(channel, "answered_twice", 0):
+                raise RigError(f"bringing up {_describe(node)}: "
+                               f"{DuplicateNodeId(node.name, node.node_id, 'its configuration requests')}")
 
     async def start_streams(self) -> None:
         for node in self.spec.nodes:

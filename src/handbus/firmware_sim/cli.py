@@ -7,7 +7,8 @@
 
 The drivers (or cansend/candump) talk to it exactly as to the real rig. It prints one
 `ready` line when every node is booted, a status line every --status-every seconds, and
-stops cleanly on Ctrl-C or SIGTERM. With --control-socket another process (hand-daemon --sim)
+stops cleanly on Ctrl-C or SIGTERM. It refuses to start (exit 1) when something on the bus
+already answers for one of its node ids (a second hand-sim on the same port). With --control-socket another process (hand-daemon --sim)
 can put known test loads on the emulated F/T sensors (handbus.firmware_sim.control_socket), as a
 calibration fixture would.
 """
@@ -26,6 +27,7 @@ from handbus.bus import BusConfig, open_bus
 from handbus.errors import HandbusError
 from handbus.rig_file import CLOCK_MODES, load_rig
 from handbus.firmware_sim.assembly import build_emulated_rig, build_world
+from handbus.firmware_sim.bus_probe import taken_message, taken_node_ids
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -60,13 +62,23 @@ def main(argv: list[str] | None = None) -> int:
         options = {"port": args.port} if args.port is not None else None
         cfg = BusConfig.resolve(spec.bus, cli_interface=args.interface, cli_channel=args.channel,
                                 cli_bitrate=args.bitrate, cli_options=options, source=str(spec.source))
-        world = build_world(spec, object_mass=args.object_mass, object_friction=args.object_friction)
         bus = open_bus(cfg)
         try:
-            host = build_emulated_rig(spec, bus=bus, world=world)
+            # first, and before the world is built (seconds): a second hand-sim on this bus
+            # is said at once, instead of both answering every request and garbling them
+            taken = taken_node_ids(bus, spec.nodes)
+            if not taken:
+                world = build_world(spec, object_mass=args.object_mass, object_friction=args.object_friction)
+                host = build_emulated_rig(spec, bus=bus, world=world)
         except BaseException:
             bus.shutdown()  # else python-can warns on exit: a second line after our one-line error
             raise
+        if taken:
+            bus.shutdown()
+            port = f" port {cfg.options['port']}" if "port" in (cfg.options or {}) else ""
+            where = f"{cfg.interface} {cfg.channel or ''}{port}"
+            print(f"hand-sim: {taken_message(taken, spec.nodes, where)}", file=sys.stderr)
+            return 1
     except HandbusError as exc:
         print(f"hand-sim: {exc}", file=sys.stderr)
         return 2

@@ -16,8 +16,10 @@ import logging
 
 import can
 
+from handbus.devices.network.errors import DuplicateNodeId
 from handbus.devices.ft_board.errors import CommandNotSent, CommandRejected, CommandTimeout
 from handbus.errors import ProtocolError
+from handbus.protocol.cob_id import FUNCTION_OF
 from handbus.protocol.ft_board import RESULT_TEXT, FtCommand, FtResult, decode_response, encode_command
 
 log = logging.getLogger(__name__)
@@ -52,6 +54,10 @@ class CommandChannel:
         # (command, argument, future) of the command in flight, None when idle.
         self._pending: tuple[int, int, asyncio.Future] | None = None
         self.stray_responses = 0
+        # The last echo taken, and how often it came again after its command completed: a
+        # second node with this id (DuplicateNodeId at the next request).
+        self._last_reply = None
+        self.answered_twice = 0
         self.malformed_responses = 0
         self._unsubscribe = pump.subscribe(response_id, self._on_response, node=node)
 
@@ -62,6 +68,8 @@ class CommandChannel:
         """Send a command, wait for its echo, return the u32 value; raise unless result OK."""
         name = command_name(command)
         async with self._lock:
+            if self.answered_twice:
+                raise DuplicateNodeId(self._node, FUNCTION_OF.get(self._response_id, (None, "?"))[1], "a command")
             future = asyncio.get_running_loop().create_future()
             self._pending = (command, argument, future)
             try:
@@ -70,6 +78,7 @@ class CommandChannel:
                 try:
                     result, reply_value = await asyncio.wait_for(self._exchange(msg, future, name), self.timeout_s)
                 except asyncio.TimeoutError:
+                    self._last_reply = None        # a late echo of this one is no duplicate
                     raise CommandTimeout(
                         f"{self._node}: no response to {name} within {self.timeout_s:g} s "
                         f"(response id 0x{self._response_id:03x}): check the node is powered, "
@@ -103,6 +112,11 @@ class CommandChannel:
         pending = self._pending
         if pending is None or reply.command != pending[0] or reply.argument != pending[1] or pending[2].done():
             self.stray_responses += 1
+            if reply == self._last_reply:
+                self.answered_twice += 1
+                log.warning("%s: the answer to %s came twice: two nodes with this id?", self._node,
+                            command_name(reply.command))
             log.debug("%s: ignoring response %s that matches no command in flight", self._node, reply)
             return
+        self._last_reply = reply
         pending[2].set_result((reply.result, reply.value))

@@ -72,3 +72,17 @@ class NotReady(HandbusError):
 
 class PdoMappingError(HandbusError):
     """A drive's PDO mapping differs from the handbus default mapping the codecs assume."""
+
+
+class DuplicateNodeId(HandbusError):
+    """One request, two answers: two nodes with one node id on this bus (a second hand-sim on
+    the same udp_multicast port, or two devices set to the same id). Every answer after the
+    first is then ambiguous (a second answer lands on the next request), so the transfer
+    stops here with what to do instead of a garbled identity."""
+
+    def __init__(self, name: str, node_id: int, what: str):
+        super().__init__(
+            f"{name}: node {node_id} answered {what} twice: two nodes with id {node_id} are on this bus "
+            f"(a second hand-sim on the same bus, or two devices set to one id); stop one of them, or "
+            f"put the emulator on its own bus (hand-sim --port N)")
+        self.node_id = node_id

@@ -13,6 +13,7 @@ import logging
 import can
 
 from handbus.devices.network.errors import (
+    DuplicateNodeId,
     SdoAbort,
     SdoProtocolError,
     SdoTimeout,
@@ -67,6 +68,11 @@ class SdoClient:
         self._lock = asyncio.Lock()
         self._pending: asyncio.Future | None = None
         self.unexpected_responses = 0   # replies that arrived with no transfer in flight
+        # A reply equal to the last one taken, after that transfer completed, is a second
+        # node with this id answering too (DuplicateNodeId): counted, and the next transfer refuses.
+        self.answered_twice = 0
+        self._last_answer: tuple | None = None   # (index, sub, kind) of the last reply taken
+        self._previous: tuple | None = None      # ... of the transfer before the one in flight
         self.timeouts = 0
         self._unsubscribe = pump.subscribe(self._rx_id, self._on_frame, node=self.name)
 
@@ -169,6 +175,7 @@ class SdoClient:
     async def _transfer(self, index: int, sub: int, request: bytes, what: str, ok_kind: str) -> SdoFrame:
         loop = asyncio.get_running_loop()
         async with self._lock:
+            self._refuse_if_answered_twice("an SDO request")
             for attempt in range(self.retries + 1):
                 fut = loop.create_future()
                 self._pending = fut
@@ -180,6 +187,7 @@ class SdoClient:
                     # Tell the server to drop the transfer, so a late reply to it is not
                     # taken as the answer to our next request.
                     self._pending = None
+                    self._last_answer = self._previous = None    # a late reply to this one is no duplicate
                     self._send(encode_abort(index, sub, AbortCode.TIMEOUT))
                     if attempt < self.retries:
                         log.info("%s: SDO %s of %s timed out, retrying", self.name, what,
@@ -194,7 +202,9 @@ class SdoClient:
                     ) from None
                 finally:
                     self._pending = None
-                return self._check_reply(reply, index, sub, what, ok_kind)
+                checked = self._check_reply(reply, index, sub, what, ok_kind)
+                self._previous = (checked.index, checked.subindex, checked.kind)
+                return checked
         raise AssertionError("unreachable")  # pragma: no cover
 
     def _check_reply(self, reply: SdoFrame | ProtocolError, index: int, sub: int,
@@ -204,6 +214,10 @@ class SdoClient:
             raise SdoProtocolError(f"{where}: malformed response: {reply}",
                                    node=self.node_id, index=index, subindex=sub)
         if (reply.index, reply.subindex) != (index, sub):
+            if self._previous is not None and (reply.index, reply.subindex) == self._previous[:2]:
+                # the previous request's answer, again, while this one is in flight
+                self.answered_twice += 1
+                self._refuse_if_answered_twice(f"the SDO {what} before this one")
             raise SdoProtocolError(
                 f"{where}: the response is for 0x{reply.index:04X}:{reply.subindex:02X} "
                 f"({reply.kind}), not the requested object",
@@ -226,9 +240,28 @@ class SdoClient:
         fut = self._pending
         if fut is None or fut.done():
             self.unexpected_responses += 1
+            self._note_repeat(msg)
             log.debug("%s: SDO response with no transfer in flight: %s", self.name, bytes(msg.data).hex())
             return
         try:
-            fut.set_result(decode_response(bytes(msg.data)))
+            reply = decode_response(bytes(msg.data))
+            # taken here, not when the transfer resumes: a second answer in the same burst
+            # arrives before that
+            self._last_answer = (reply.index, reply.subindex, reply.kind)
+            fut.set_result(reply)
         except ProtocolError as exc:
             fut.set_result(exc)  # the awaiting transfer turns it into SdoProtocolError
+
+    def _note_repeat(self, msg) -> None:
+        try:
+            reply = decode_response(bytes(msg.data))
+        except ProtocolError:
+            return
+        if self._last_answer is not None and (reply.index, reply.subindex, reply.kind) == self._last_answer:
+            self.answered_twice += 1
+            log.warning("%s: node %d answered the SDO %s of 0x%04X:%02X twice: two nodes with this id?",
+                        self.name, self.node_id, reply.kind, reply.index, reply.subindex)
+
+    def _refuse_if_answered_twice(self, what: str) -> None:
+        if self.answered_twice:
+            raise DuplicateNodeId(self.name, self.node_id, what)

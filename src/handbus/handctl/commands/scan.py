@@ -8,7 +8,8 @@ Direct: listens for heartbeats (--listen seconds), then reads each node's identi
 SDO 0x1018 vendor/product/revision/serial and 0x1008 device name if present; F/T boards and
 tactile arrays: their serial and status). With a rig file, nodes get their names from it and
 every node it lists that did not answer is reported missing. Exit status: 0 every expected
-node answered, 1 some are missing (or no node at all answered), 2 bad input.
+node answered once, 1 some are missing (or no node at all answered, or a node id answered
+twice: two nodes with one id, e.g. a second hand-sim on the bus), 2 bad input.
 """
 
 from __future__ import annotations
@@ -52,8 +53,10 @@ def _identity_text(identity: dict) -> str:
 def format_table(nodes: list[dict], missing: list[dict]) -> str:
     rows = [("node", "name", "kind", "NMT state", "identity")]
     for n in nodes:
+        identity = ("ANSWERED TWICE: two nodes with this id (see below)" if n.get("answered_twice")
+                    else _identity_text(n.get("identity") or {}))
         rows.append((str(n["node_id"]), n.get("name") or "(not in rig file)", n.get("kind") or "?",
-                     n.get("nmt_state") or "-", _identity_text(n.get("identity") or {})))
+                     n.get("nmt_state") or "-", identity))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(f"{c:<{w}}" for c, w in zip(r[:4], widths)) + "  " + r[4] for r in rows]
     for n in nodes:
@@ -101,7 +104,8 @@ def _report(args, doc: dict) -> int:
         if doc.get("source") == "daemon":
             print(f"rig {doc.get('rig')} ({doc.get('state')}), through hand-daemon")
         print(format_table(doc["nodes"], doc["missing"]))
-    return EXIT_FAILED if doc["missing"] or not doc["nodes"] else EXIT_PASSED
+    doubled = any(n.get("answered_twice") for n in doc["nodes"])
+    return EXIT_FAILED if doc["missing"] or not doc["nodes"] or doubled else EXIT_PASSED
 
 
 def run(args) -> int:

@@ -12,17 +12,19 @@ rig file expects even if silent (its heartbeat may be off), for its identity:
 
 A node not in the rig file is probed as a drive first, then as an F/T board, then as a
 tactile array, and gets the kind that answered. A rig-file node that neither sent a
-heartbeat nor answered is *missing*. Identity reads go to all nodes at once (one SDO or
+heartbeat nor answered is *missing*. A node id that answers one request twice is two nodes
+(a second hand-sim on the bus): ``answered_twice``, with the note saying what to do, and no
+identity (the second answers garble it). Identity reads go to all nodes at once (one SDO or
 command in flight per node, as the protocol requires).
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from dataclasses import asdict, dataclass, field
 
 from handbus.devices.ft_board.command_channel import CommandChannel
+from handbus.devices.network.errors import DuplicateNodeId
 from handbus.devices.network.sdo_client import SdoClient
 from handbus.devices.tactile import request_pressure_lsb
 from handbus.errors import HandbusError
@@ -52,6 +54,7 @@ class ScannedNode:
     identity: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     in_rig: bool = True
+    answered_twice: bool = False   # two nodes with this id (DuplicateNodeId): its identity is not trusted
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -74,9 +77,16 @@ async def _drive_identity(pump, node_id: int, kind: str | None, timeout_s: float
     try:
         vendor, product, revision, serial = [await sdo.read(IDENTITY, sub) for sub in (1, 2, 3, 4)]
         identity = {"vendor_id": vendor, "product_code": product, "revision": revision, "serial": serial}
-        with contextlib.suppress(HandbusError):
+        try:
             raw = await sdo.read_raw(DEVICE_NAME, 0)
             identity["device_name"] = raw.rstrip(b"\x00").decode("latin-1")
+        except DuplicateNodeId:
+            raise
+        except HandbusError:
+            pass          # an abort: the node has no such object
+        await asyncio.sleep(0.02)              # a second node's answer to the last read comes now
+        if sdo.answered_twice:
+            raise DuplicateNodeId(label, node_id, "its identity reads")
         return identity
     finally:
         sdo.close()
@@ -93,6 +103,9 @@ async def _command_identity(pump, node_id: int, kind: str, timeout_s: float, lab
         identity["streaming"] = bool(status & 1)
         if kind == "tactile_array":
             identity["pressure_lsb_pa"] = await request_pressure_lsb(channel, label)
+        await asyncio.sleep(0.02)              # a second node's answer to the last command comes now
+        if channel.answered_twice:
+            raise DuplicateNodeId(label, node_id, "its identity commands")
         return identity
     finally:
         channel.close()
@@ -111,6 +124,10 @@ async def _identify(pump, node: ScannedNode, timeout_s: float) -> None:
                 node.identity = await _drive_identity(pump, node.node_id, kind, timeout_s, label)
                 if node.kind is None:
                     node.kind = PRODUCT_KINDS.get(node.identity["product_code"], "cia402")
+            return
+        except DuplicateNodeId as exc:
+            node.answered_twice, node.identity = True, {}
+            node.notes.append(str(exc))
             return
         except (HandbusError, asyncio.TimeoutError) as exc:
             if node.kind is not None:
