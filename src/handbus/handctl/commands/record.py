@@ -13,6 +13,12 @@ Ctrl-C, record_stop, and prints what the daemon wrote. Ctrl-C or SIGTERM stop a 
 cleanly: everything queued is written. A recorder that fell behind says so and exits 1; so
 does a --direct recording on udp_multicast whose socket the kernel dropped datagrams from
 (counted in manifest.json, "transport").
+
+A --direct recording only listens: on a rig nothing has brought up (a bare `hand-sim`, a
+powered rig with no host) the nodes are pre-operational, nothing streams and nothing sends
+SYNC, so only heartbeats arrive. --bring-up makes the recording the rig's host for its
+duration (presence, configuration, NMT start, streams on, SYNC; the drives stay disabled).
+A recording with no telemetry rows says what is missing and how to get it, and exits 1.
 """
 
 from __future__ import annotations
@@ -37,6 +43,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--for", dest="duration", type=float, metavar="SECONDS",
                         help="stop after this many seconds (default: until Ctrl-C)")
     parser.add_argument("--stop", action="store_true", help="through a daemon: stop its recording and report it")
+    parser.add_argument("--bring-up", action="store_true",
+                        help="--direct: bring the rig up for the recording (NMT start, streams, SYNC; drives "
+                             "stay disabled), for a rig no host is running (a bare hand-sim)")
     parser.add_argument("--queue-limit", type=int, default=100_000, metavar="N",
                         help="--direct: frames (and rows) the recorder may hold before it drops (default 100000)")
 
@@ -49,6 +58,8 @@ def _check(args) -> None:
             raise BadInput("--stop is for a daemon's recording; a --direct recording stops with --for or Ctrl-C")
         if args.out is None:
             raise BadInput("--direct needs --out DIR, the directory to record into")
+    elif args.bring_up:
+        raise BadInput("--bring-up is for --direct: through a daemon the rig is up already")
     if args.out is not None:
         if args.out.exists() and not args.out.is_dir():
             raise BadInput(f"--out {args.out}: exists and is not a directory")
@@ -105,9 +116,10 @@ async def _direct(args) -> int:
         rec.start(direct.pump)
         untap = direct.pump.subscribe_all(decoder.on_frame)
         try:
-            print(f"recording {rig_name} into {args.out}"
-                  + (f" for {args.duration:g} s" if args.duration else " (Ctrl-C stops)"), file=sys.stderr)
-            await _until_stopped(args.duration)
+            async with _host(direct, args.bring_up):
+                print(f"recording {rig_name} into {args.out}"
+                      + (f" for {args.duration:g} s" if args.duration else " (Ctrl-C stops)"), file=sys.stderr)
+                await _until_stopped(args.duration)
         finally:
             untap()
             drops_after = udp_kernel_drops(direct.pump.bus)
@@ -122,7 +134,46 @@ async def _direct(args) -> int:
         print(f"handctl record: the kernel dropped {transport_drops} datagrams on the udp_multicast socket "
               f"before they reached the recorder (this process was starved of CPU); the recording has gaps",
               file=sys.stderr)
+    if not summary.telemetry_rows:
+        print(nothing_streamed(summary.frames, args.bring_up), file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_FAILED if summary.dropped or transport_drops else EXIT_PASSED
+
+
+@contextlib.asynccontextmanager
+async def _host(direct, bring_up: bool):
+    """With --bring-up: the rig brought up on the recording's own pump and kept running
+    (lock-step: SYNC steps back to back; free-running: the SYNC task), closed at the end."""
+    if not bring_up:
+        yield
+        return
+    from handbus.devices.rig import Rig
+
+    if direct.spec is None:
+        raise BadInput("--bring-up needs --rig RIG.toml: the recording brings the rig's nodes up from it")
+    rig = Rig(direct.spec, direct.pump, owns_pump=False)
+    try:
+        print("bringing the rig up (--bring-up)", file=sys.stderr)
+        await rig.bring_up()
+        if rig.lock_step:
+            async with rig.ticking():
+                yield
+        else:
+            rig.start_sync()
+            yield
+    finally:
+        await rig.close()
+
+
+def nothing_streamed(frames: int, brought_up: bool) -> str:
+    """Why a recording has no telemetry rows, and the command that gets some."""
+    if brought_up:
+        return (f"handctl record: no telemetry in {frames} frames although the rig was brought up: check the "
+                f"nodes' streams (handctl scan --direct, handctl monitor --direct)")
+    return (f"handctl record: no telemetry recorded ({frames} frames, heartbeats only): no node was streaming, "
+            f"nothing had brought the rig up (NMT start, streams on, SYNC). A --direct recording only listens: "
+            f"run a host meanwhile (hand-demo --no-spawn, or hand-daemon and record through it without --direct), "
+            f"or add --bring-up to make this recording the rig's host")
 
 
 async def _through_daemon(args) -> int:
