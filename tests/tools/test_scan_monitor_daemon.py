@@ -100,6 +100,22 @@ def test_monitor_through_the_daemon_shows_its_bus_telemetry(daemon, tmp_path):
     assert np.all(np.diff([s["seq"] for s in samples]) == 1)
 
 
+def test_monitor_through_the_daemon_fills_the_id_and_last_columns(daemon, tmp_path):
+    """They were always empty through a daemon (issue 13): the daemon now sends each
+    message's last frame, and handctl decodes it as --direct does."""
+    url, _root = daemon
+    res = handctl("monitor", "--mqtt", url, "--rig-id", RIG_ID, "--rig", str(REFERENCE_RIG), "--for", "3",
+                  lock_dir=tmp_path)
+    assert res.returncode == 0, res.stderr
+    block = res.stdout.strip().split("\n\n")[-1]
+    rows = {line.split()[0] + " " + line.split()[1]: line for line in block.splitlines()[2:-1]}
+    tpdo = rows.get("TPDO1 gripper")
+    assert tpdo is not None, block
+    assert "0x181" in tpdo and "=" in tpdo.split("0x181", 1)[1], tpdo       # id, then decoded fields
+    ft = rows["FT_SAMPLE_A ft_left"]
+    assert "0x103" in ft and "=" in ft, ft
+
+
 def test_record_through_the_daemon(daemon, tmp_path):
     url, _root = daemon
     out = tmp_path / "rec"

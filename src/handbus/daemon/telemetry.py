@@ -103,9 +103,17 @@ class BusRates:
         self._last_t = time.monotonic()
         self._last_sent = pump.counters.frames_out
         self._names: dict[int, str] = {}
+        self._last: dict[int, bytes] = {}
 
     def _on_frame(self, msg) -> None:
         self._counts[msg.arbitration_id] += 1
+        self._last[msg.arbitration_id] = msg.data
+
+    def last_frames(self) -> dict:
+        """{message name: {"id": identifier, "data": hex}} of the last frame of each message
+        heard: what `handctl monitor` decodes for its id and last columns through a daemon."""
+        return {self._names.get(arb) or describe(arb): {"id": arb, "data": bytes(data).hex()}
+                for arb, data in sorted(self._last.items())}
 
     def take(self) -> dict:
         now = time.monotonic()
@@ -188,7 +196,8 @@ class TelemetrySampler:
         errors = {k.value: n for k, n in c.errors.items()}
         errors.update({"tx_dropped": c.tx_dropped, "tx_errors": c.tx_errors, "malformed": c.malformed,
                        "callback_errors": c.callback_errors})
-        return {"load": round(c.bus_load(), 4), "frames_per_s": self._bus.take(), "errors": errors}
+        return {"load": round(c.bus_load(), 4), "frames_per_s": self._bus.take(), "errors": errors,
+                "last_frames": self._bus.last_frames()}
 
     def _loop_fields(self) -> dict:
         stats = self._loop_stats()

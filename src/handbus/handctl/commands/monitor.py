@@ -108,16 +108,38 @@ async def _direct(args) -> int:
 
 
 def named_by_rig(sample: dict, spec) -> dict:
-    """The daemon's "bus" telemetry with "<MESSAGE> node N" keys given the rig file's node names."""
-    if spec is None:
-        return sample
-    names = {f"node {n.node_id}": n.name for n in spec.nodes}
+    """The daemon's "bus" telemetry with "<MESSAGE> node N" keys given the rig file's node names,
+    and its messages (id, rate, the last frame decoded) for the same table as --direct."""
+    names = {f"node {n.node_id}": n.name for n in spec.nodes} if spec is not None else {}
 
     def rename(key: str) -> str:
         head, sep, tail = key.rpartition(" node ")
         return f"{head} {names.get('node ' + tail, 'node ' + tail)}" if sep else key
 
-    return {**sample, "frames_per_s": {rename(k): v for k, v in (sample.get("frames_per_s") or {}).items()}}
+    rates = {rename(k): v for k, v in (sample.get("frames_per_s") or {}).items()}
+    return {**sample, "frames_per_s": rates, "messages": daemon_messages(sample, spec, rename)}
+
+
+def daemon_messages(sample: dict, spec, rename) -> list[dict]:
+    """One row per message of the daemon's bus telemetry: its identifier and its last frame
+    decoded by the protocol's definitions (a daemon older than last_frames: rates only)."""
+    import can
+
+    from handbus.handctl.tools.bus_dictionary import BusDictionary
+
+    dictionary = BusDictionary(spec)
+    last = {rename(k): v for k, v in (sample.get("last_frames") or {}).items()}
+    rows = []
+    for name, rate in sorted((sample.get("frames_per_s") or {}).items()):
+        name = rename(name)
+        frame = last.get(name)
+        row = {"name": name, "id": None, "rate_hz": rate, "last": {}}
+        if frame is not None:
+            row["id"] = frame["id"]
+            row["last"] = dictionary.decode(can.Message(arbitration_id=frame["id"], is_extended_id=False,
+                                                        data=bytes.fromhex(frame["data"])))
+        rows.append(row)
+    return rows
 
 
 async def _through_daemon(args) -> int:
