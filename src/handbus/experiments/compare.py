@@ -39,6 +39,7 @@ from typing import Callable, Sequence
 
 from handbus.errors import HandbusError
 from handbus.experiments import runner
+from handbus.experiments.drop_reason import drop_reason, short
 from handbus.experiments.grasp_contenders import CONTENDERS
 from handbus.experiments.grasp_scenario import (AT_REST_M_S, FORCE_RISE_N, HOLD_WINDOW_S, SLIP_ONSET_MARGIN_M,
                                                     CaseTrace, Contender, GraspCase, Timeline, case_metrics,
@@ -55,6 +56,8 @@ DEFAULT_OBJECTS = 8
 DEFAULT_SEED = 1
 
 METRIC_DEFINITIONS = {
+    "drop_reason": "why a dropped object was dropped: lost contact, force limit, too little force or slip "
+                   "(experiments/drop_reason.py)",
     "dropped": f"at the end the object stands on the table again, has left the pads, or still slides "
                f"(> {1e3 * AT_REST_M_S:g} mm/s) (world)",
     "min_force_N": "(m g + added weight) / (2 mu): the least grasp force per finger that holds it hanging",
@@ -114,6 +117,13 @@ def _range(values: list[float]) -> list[float] | None:
     return [round(min(values), 4), round(max(values), 4)] if values else None
 
 
+def _count(names) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for name in names:
+        counts[name or "?"] = counts.get(name or "?", 0) + 1
+    return counts
+
+
 def summarise(rows: list[dict]) -> dict:
     """One contender's rows (metrics or errors) -> its summary over the cases it finished."""
     done = [r for r in rows if r.get("error") is None]
@@ -125,6 +135,7 @@ def summarise(rows: list[dict]) -> dict:
         "finished": len(done),
         "errors": len(rows) - len(done),
         "drops": sum(r["dropped"] for r in done),
+        "drop_reasons": _count(short(r.get("drop_reason")) for r in done if r["dropped"]),
         "peak_over_min_median": _median(finite("peak_over_min", done)),
         "peak_over_min_range": _range(finite("peak_over_min", done)),
         "hold_over_min_median": _median(finite("hold_over_min", held)),
@@ -180,8 +191,9 @@ async def run_compare(cases: Sequence[GraspCase], contenders: Sequence[Contender
                 except HandbusError as exc:       # this run could not finish: say why, carry on
                     row.update(error=str(exc), attempts=attempt)
                 else:
-                    row.update(case_metrics(trace, timeline), error=None, simulated_s=round(trace.simulated_s, 3),
-                               attempts=attempt)
+                    metrics = case_metrics(trace, timeline)
+                    row.update(metrics, drop_reason=drop_reason(trace, metrics), error=None,
+                               simulated_s=round(trace.simulated_s, 3), attempts=attempt)
                     simulated += trace.simulated_s
                     if i == 0:
                         traces[contender.name] = trace
@@ -252,8 +264,8 @@ def objects_table(document: dict) -> str:
             if r.get("error") is not None:
                 cells.append("error")
             else:
-                cells.append(f"{'DROP' if r['dropped'] else 'held'} {r['peak_over_min']:.2f}x "
-                             f"{r['slip_mm']:.1f}mm")
+                what = f"DROP ({short(r.get('drop_reason'))})" if r["dropped"] else "held"
+                cells.append(f"{what} {r['peak_over_min']:.2f}x {r['slip_mm']:.1f}mm")
         rows.append(cells)
     return _grid(rows)
 
@@ -266,6 +278,8 @@ def summary_table(document: dict) -> str:
         s = document["summary"][c["name"]]
         held = s["finished"] - s["drops"]
         drops = f"{s['drops']}/{s['finished']}" + (f" ({s['errors']} err)" if s["errors"] else "")
+        if s.get("drop_reasons"):
+            drops += " (" + ", ".join(f"{why} {n}" for why, n in s["drop_reasons"].items()) + ")"
         rows.append([c["name"], c["paper"], drops,
                      _fmt_range(s["peak_over_min_median"], s["peak_over_min_range"]),
                      _fmt_range(s["hold_over_min_median"], s["hold_over_min_range"]),
