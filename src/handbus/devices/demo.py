@@ -143,6 +143,7 @@ async def run_demo(spec: RigSpec, *, grasp_force: float, acceleration: float, di
         while not move.done():
             await hold_force(rig, grasp_force, rig.period_s, trace, clock)
         await move
+        move_stop = clock[0]                # the table stands still from here (the shading ends)
         await hold_force(rig, grasp_force, 0.5, trace, clock)
         move_end = clock[0]
 
@@ -161,7 +162,7 @@ async def run_demo(spec: RigSpec, *, grasp_force: float, acceleration: float, di
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "demo.json").write_text(json.dumps({"summary": summary, "trace": vars(trace)}, default=float, indent=1))
-        plot(trace, out / "demo.png", move_start, move_end)
+        plot(trace, out / "demo.png", move_start, move_stop, contact_t, grasp_force)
         summary["figure"] = str(out / "demo.png")
     return summary
 
@@ -190,12 +191,15 @@ def summarise(trace: Trace, contact_t, move_start, move_end, spec: RigSpec) -> d
     }
 
 
-def plot(trace: Trace, path: Path, move_start: float, move_end: float) -> None:
+def plot(trace: Trace, path: Path, move_start: float, move_stop: float, contact_t: float | None = None,
+         grasp_force: float | None = None) -> None:
+    """Three panels over rig time; shaded while the table moves (start to standstill), the
+    contact marked, and the caption says what the spike there is."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8.6), sharex=True)
     axes[0].plot(trace.t, trace.grasp_left, label="grasp force F left (F/T Fz)")
     axes[0].plot(trace.t, trace.grasp_right, label="grasp force F right (F/T Fz)")
     axes[0].plot(trace.t, trace.tactile_left, ":", label="tactile total force left")
@@ -205,10 +209,20 @@ def plot(trace: Trace, path: Path, move_start: float, move_end: float) -> None:
     axes[2].plot(trace.t, [z * 1000 for z in trace.table_z], label="table position")
     axes[2].set_ylabel("mm"); axes[2].set_xlabel("rig time [s]"); axes[2].legend(loc="best", fontsize=8)
     for ax in axes:
-        ax.axvspan(move_start, move_end, color="0.9")
+        ax.axvspan(move_start, move_stop, color="0.9")
+        if contact_t is not None:
+            ax.axvline(contact_t, color="0.5", lw=0.8, ls="--")
         ax.grid(True, alpha=0.3)
+    if contact_t is not None:
+        axes[0].annotate("contact", (contact_t, axes[0].get_ylim()[1]), xytext=(3, -12),
+                         textcoords="offset points", fontsize=8, color="0.3")
     fig.suptitle("hand-demo: reference rig through the drivers (shaded: table moving down)")
-    fig.tight_layout()
+    target = f"{grasp_force:g} N" if grasp_force is not None else "the target"
+    fig.text(0.01, 0.01, f"At contact (dashed) the fingers still close at {APPROACH_RAD_S:g} rad/s of the motor: "
+             f"the grasp force overshoots {target}\nfor a few periods (the fingers' momentum into the object) "
+             f"until the force loop, 1/{1 / FORCE_GAIN_RAD_S_PER_N:g} rad/s per N, has slowed them.",
+             fontsize=7.5, color="0.25", va="bottom")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -209,6 +209,10 @@ def evaluate(trace: WeightTrace) -> tuple[list[Check], dict]:
 
 
 def plot(trace: WeightTrace, directory: Path) -> Path:
+    """Both boards visible in every panel (they carry half the weight each and read within
+    a count of each other, so drawn the same way one hid the other): the right board dashed
+    over the left one's wider line, the zoom with each board on its own level, the
+    histogram's bars side by side."""
     fig = new_figure(1, 1, size=(10.0, 8.0))[0]
     fig.clear()
     grid = fig.add_gridspec(2, 2, height_ratios=[1.0, 1.0])
@@ -219,8 +223,8 @@ def plot(trace: WeightTrace, directory: Path) -> Path:
     t = np.asarray(trace.t)
     fl, fr = np.asarray(trace.fx_left), np.asarray(trace.fx_right)
     ax_all.plot(t, fl + fr, color="k", lw=1.0, label="f = Fx left + Fx right (drivers)")
-    ax_all.plot(t, fl, color="C0", lw=0.8, label="Fx left")
-    ax_all.plot(t, fr, color="C1", lw=0.8, label="Fx right")
+    ax_all.plot(t, fl, color="C0", lw=2.6, alpha=0.7, label="Fx left")
+    ax_all.plot(t, fr, color="C1", lw=1.0, ls="--", label="Fx right (dashed: on top of Fx left)")
     ax_all.axhline(mg, color="C3", ls="--", lw=1.0, label=f"m g = {mg:.4f} N")
     ax_all.axhspan(mg * (1 - WEIGHT_TOLERANCE), mg * (1 + WEIGHT_TOLERANCE), color="C3", alpha=0.1,
                    label=f"m g ± {100 * WEIGHT_TOLERANCE:g} %")
@@ -236,27 +240,37 @@ def plot(trace: WeightTrace, directory: Path) -> Path:
     ax_all.legend(handles[0] + extra[0], handles[1] + extra[1], loc="center left", fontsize=8)
 
     q = trace.quantum["ft_left"]
-    record = trace.boards["ft_left"]
-    fx = np.asarray(record.fx)
-    n = min(len(fx), 150)
-    ts = trace.hang_start + np.arange(n) * (t[1] - t[0])
-    base = np.median(fx)
-    ax_zoom.step(ts, (fx[:n] - base) / q, where="post", color="C0", lw=1.0)
-    ax_zoom.set_yticks(np.arange(np.floor((fx[:n].min() - base) / q) - 1, np.ceil((fx[:n].max() - base) / q) + 2))
-    ax_zoom.set_xlabel("simulated time [s]")
-    ax_zoom.set_ylabel(f"Fx left - {base:.4f} N  [counts of {q * 1000:.4f} mN]")
-    ax_zoom.set_title("Fx left, zoomed: whole counts of gauge 0", fontsize=10)
-
+    dt = t[1] - t[0]
+    shift = {"ft_left": 0.0, "ft_right": -4.0}        # counts: each board on its own level
+    lo = hi = 0.0
     for board, colour in (("ft_left", "C0"), ("ft_right", "C1")):
+        fx = np.asarray(trace.boards[board].fx)
+        n = min(len(fx), 150)
+        ts = trace.hang_start + np.arange(n) * dt
+        base = np.median(fx)
+        counts = (fx[:n] - base) / trace.quantum[board] + shift[board]
+        ax_zoom.step(ts, counts, where="post", color=colour, lw=1.0)
+        ax_zoom.text(ts[-1], shift[board] + 0.35, f"{board} - {base:.4f} N", color=colour, ha="right", fontsize=8)
+        lo, hi = min(lo, counts.min()), max(hi, counts.max())
+    ax_zoom.set_yticks(np.arange(np.floor(lo) - 1, np.ceil(hi) + 2))
+    ax_zoom.set_ylim(np.floor(lo) - 1, np.ceil(hi) + 1.5)
+    ax_zoom.set_xlabel("simulated time [s]")
+    ax_zoom.set_ylabel(f"Fx - median  [counts of {q * 1000:.4f} mN]")
+    ax_zoom.set_title("Fx of both boards, zoomed: whole counts of gauge 0\n(ft_right drawn 4 counts lower)",
+                      fontsize=10)
+
+    n_samples = len(trace.boards["ft_left"].fx)
+    for board, colour, side in (("ft_left", "C0", -0.15), ("ft_right", "C1", 0.15)):
         values = np.asarray(trace.boards[board].fx)
         offset = np.median(values)
-        rel = (values - offset) / q
-        bins = np.arange(np.floor(rel.min()) - 1.5, np.ceil(rel.max()) + 1.5, 0.04)
-        ax_hist.hist(rel, bins=bins, color=colour, alpha=0.7,
-                     label=f"{board} (median {offset:.4f} N)")
+        # nearest whole count: Fx also carries the other gauges' small cross terms (matrix row)
+        levels, counts = np.unique(np.round((values - offset) / trace.quantum[board]), return_counts=True)
+        ax_hist.bar(levels + side, counts, width=0.28, color=colour, label=f"{board} (median {offset:.4f} N)")
     ax_hist.set_xlabel(f"Fx - median  [quanta of 25/4096 N = {q * 1000:.4f} mN]")
     ax_hist.set_ylabel("samples")
-    ax_hist.set_title(f"Histogram of {len(fx)} samples per board: discrete levels", fontsize=10)
+    ax_hist.set_xticks(np.arange(np.min(ax_hist.get_xlim()) // 1, np.max(ax_hist.get_xlim()) // 1 + 1))
+    ax_hist.set_title(f"Histogram of {n_samples} samples per board: discrete levels\n(nearest whole count; "
+                      f"the boards' bars side by side)", fontsize=10)
     ax_hist.legend(fontsize=8)
     return save(fig, directory, f"{NAME}.png")
 

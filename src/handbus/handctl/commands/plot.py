@@ -1,6 +1,6 @@
 """handctl plot: a figure (PNG) of a recording's telemetry or of a raw CAN log.
 
-    handctl plot rec/run1                                   # every device's fields, one panel each
+    handctl plot rec/run1                                   # one panel per quantity, SI units, state bands
     handctl plot rec/run1 --signals ft_left.gauge0 gripper.velocity_inc_s --out grip.png
     handctl plot trace.blf --signals FT_SAMPLE_A.Gauge0 "TPDO1@gripper.Velocity actual value"
 
@@ -9,6 +9,12 @@ telemetry), one device's telemetry directory or .parquet file, or a raw log (.bl
 decoded with hand.dbc and the drives' EDS (signal names: handbus/handctl/tools/plot_data.py).
 The figure goes to --out (default: plot.png in the recording, or the log's name with .png).
 An unknown signal is refused with the list of the ones there are.
+
+A recording's telemetry without --signals is drawn for a person to read at a glance
+(handbus/handctl/tools/plot_figure.py): one panel per physical quantity in SI (a --direct
+recording's wire units converted with the rig file: --rig, else the packaged rig of the
+recording's name), lines named by device, statuswords and modes as state bands, the whole
+recording on the time axis.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ def _series(args):
             tables = {d: rec.telemetry(d) for d in rec.devices}
         except (FileNotFoundError, ValueError, KeyError) as exc:
             raise BadInput(f"{src}: {exc}") from None
+        if tables and not args.signals:
+            return _Figure(tables, _rig_of(args, rec.manifest.get("rig"))), src / "plot.png"
         if tables:
             return telemetry_series(tables, args.signals), src / "plot.png"
         if rec.raw_path.is_file():
@@ -59,10 +67,35 @@ def _series(args):
         except (FileNotFoundError, OSError, ValueError) as exc:
             raise BadInput(f"{src}: {exc}") from None
         device = (src if src.is_dir() else src.parent).name
-        return telemetry_series({device: table}, args.signals), (src if src.is_dir() else src.parent) / "plot.png"
+        where = (src if src.is_dir() else src.parent) / "plot.png"
+        if not args.signals:
+            return _Figure({device: table}, _rig_of(args, None)), where
+        return telemetry_series({device: table}, args.signals), where
     from handbus.handctl.commands.replay import checked_frames, read_log
     spec = load_rig_file(args.rig)
     return raw_log_series(checked_frames(read_log(src), src), args.signals, spec), src.with_suffix(".png")
+
+
+class _Figure:
+    """A recording's telemetry, for plot_figure (the default view)."""
+
+    def __init__(self, tables: dict, spec):
+        self.tables, self.spec = tables, spec
+
+    def empty(self) -> bool:
+        return all(t.num_rows == 0 for t in self.tables.values())
+
+
+def _rig_of(args, rig_name: str | None):
+    """The rig file that names the nodes and scales the wire units: --rig, else the packaged
+    rig of the recording's name, else None (wire units stay, labelled)."""
+    from handbus.handctl.tools.direct_bus import load_rig_file
+    from handbus.rig_catalog import packaged_rigs
+
+    if args.rig is not None:
+        return load_rig_file(args.rig)
+    path = packaged_rigs().get(rig_name or "")
+    return load_rig_file(path) if path is not None else None
 
 
 def plot_series(series, out: Path, title: str) -> Path:
@@ -101,6 +134,15 @@ def run(args) -> int:
         raise BadInput(f"--out {out}: the directory {out.parent} does not exist")
     if out.suffix.lower() != ".png":
         raise BadInput(f"--out {out}: the figure is a PNG; name it *.png")
+    if isinstance(series, _Figure):
+        from handbus.handctl.tools.plot_figure import telemetry_figure
+        if series.empty():
+            print(f"handctl plot: {args.source}: nothing to plot (the telemetry has no rows: was anything "
+                  f"streaming? handctl record --direct --bring-up records a rig no host runs)")
+            return EXIT_FAILED
+        drawn = telemetry_figure(series.tables, series.spec, out, args.title or args.source.name)
+        print(f"wrote {out} ({drawn['lines']} signals, {drawn['samples']} samples, {len(drawn['panels'])} panels)")
+        return EXIT_PASSED
     if not series or all(len(s.t) == 0 for s in series):
         print(f"handctl plot: {args.source}: nothing to plot (no samples of the chosen signals)")
         return EXIT_FAILED
