@@ -24,6 +24,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import RigSpec, load_rig
@@ -191,6 +193,21 @@ def summarise(trace: Trace, contact_t, move_start, move_end, spec: RigSpec) -> d
     }
 
 
+def _contact_caption(trace: Trace, contact_t: float, grasp_force: float) -> str:
+    """What the spike after contact is, with its measured peak and how long it takes to settle."""
+    t = np.asarray(trace.t)
+    force = np.maximum(np.asarray(trace.grasp_left), np.asarray(trace.grasp_right))
+    after = t >= contact_t
+    peak_i = int(np.argmax(np.where(after, force, -np.inf)))
+    settled = np.flatnonzero(after & (t > t[peak_i]) & (np.abs(force - grasp_force) < 0.1 * grasp_force))
+    settle = f"{t[settled[0]] - contact_t:.2f} s" if settled.size else "the hold"
+    return (f"The spike at contact (dashed): the fingers close at {APPROACH_RAD_S:g} rad/s of the motor until "
+            f"both F/T boards feel 0.2 N; the motor's momentum presses them on into the object (Kx = 80 N per "
+            f"motor rad)\nbefore it stops: {force[peak_i]:.0f} N per finger, {t[peak_i] - contact_t:.3f} s after "
+            f"contact. The force loop ({FORCE_GAIN_RAD_S_PER_N:g} rad/s per N) then backs the fingers off to "
+            f"{grasp_force:g} N (within 10 % after {settle}).")
+
+
 def plot(trace: Trace, path: Path, move_start: float, move_stop: float, contact_t: float | None = None,
          grasp_force: float | None = None) -> None:
     """Three panels over rig time; shaded while the table moves (start to standstill), the
@@ -214,14 +231,11 @@ def plot(trace: Trace, path: Path, move_start: float, move_stop: float, contact_
             ax.axvline(contact_t, color="0.5", lw=0.8, ls="--")
         ax.grid(True, alpha=0.3)
     if contact_t is not None:
-        axes[0].annotate("contact", (contact_t, axes[0].get_ylim()[1]), xytext=(3, -12),
-                         textcoords="offset points", fontsize=8, color="0.3")
+        axes[0].annotate("contact ", (contact_t, 0.92), xycoords=("data", "axes fraction"), ha="right",
+                         fontsize=8, color="0.3")
     fig.suptitle("hand-demo: reference rig through the drivers (shaded: table moving down)")
-    target = f"{grasp_force:g} N" if grasp_force is not None else "the target"
-    fig.text(0.01, 0.01, f"At contact (dashed) the fingers still close at {APPROACH_RAD_S:g} rad/s of the motor: "
-             f"the grasp force overshoots {target}\nfor a few periods (the fingers' momentum into the object) "
-             f"until the force loop, 1/{1 / FORCE_GAIN_RAD_S_PER_N:g} rad/s per N, has slowed them.",
-             fontsize=7.5, color="0.25", va="bottom")
+    if contact_t is not None and grasp_force is not None:
+        fig.text(0.01, 0.01, _contact_caption(trace, contact_t, grasp_force), fontsize=7.5, color="0.25", va="bottom")
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
