@@ -20,6 +20,7 @@ import os
 import socket
 import subprocess
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -235,8 +236,9 @@ def plot(trace: Trace, path: Path, move_start: float, move_stop: float, contact_
                          fontsize=8, color="0.3")
     fig.suptitle("hand-demo: reference rig through the drivers (shaded: table moving down)")
     if contact_t is not None and grasp_force is not None:
-        fig.text(0.01, 0.01, _contact_caption(trace, contact_t, grasp_force), fontsize=7.5, color="0.25", va="bottom")
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+        caption = textwrap.fill(_contact_caption(trace, contact_t, grasp_force).replace("\n", " "), 150)
+        fig.text(0.01, 0.01, caption, fontsize=7.5, color="0.25", va="bottom")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
