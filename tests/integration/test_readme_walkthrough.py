@@ -151,12 +151,14 @@ def test_bad_input_through_the_daemon_is_exit_2_and_hints_are_commands(daemon, c
 def test_grasp_on_a_fresh_armed_daemon_closes_and_holds(daemon):
     """Nothing enabled the gripper before (no jog): arm, then grasp as documented."""
     assert daemon.handctl("handctl daemon arm").returncode == 0
-    grasp = daemon.handctl("handctl daemon grasp force=2.0")
-    assert grasp.returncode == 0, grasp.stderr
-    assert "force_target: 2.0" in grasp.stdout and "touched_at_position" in grasp.stdout
-    released = daemon.handctl("handctl daemon release")
-    assert released.returncode == 0, released.stderr
-    assert daemon.handctl("handctl daemon disarm").returncode == 0
+    try:
+        grasp = daemon.handctl("handctl daemon grasp force=2.0")
+        assert grasp.returncode == 0, grasp.stderr
+        assert "force_target: 2.0" in grasp.stdout and "touched_at_position" in grasp.stdout
+        released = daemon.handctl("handctl daemon release")
+        assert released.returncode == 0, released.stderr
+    finally:                      # the walk-through after this starts from a ready daemon, as the README's
+        daemon.handctl("handctl daemon disarm")
 
 
 SKIPPED = ("handctl jog servo gripper", "handctl calibrate ft ft_left --fit")   # interactive; the 40 s calibration
