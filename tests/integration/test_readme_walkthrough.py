@@ -151,6 +151,10 @@ def test_bad_input_through_the_daemon_is_exit_2_and_hints_are_commands(daemon, c
 def test_grasp_on_a_fresh_armed_daemon_closes_and_holds(daemon):
     """Nothing enabled the gripper before (no jog): arm, then grasp as documented."""
     assert daemon.handctl("handctl daemon arm").returncode == 0
+    # From fully open the fingers need ~6 s at approach_speed; on this shared machine the
+    # free-running emulator runs at ~2/3 of the clock, past the default 8 s close_timeout
+    # (rig time): room for that, nothing else changed
+    assert daemon.handctl("handctl daemon set_params close_timeout=30").returncode == 0
     try:
         grasp = daemon.handctl("handctl daemon grasp force=2.0")
         assert grasp.returncode == 0, grasp.stderr
