@@ -67,8 +67,12 @@ def check_node(spec, name: str, kinds: tuple[str, ...], what: str):
     for n in nodes:
         if n.name == name:
             return n
-    raise BadInput(f"rig '{spec.name}' has no {what} named '{name}' ({what}s: "
-                   f"{', '.join(n.name for n in nodes) or 'none'})")
+    other = next((n for n in spec.nodes if n.name == name), None)
+    # a node of another kind: say what it is and, for the two jog kinds, the command that moves it
+    instead = {"ball_screw_table": f"; move it with: handctl jog table {name} --to POS or --by D (m)",
+               "servo_amp": f"; jog it with: handctl jog servo {name}"}.get(other.kind, "") if other else ""
+    what_it_is = f"'{name}' is a {other.kind}, not a {what}{instead}" if other else f"no {what} named '{name}'"
+    raise BadInput(f"rig '{spec.name}': {what_it_is} ({what}s: {', '.join(n.name for n in nodes) or 'none'})")
 
 
 def rig_spec_for(args):
