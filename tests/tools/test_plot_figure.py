@@ -63,3 +63,19 @@ def test_the_figure_has_one_panel_per_quantity_bands_for_states_and_nothing_cove
     assert set(drawn["legends"][-1]) == {"switch on disabled", "operation enabled", "cyclic sync velocity", "none"}
     assert drawn["xlim"] == drawn["span"] == (0.0, 2.5)          # the whole recording, both devices
     assert drawn["legends_outside"] and drawn["title_clear"]
+
+
+def test_a_daemon_recording_in_si_keeps_its_units_and_leaves_the_diagnostics_out(tmp_path):
+    n = 100
+    t = np.linspace(0.0, 1.0, n)
+    ft = pa.table({"seq": np.arange(n), "t": t, **{k: np.full(n, 0.5) for k in ("fx", "fy", "fz", "mx", "my", "mz")},
+                   "saturated": np.zeros(n, dtype=bool), "valid": np.ones(n, dtype=bool)})
+    drive = pa.table({"seq": np.arange(n), "t": t, "position": t, "velocity": np.ones(n), "current": np.zeros(n),
+                      "statusword": np.full(n, 0x0237), "state": ["OPERATION_ENABLED"] * n})
+    loop = pa.table({"seq": np.arange(n), "t": t, "iterations": np.arange(n), "overruns": np.zeros(n)})
+    drawn = telemetry_figure({"ft_left": ft, "gripper": drive, "loop": loop}, SPEC, tmp_path / "d.png", "d")
+    assert drawn["panels"] == ["force [N]", "torque [N m]", "angle [rad]", "angular velocity [rad/s]",
+                               "current [A]", "states"]
+    assert drawn["legends"][1] == ["ft_left mx", "ft_left my", "ft_left mz"]
+    assert drawn["legends"][-1] == ["operation enabled"]
+    assert drawn["panels"].count("states") == 1

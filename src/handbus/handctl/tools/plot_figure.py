@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handbus.handctl.tools.plot_units import QUANTITIES, Converted, convert, state_names
+from handbus.handctl.tools.plot_units import DIAGNOSTIC_DEVICES, QUANTITIES, Converted, convert, state_names
 
 MAX_PANELS = 12
 _BAND_COLOURS = ["#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3", "#8c8c8c",
@@ -71,6 +71,8 @@ def telemetry_figure(tables: dict, spec, out: Path, title: str) -> dict:
     bands: list[tuple[str, np.ndarray, list[str]]] = []
     t_min, t_max = np.inf, -np.inf
     for device in sorted(tables):
+        if device in DIAGNOSTIC_DEVICES:
+            continue
         t, columns = device_columns(tables[device])
         if t.size == 0:
             continue

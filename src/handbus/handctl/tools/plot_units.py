@@ -15,7 +15,8 @@ converted here:
   bring-up), untared: the recording has no tare;
 - statuswords, modes and the daemon's state names: state bands (CiA 402 power state, mode of
   operation), never analog traces;
-- counters and flags (seq, sequence, image, saturation bits, ...) are not drawn by default.
+- counters and flags (seq, sequence, image, saturation bits, ...) and the daemon's loop and
+  bus diagnostics streams are not drawn by default (--signals draws them).
 
 Without a rig file (neither --rig nor a packaged rig of the recording's name) the node
 kinds and calibrations are unknown: wire units stay as they are, labelled as such.
@@ -37,6 +38,11 @@ NOT_DRAWN = {"seq", "t", "sequence", "image", "saturation_bits", "fault", "press
 STATE_FIELDS = {"statusword", "mode", "state"}
 
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
+#: The daemon's names of the wrench's moments (telemetry.WRENCH_FIELDS).
+MOMENTS = ("mx", "my", "mz")
+#: The daemon's diagnostics streams: not the rig's physics, so not in the default figure
+#: (`--signals loop.overruns bus.load` draws them).
+DIAGNOSTIC_DEVICES = ("loop", "bus")
 
 
 @dataclass
@@ -89,6 +95,8 @@ def convert(device: str, columns: dict[str, np.ndarray], spec=None) -> tuple[lis
     kind = node.kind if node is not None else None
     lines: list[Converted] = []
     states = [f for f in columns if f in STATE_FIELDS]
+    if "state" in states and "statusword" in states:      # the daemon's: its state name says the same
+        states.remove("statusword")
     rotary = kind != "ball_screw_table"
     done: set[str] = set()
     if kind == "ft_board" and all(f"gauge{i}" in columns for i in range(6)):
@@ -111,7 +119,7 @@ def convert(device: str, columns: dict[str, np.ndarray], spec=None) -> tuple[lis
             continue
         if field in ("position", "velocity", "current", "torque") and kind in ("servo_amp", "ball_screw_table", None):
             lines.append(_si(device, field, rotary, y))
-        elif field in WRENCH:
+        elif field in WRENCH or field in MOMENTS:
             lines.append(Converted(device, field, "force" if field.startswith("f") else "torque",
                                    "N" if field.startswith("f") else "N m", y))
         elif field == "total_force":
