@@ -95,10 +95,12 @@ def convert(device: str, columns: dict[str, np.ndarray], spec=None) -> tuple[lis
     kind = node.kind if node is not None else None
     lines: list[Converted] = []
     states = [f for f in columns if f in STATE_FIELDS]
+    skipped: set[str] = set()
     if "state" in states and "statusword" in states:      # the daemon's: its state name says the same
         states.remove("statusword")
+        skipped.add("statusword")
     rotary = kind != "ball_screw_table"
-    done: set[str] = set()
+    done: set[str] = set(skipped)
     if kind == "ft_board" and all(f"gauge{i}" in columns for i in range(6)):
         wrench = _wrench(spec, node, columns)
         if wrench is not None:
