@@ -345,7 +345,8 @@ class Daemon:
                 self._update_activity()
                 raise asyncio.TimeoutError(f"the fingers did not touch anything within "
                                            f"{params['close_timeout']:g} s (touch = Fz > {params['touch_force']:g} N "
-                                           f"on {', '.join(boards)}); gripper stopped")
+                                           f"on {', '.join(boards)}); gripper stopped. Nothing between the fingers? "
+                                           f"Or a slow machine: handctl daemon set_params close_timeout=30")
             await asyncio.sleep(0.005)
         self._switch(close, controller)
         self._update_activity()
