@@ -187,6 +187,7 @@ class Daemon(DaemonLifecycle):
         self._activities: dict[str, int] = {}
         self.started = time.time()
         self.exit_code = 0
+        self.stop_reason: str | None = None     # why run() returned (a signal's name, ...)
 
     # -- status -----------------------------------------------------------------------------
     def status(self) -> dict:
@@ -523,7 +524,8 @@ class Daemon(DaemonLifecycle):
                 self._update_activity()
                 raise asyncio.TimeoutError(f"the fingers did not touch anything within "
                                            f"{params['close_timeout']:g} s (touch = Fz > {params['touch_force']:g} N "
-                                           f"on {', '.join(boards)}); gripper stopped")
+                                           f"on {', '.join(boards)}); gripper stopped. Nothing between the fingers? "
+                                           f"Or a slow machine: handctl daemon set_params close_timeout=30")
             await asyncio.sleep(0.005)
         self._switch(close, controller)
         self._update_activity()
@@ -537,7 +539,7 @@ class Daemon(DaemonLifecycle):
         """Record into ``directory`` (the command line's --record: trusted as given) or, for a
         client's record_start, into ``requested`` under the recording directory only."""
         if self.recorder is not None:
-            raise CommandError("wrong_state", f"already recording into {self.recording_dir}; send record_stop first")
+            raise CommandError("wrong_state", f"already recording into {self.recording_dir}; first: handctl daemon record_stop")
         Recorder = self._recorder_class
         if Recorder is None:
             raise CommandError("internal", f"recording is not available in this installation ({self._recorder_error})")
@@ -564,7 +566,7 @@ class Daemon(DaemonLifecycle):
     async def stop_recording(self) -> dict:
         rec = self.recorder
         if rec is None:
-            raise CommandError("wrong_state", "not recording; send record_start first")
+            raise CommandError("wrong_state", "not recording; first: handctl daemon record_start")
         self.recorder = None
         summary = await rec.stop()
         self.status_changed()

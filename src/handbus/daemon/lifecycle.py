@@ -64,9 +64,11 @@ class DaemonLifecycle:
         log.critical("hand-daemon cannot recover: %s; stopping (exit %d) for the service manager "
                      "to restart it", reason, EXIT_UNRECOVERABLE)
         self.exit_code = EXIT_UNRECOVERABLE
+        self.stop_reason = self.stop_reason or f"cannot recover: {reason}"
         self._main_loop.call_soon_threadsafe(self._stop.set)
 
-    def request_stop(self) -> None:
+    def request_stop(self, reason: str = "stop requested") -> None:
+        self.stop_reason = self.stop_reason or reason
         self._stop.set()
 
     # -- supervisor (control thread) ------------------------------------------------------
@@ -138,7 +140,7 @@ class DaemonLifecycle:
         self._main_loop = loop = asyncio.get_running_loop()
         self.outbox = Outbox(loop)
         for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, self.request_stop)
+            loop.add_signal_handler(sig, self.request_stop, sig.name)
         self.control.start()
         self.control.call_soon(self.state.add_listener, self._on_state)
         try:
@@ -265,7 +267,7 @@ class DaemonLifecycle:
                 jobs.append(drv.capture_baseline(BASELINE_IMAGES, progress=False, timeout_s=idle_s))
         for name, result in zip(names, await asyncio.gather(*jobs, return_exceptions=True)):
             if isinstance(result, Exception):
-                log.warning("%s not zeroed at start (send tare {\"device\": \"%s\"}): %s", name, name, result)
+                log.warning("%s not zeroed at start (zero it: handctl daemon tare device=%s): %s", name, name, result)
                 self.untared.append(name)
 
     async def _broker_url(self) -> BrokerUrl:

@@ -12,6 +12,10 @@ With no --mqtt the embedded broker refuses commands without a password: on first
 daemon writes an operator credential to $XDG_STATE_HOME/handbus/operator.json (default
 ~/.local/state/handbus/, mode 0600), which handctl finds by itself; anonymous clients may
 only watch status, telemetry and events. docs/security.md: who may do what, per set-up.
+An external broker (--mqtt or $HANDBUS_MQTT_URL) and the embedded broker's options
+(--broker-port, --broker-password-file, --broker-acl-file) contradict each other: refused.
+It prints one line when it starts, one when the rig is ready (bus, broker, how to connect)
+and one when it stops (and why); warnings and errors go to stderr.
 Exit: 0 after SIGTERM/SIGINT (axes stopped, recording closed, offline published); 2 for a
 bad option or rig file; 1 if the rig cannot come up.
 """
@@ -24,8 +28,9 @@ import logging
 import sys
 from pathlib import Path
 
-from handbus.errors import HandbusError
+from handbus.errors import ConfigError, HandbusError
 from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
+from handbus.daemon.broker_choice import refuse_two_brokers
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -49,7 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--telemetry-rate", action="append", default=[], metavar="NAME=HZ",
                    help="telemetry rate of a device, a kind (servo_amp, ft_board, ...), bus or loop; 0 = off; repeatable")
     broker = p.add_argument_group("embedded broker (when no --mqtt)")
-    broker.add_argument("--broker-port", type=int, default=1883, help="port on 127.0.0.1 (0: any free port)")
+    broker.add_argument("--broker-port", type=int, help="port on 127.0.0.1 (default 1883; 0: any free port)")
     broker.add_argument("--broker-password-file", type=Path,
                         help="mosquitto_passwd file: its accounts replace the local operator credential and "
                              "anonymous clients are refused (the daemon logs in with an account of its own)")
@@ -117,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--sim-port {args.sim_port}: only with --sim (a real rig's port is in its rig file)")
         if not 1 <= args.sim_port <= 65535:
             parser.error(f"--sim-port {args.sim_port}: must be 1..65535")
+    refuse_two_brokers(parser, args)      # an external URL would silently drop the embedded broker's options
     if not 0 <= args.broker_port <= 65535:
         parser.error(f"--broker-port {args.broker_port}: must be 0..65535")
     if args.mqtt and (args.broker_password_file or args.broker_acl_file):
@@ -156,14 +162,20 @@ def main(argv: list[str] | None = None) -> int:
     except (HandbusError, ValueError) as exc:
         print(f"hand-daemon: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from handbus.daemon.daemon_lines import StatusLines
+    lines = StatusLines(daemon)          # starting now, ready once up, stopped (and why) at the end
     try:
-        return asyncio.run(daemon.run())
-    except HandbusError as exc:
+        code = asyncio.run(daemon.run())
+    except ConfigError as exc:           # the rig file and the bus disagree: bad input, as --help says
         print(f"hand-daemon: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    except RuntimeError as exc:
+        lines.stopped(EXIT_BAD_INPUT, exc)
+        return EXIT_BAD_INPUT
+    except (HandbusError, RuntimeError) as exc:
         print(f"hand-daemon: {exc}", file=sys.stderr)
+        lines.stopped(EXIT_FAILED, exc)
         return EXIT_FAILED
+    lines.stopped(code)
+    return code
 
 
 if __name__ == "__main__":

@@ -20,9 +20,12 @@ import os
 import socket
 import subprocess
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode
@@ -143,6 +146,7 @@ async def run_demo(spec: RigSpec, *, grasp_force: float, acceleration: float, di
         while not move.done():
             await hold_force(rig, grasp_force, rig.period_s, trace, clock)
         await move
+        move_stop = clock[0]                # the table stands still from here (the shading ends)
         await hold_force(rig, grasp_force, 0.5, trace, clock)
         move_end = clock[0]
 
@@ -161,7 +165,7 @@ async def run_demo(spec: RigSpec, *, grasp_force: float, acceleration: float, di
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "demo.json").write_text(json.dumps({"summary": summary, "trace": vars(trace)}, default=float, indent=1))
-        plot(trace, out / "demo.png", move_start, move_end)
+        plot(trace, out / "demo.png", move_start, move_stop, contact_t, grasp_force)
         summary["figure"] = str(out / "demo.png")
     return summary
 
@@ -190,12 +194,30 @@ def summarise(trace: Trace, contact_t, move_start, move_end, spec: RigSpec) -> d
     }
 
 
-def plot(trace: Trace, path: Path, move_start: float, move_end: float) -> None:
+def _contact_caption(trace: Trace, contact_t: float, grasp_force: float) -> str:
+    """What the spike after contact is, with its measured peak and how long it takes to settle."""
+    t = np.asarray(trace.t)
+    force = np.maximum(np.asarray(trace.grasp_left), np.asarray(trace.grasp_right))
+    after = t >= contact_t
+    peak_i = int(np.argmax(np.where(after, force, -np.inf)))
+    settled = np.flatnonzero(after & (t > t[peak_i]) & (np.abs(force - grasp_force) < 0.1 * grasp_force))
+    settle = f"{t[settled[0]] - contact_t:.2f} s" if settled.size else "the hold"
+    return (f"The spike at contact (dashed): the fingers close at {APPROACH_RAD_S:g} rad/s of the motor until "
+            f"both F/T boards feel 0.2 N; the motor's momentum presses them on into the object (Kx = 80 N per "
+            f"motor rad)\nbefore it stops: {force[peak_i]:.0f} N per finger, {t[peak_i] - contact_t:.3f} s after "
+            f"contact. The force loop ({FORCE_GAIN_RAD_S_PER_N:g} rad/s per N) then backs the fingers off to "
+            f"{grasp_force:g} N (within 10 % after {settle}).")
+
+
+def plot(trace: Trace, path: Path, move_start: float, move_stop: float, contact_t: float | None = None,
+         grasp_force: float | None = None) -> None:
+    """Three panels over rig time; shaded while the table moves (start to standstill), the
+    contact marked, and the caption says what the spike there is."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8.6), sharex=True)
     axes[0].plot(trace.t, trace.grasp_left, label="grasp force F left (F/T Fz)")
     axes[0].plot(trace.t, trace.grasp_right, label="grasp force F right (F/T Fz)")
     axes[0].plot(trace.t, trace.tactile_left, ":", label="tactile total force left")
@@ -205,10 +227,18 @@ def plot(trace: Trace, path: Path, move_start: float, move_end: float) -> None:
     axes[2].plot(trace.t, [z * 1000 for z in trace.table_z], label="table position")
     axes[2].set_ylabel("mm"); axes[2].set_xlabel("rig time [s]"); axes[2].legend(loc="best", fontsize=8)
     for ax in axes:
-        ax.axvspan(move_start, move_end, color="0.9")
+        ax.axvspan(move_start, move_stop, color="0.9")
+        if contact_t is not None:
+            ax.axvline(contact_t, color="0.5", lw=0.8, ls="--")
         ax.grid(True, alpha=0.3)
+    if contact_t is not None:
+        axes[0].annotate("contact ", (contact_t, 0.92), xycoords=("data", "axes fraction"), ha="right",
+                         fontsize=8, color="0.3")
     fig.suptitle("hand-demo: reference rig through the drivers (shaded: table moving down)")
-    fig.tight_layout()
+    if contact_t is not None and grasp_force is not None:
+        caption = textwrap.fill(_contact_caption(trace, contact_t, grasp_force).replace("\n", " "), 150)
+        fig.text(0.01, 0.01, caption, fontsize=7.5, color="0.25", va="bottom")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

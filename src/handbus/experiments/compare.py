@@ -39,6 +39,7 @@ from typing import Callable, Sequence
 
 from handbus.errors import HandbusError
 from handbus.experiments import runner
+from handbus.experiments.drop_reason import drop_reason, short
 from handbus.experiments.grasp_contenders import CONTENDERS
 from handbus.experiments.grasp_scenario import (AT_REST_M_S, FORCE_RISE_N, HOLD_WINDOW_S, SLIP_ONSET_MARGIN_M,
                                                     CaseTrace, Contender, GraspCase, Timeline, case_metrics,
@@ -55,6 +56,8 @@ DEFAULT_OBJECTS = 8
 DEFAULT_SEED = 1
 
 METRIC_DEFINITIONS = {
+    "drop_reason": "why a dropped object was dropped: lost contact, force limit, too little force or slip "
+                   "(experiments/drop_reason.py)",
     "dropped": f"at the end the object stands on the table again, has left the pads, or still slides "
                f"(> {1e3 * AT_REST_M_S:g} mm/s) (world)",
     "min_force_N": "(m g + added weight) / (2 mu): the least grasp force per finger that holds it hanging",
@@ -122,6 +125,13 @@ def beyond_ceiling(contender: Contender, case: GraspCase) -> bool:
     return contender.force_ceiling_N is not None and case.min_force_N > contender.force_ceiling_N
 
 
+def _count(names) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for name in names:
+        counts[name or "?"] = counts.get(name or "?", 0) + 1
+    return counts
+
+
 def summarise(rows: list[dict]) -> dict:
     """One contender's rows (metrics or errors) -> its summary over the cases it finished."""
     done = [r for r in rows if r.get("error") is None]
@@ -134,6 +144,7 @@ def summarise(rows: list[dict]) -> dict:
         "errors": len(rows) - len(done),
         "drops": sum(r["dropped"] for r in done),
         "drops_beyond_ceiling": sum(r["dropped"] and bool(r.get("beyond_ceiling")) for r in done),
+        "drop_reasons": _count(short(r.get("drop_reason")) for r in done if r["dropped"]),
         "peak_over_min_median": _median(finite("peak_over_min", done)),
         "peak_over_min_range": _range(finite("peak_over_min", done)),
         "hold_over_min_median": _median(finite("hold_over_min", held)),
@@ -189,8 +200,10 @@ async def run_compare(cases: Sequence[GraspCase], contenders: Sequence[Contender
                 except HandbusError as exc:       # this run could not finish: say why, carry on
                     row.update(error=str(exc), attempts=attempt)
                 else:
-                    row.update(case_metrics(trace, timeline), error=None, simulated_s=round(trace.simulated_s, 3),
-                               attempts=attempt, beyond_ceiling=beyond_ceiling(contender, case))
+                    metrics = case_metrics(trace, timeline)
+                    row.update(metrics, drop_reason=drop_reason(trace, metrics), error=None,
+                               simulated_s=round(trace.simulated_s, 3), attempts=attempt,
+                               beyond_ceiling=beyond_ceiling(contender, case))
                     simulated += trace.simulated_s
                     if i == 0:
                         traces[contender.name] = trace
@@ -261,8 +274,11 @@ def objects_table(document: dict) -> str:
             if r.get("error") is not None:
                 cells.append("error")
             else:
-                verdict = ("DROP>cap" if r.get("beyond_ceiling") else "DROP") if r["dropped"] else "held"
-                cells.append(f"{verdict} {r['peak_over_min']:.2f}x {r['slip_mm']:.1f}mm")
+                if r["dropped"]:
+                    what = ("DROP>cap" if r.get("beyond_ceiling") else "DROP") + f" ({short(r.get('drop_reason'))})"
+                else:
+                    what = "held"
+                cells.append(f"{what} {r['peak_over_min']:.2f}x {r['slip_mm']:.1f}mm")
         rows.append(cells)
     return _grid(rows)
 
@@ -275,6 +291,8 @@ def summary_table(document: dict) -> str:
         s = document["summary"][c["name"]]
         held = s["finished"] - s["drops"]
         drops = f"{s['drops']}/{s['finished']}" + (f" ({s['errors']} err)" if s["errors"] else "")
+        if s.get("drop_reasons"):
+            drops += " (" + ", ".join(f"{why} {n}" for why, n in s["drop_reasons"].items()) + ")"
         if s.get("drops_beyond_ceiling"):
             drops += f" ({s['drops_beyond_ceiling']} >cap)"
         rows.append([c["name"], c["paper"], drops,
