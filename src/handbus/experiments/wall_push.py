@@ -39,88 +39,53 @@ the 1 Mbit/s bus costs is the soft fingertip its 9 ms loop needs, not the contro
 gear_friction="presliding", handbus.firmware_sim.world.gear_friction: the same 0.08 N m Coulomb level
 reached over a presliding displacement theta_p at the joint) instead of MuJoCo's Coulomb
 frictionloss (0, the default); docs/rig_model.md, "What sets the force step", has the runs.
+
+Where the parts are: this module has the checks (evaluate, evaluate_reference), the world options,
+validate, run and EXPERIMENT; the timeline, Trace and run_trial are in wall_push_timeline; the
+measures on a trace (fit_step, step_ringing, finger_step_model, ...) in wall_push_analysis; the
+figure in wall_push_plot. All are importable from here as before.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from handbus.controllers.laws.paper3_disturbance_observer import (PAPER_G_DIS_RANGE_RAD_S, PAPER_PERIOD_S,
-                                                          observer_gain, stuck_ramp_rate)
+                                                                  stuck_ramp_rate)
 from handbus.controllers.catalog.paper3_force_position import (COMPONENTS, DOB_DISCRETISATION, NORMAL,  # noqa: F401
                                                                POSTURE_MOVE_S, POSTURE_OMEGA, START_POSTURE,
                                                                FingerForcePosition, FingerSetup, Gains, JointPosture,
                                                                check_loop)
-from handbus.controllers.laws.paper3_modes import PAPER_K_PF, PAPER_K_PF_UNIT, PAPER_K_PP, PAPER_K_VP, Mode
-from handbus.controllers.laws.paper3_stability import check_force_position_modes, loop_poles
-from handbus.controllers.runtime import BusBudgetError, ControlLoop, StepTicker
-from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
-                                          Param)
+from handbus.controllers.laws.paper3_modes import PAPER_K_PF, PAPER_K_PF_UNIT, PAPER_K_PP, PAPER_K_VP, Mode  # noqa: F401
+from handbus.controllers.laws.paper3_stability import check_force_position_modes, loop_poles  # noqa: F401
+from handbus.controllers.runtime import BusBudgetError, ControlLoop, StepTicker  # noqa: F401
+from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError,  # noqa: F401
+                                      ExperimentResult, Param)
 from handbus.experiments.force_step import opened_rig
 from handbus.rig_budget import rig_bus_budget
 from handbus.firmware_sim.world.gear_friction import DEFAULT_DAMPING_RATIO
 from handbus.rig_catalog import packaged_rig
+# The parts of this experiment, each its own module (re-exported here: callers and tests use
+# wall_push.X): the timeline, Trace and the run (wall_push_timeline); what is measured on a trace,
+# the force step's fit and the finger's loop model (wall_push_analysis); the figure (wall_push_plot).
+from handbus.experiments.wall_push_timeline import (  # noqa: F401
+    APPROACH_FROM_S, APPROACH_TO_S, COLLISION_S, COMPARISON_END_S, COMPARISON_FORCE_FROM_S, CONTACT_FORCE_N,
+    CONTACT_TOLERANCE_S, END_S, FCP_FROM_S, FINGER, FORCE_FROM_S, POSTURE_HOLD_S, STEP_AT_S, Trace, _alive,
+    _approach, _mode_at, _schedule, expected_contact_s, run_trial)
+from handbus.experiments.wall_push_analysis import (  # noqa: F401
+    MAX_FORCE_JUMP_N, MAX_POSITION_JUMP_M, MODEL_TIME_CONSTANT_BAND, PAPER_TIME_CONSTANT_S, RINGING_WINDOW_S,
+    RISE_SHARE, STEP_FIT_S, SWITCH_WINDOW_S, TIME_CONSTANT_BAND, FingerStepModel, StepFit, _window,
+    contact_lost_ticks, finger_step_model, first_contact, fit_step, max_tick_change, predicted_time_constants,
+    step_ringing)
+from handbus.experiments.wall_push_plot import plot  # noqa: F401
 
 NAME = "wall-push"
 #: The three-finger rig file of the repository.
 RIG_PATH = packaged_rig("three_finger")
-FINGER = "thumb"
-# START_POSTURE and the posture move (POSTURE_MOVE_S, POSTURE_OMEGA): the catalog's (paper3_force_position).
-#: The hold at the start posture after the move.
-POSTURE_HOLD_S = 0.2
 
-# -- the paper's times (Sec. II-F, Figs. 9-10), s -----------------------------------------
-APPROACH_FROM_S = 0.6
-APPROACH_TO_S = 3.6
-COLLISION_S = 3.0
-#: How far (s) the measured first contact may be from the time P_cmd reaches the wall.
-CONTACT_TOLERANCE_S = 0.15
-FCP_FROM_S = 2.0            # position -> force-constrained position
-FORCE_FROM_S = 6.0          # force-constrained position -> force
-STEP_AT_S = 7.6
-END_S = 10.0
-COMPARISON_FORCE_FROM_S = 5.5
-COMPARISON_END_S = 6.2
-
-#: "In contact": measured normal force above this (N).
-CONTACT_FORCE_N = 0.1
-#: Fit window of the force step (s after the step).
-STEP_FIT_S = 0.3
-#: Mode switches "without jumps": per-tick change limits within SWITCH_WINDOW_S of a switch.
-SWITCH_WINDOW_S = 0.2
-MAX_FORCE_JUMP_N = 0.05
-MAX_POSITION_JUMP_M = 0.2e-3
-#: The paper's force step time constant (Fig. 9c) and the band accepted for the measured step
-#: around it: 20-50 ms. What sets the measured 45 ms (finger_step_model, and runs of this
-#: experiment with the emulator changed, docs/rig_model.md "What sets the force step"):
-#: - not the loop period: the finger's sampled loop without gear friction steps in 27.6 ms at
-#:   9 ms and 28.5 ms at the paper's 0.25 ms, and the emulated run at a 1 ms period (bus
-#:   budget bypassed) measures 44.9 ms against 45.1 ms at 9 ms;
-#: - not the wall: the plate is rigid (the fingertip point moves 0.5008 mm per N of force, the
-#:   layer's 0.5000: the pad-wall contact gives under 0.001 mm per N), as the paper's metal
-#:   plate; with friction on the wall (mu 0.8, frictionless here) the step measured 44 ms;
-#: - g_dis moves it little (120 / 160 rad/s: 50 / 40 ms), the observer map "lowpass" 80 ms;
-#: - the Table I gear friction does: with it off the emulated step takes 28 ms (ringing, no
-#:   friction damps the position loops then). The normal push through eq. 5 (J^T) also tilts the
-#:   pad (103 rad/s^2 against 9 m/s^2 per N); holding the tilt (its position loop, or the flat
-#:   pad rocking back onto the wall) turns flex 3 back against its 0.08 N m (3.7 N of fingertip
-#:   force when it reverses) and the force stalls until the observer has integrated through.
-#:   The joints must move because the fingertip layer is soft (2000 N/m: 0.5 mm per N), which
-#:   the 9 ms loop needs (the finger's loop is unstable from about 4000 N/m, finger_step_model).
-#: So 20-50 ms is the honest band for the measured step on this finger with Table I's friction,
-#: and the check also asks the frictionless loop model for the paper's 30 ms within +-30 %
-#: (the spread of the paper's own g_dis range: 120-160 rad/s give 31-26 ms in that model).
-PAPER_TIME_CONSTANT_S = 0.030
-TIME_CONSTANT_BAND = (2.0 / 3.0, 5.0 / 3.0)
-MODEL_TIME_CONSTANT_BAND = (0.7, 1.3)
-#: Ringing after the step: the force's spread from where it first reaches RISE_SHARE of the step
-#: to STEP_FIT_S after it, and its RMS about the command over RINGING_WINDOW_S after the step.
-RISE_SHARE = 0.9
-RINGING_WINDOW_S = (0.1, 0.3)
 #: The reference run (the paper's direct bus, docs/rig_model.md "The force step on the paper's
 #: direct bus"): the proposed modes once more on the same thumb, controller, gains, gear friction
 #: and emulated firmware, with the servo amps commanded at a period CAN cannot carry for this
@@ -149,48 +114,6 @@ MAX_LAYER_STEP_PHASE = 0.65
 # FingerSetup (the finger's constants, from the emulator's model), Gains, check_loop and the
 # controllers JointPosture and FingerForcePosition (eqs. 1-12): handbus.controllers.catalog.paper3_force_position.
 
-
-# -- the run --------------------------------------------------------------------------------
-
-@dataclass
-class Trace:
-    label: str
-    t: list[float] = field(default_factory=list)
-    position_cmd: list[float] = field(default_factory=list)   # normal component, m (CNT)
-    position: list[float] = field(default_factory=list)
-    force: list[float] = field(default_factory=list)          # normal, N, from the F/T board
-    force_true: list[float] = field(default_factory=list)     # the world's pad-wall normal force
-    target: list[float] = field(default_factory=list)         # the faded force target of the normal
-    force_cmd: list[float] = field(default_factory=list)
-    mode: list[int] = field(default_factory=list)
-    tangential_error: list[float] = field(default_factory=list)  # |P - P_cmd| of y, z (m)
-    torque: list[list[float]] = field(default_factory=list)
-    position_all: list[list[float]] = field(default_factory=list)     # the four CNT components
-    position_cmd_all: list[list[float]] = field(default_factory=list)
-    force_all: list[list[float]] = field(default_factory=list)
-    joints: list[list[float]] = field(default_factory=list)           # q (rad)
-    switches: list[tuple[float, str]] = field(default_factory=list)
-    wall_x: float = math.nan                 # the wall surface along the normal (m, CNT)
-    k_vp: list[float] = field(default_factory=list)
-    bits_per_period: float = math.nan        # measured on the bus over the timeline (exact stuffing)
-
-    def array(self, name: str) -> np.ndarray:
-        return np.asarray(getattr(self, name), dtype=float)
-
-
-def _approach(t: float, travel: float) -> float:
-    """P_cmd along the normal: 0 until 0.6 s, a ramp to ``travel`` at 3.6 s, then held."""
-    s = (t - APPROACH_FROM_S) / (APPROACH_TO_S - APPROACH_FROM_S)
-    return travel * min(1.0, max(0.0, s))
-
-
-def expected_contact_s(params: dict) -> float:
-    """When P_cmd reaches the wall (s): the approach ramp covers ``travel_mm`` from
-    APPROACH_FROM_S to APPROACH_TO_S, so it is at ``wall_gap_mm`` at 0.6 + 3.0 x gap / travel s.
-    The paper's 8 mm of 10 mm give its collision time, COLLISION_S = 3.0 s."""
-    return APPROACH_FROM_S + (APPROACH_TO_S - APPROACH_FROM_S) * params["wall_gap_mm"] / params["travel_mm"]
-
-
 def contact_check(contact: float, contact_cmp: float, params: dict) -> Check:
     """First contact of both runs at the time the commanded travel reaches the wall (the
     paper's t = 3.0 s at its parameters; a nearer wall or a longer travel makes it earlier)."""
@@ -203,284 +126,6 @@ def contact_check(contact: float, contact_cmp: float, params: dict) -> Check:
                  abs(contact - expected) <= CONTACT_TOLERANCE_S and abs(contact_cmp - expected) <= CONTACT_TOLERANCE_S,
                  f"{contact:.3f} s (proposed), {contact_cmp:.3f} s (position control)",
                  f"within {CONTACT_TOLERANCE_S:g} s of {expected:.3g} s (force > {CONTACT_FORCE_N:g} N)")
-
-
-def _schedule(comparison: bool) -> list[tuple[float, Mode]]:
-    if comparison:
-        return [(COMPARISON_FORCE_FROM_S, Mode.FORCE)]
-    return [(FCP_FROM_S, Mode.FORCE_CONSTRAINED_POSITION), (FORCE_FROM_S, Mode.FORCE)]
-
-
-def _mode_at(plan: list[tuple[float, Mode]], t: float) -> Mode:
-    """The normal component's mode at ``t``: the last switch of ``plan`` reached."""
-    mode = Mode.POSITION
-    for at, switched in plan:
-        if t >= at - 1e-9:
-            mode = switched
-    return mode
-
-
-async def run_trial(rig, world, setup: FingerSetup, gains: Gains, params: dict, *, comparison: bool,
-                    progress=lambda fraction: None, bus_budget: bool = True) -> Trace:
-    """Posture, then the timeline (the proposed modes, or position only for the comparison).
-    ``bus_budget`` False: the loop does not check the rig's [bus] bit rate (the reference run
-    on the paper's direct bus, which the virtual bus carries at any rate)."""
-    period = rig.period_s
-    travel, gap = params["travel_mm"] * 1e-3, params["wall_gap_mm"] * 1e-3
-    world.place_object((0.12, 0.12, 0.05))        # the grasp object out of the way
-
-    devices = {j: rig.servo(j) for j in setup.joints}
-    devices[f"ft_{FINGER}"] = rig.ft(f"ft_{FINGER}")
-    loop = ControlLoop(devices, StepTicker(rig.step, period), period,
-                       bus_budget=rig_bus_budget(rig.spec, torque_commands=True) if bus_budget else None)
-    posture = JointPosture(setup, START_POSTURE, g_dis=gains.g_dis)
-    trace = Trace("position control (comparison)" if comparison else "proposed")
-    try:
-        loop.activate(posture)
-        for _ in range(round((POSTURE_MOVE_S + POSTURE_HOLD_S) / period)):
-            await loop.cycle()
-            _alive(loop)
-        # t = 0: the thumb rests beside the wall. The CNT frame is the pad's at this posture (as
-        # measured by the encoders); the experimenter puts the plate `gap` ahead of the pad,
-        # parallel to it (the world's truth of where the pad is).
-        q = np.array([rig.servo(j).position for j in setup.joints]) / setup.gear_ratios
-        cnt = setup.contact_frame(q)
-        origin, pad_axes = world.pad_frame(FINGER)
-        world.place_wall(origin + (gap + world.wall_half_thickness()) * pad_axes[:, 2], normal=-pad_axes[:, 2])
-        ctl = FingerForcePosition(setup, gains, force_limit=params["f_max"], q=q, base_R_cnt=cnt,
-                                  base_p_cnt=setup.kinematics().forward(q)[0], modes=Mode.POSITION,
-                                  ft=f"ft_{FINGER}")
-        loop.switch(posture, ctl)
-        trace.k_vp = list(ctl.k_vp)
-        end = COMPARISON_END_S if comparison else END_S
-        plan = _schedule(comparison)
-        cycles = round(end / period)
-        counters, syncs = rig.pump.counters, rig.sync_stats.syncs
-        bits = counters.bits_in + counters.bits_out
-        for k in range(cycles):
-            t = k * period
-            mode = _mode_at(plan, t)
-            if ctl.modes.modes[NORMAL] != mode:
-                ctl.set_modes([mode, Mode.POSITION, Mode.POSITION, Mode.POSITION])
-                trace.switches.append((t, mode.name))
-            ctl.position_cmd = ctl.hold.copy()
-            ctl.position_cmd[NORMAL] += _approach(t, travel)
-            force = params["f_max"] if (comparison or t < STEP_AT_S) else params["f_step"]
-            ctl.force_cmd = np.array([force, 0.0, 0.0, 0.0])
-            await loop.cycle()
-            _alive(loop)
-            trace.t.append(t)
-            trace.position_cmd.append(float(ctl.position_cmd[NORMAL]))
-            trace.position.append(float(ctl.position[NORMAL]))
-            trace.force.append(float(ctl.force[NORMAL]))
-            trace.force_true.append(world.contact_normal_force(FINGER))
-            trace.target.append(float(ctl.modes.target[NORMAL]))
-            trace.force_cmd.append(force)
-            trace.mode.append(int(ctl.modes.modes[NORMAL]))
-            trace.tangential_error.append(float(np.hypot(*(ctl.position[1:3] - ctl.position_cmd[1:3]))))
-            trace.torque.append(ctl.torque.tolist())
-            trace.position_all.append(ctl.position.tolist())
-            trace.position_cmd_all.append(ctl.position_cmd.tolist())
-            trace.force_all.append(ctl.force.tolist())
-            trace.joints.append(ctl.q.tolist())
-            if k % 50 == 0:
-                progress(k / cycles)
-        trace.bits_per_period = ((counters.bits_in + counters.bits_out - bits)
-                                 / max(1, rig.sync_stats.syncs - syncs))
-    finally:
-        loop.close()
-    trace.wall_x = gap
-    return trace
-
-
-def _alive(loop: ControlLoop) -> None:
-    if not loop.active:
-        raise ExperimentError(f"the controller was stopped: {loop.events[-1].detail if loop.events else 'no reason given'}")
-
-
-# -- evaluation -----------------------------------------------------------------------------
-
-def _window(trace: Trace, a: float, b: float) -> np.ndarray:
-    t = trace.array("t")
-    return (t >= a - 1e-9) & (t < b - 1e-9)
-
-
-def first_contact(trace: Trace) -> float:
-    t, f = trace.array("t"), trace.array("force")
-    idx = np.flatnonzero(f > CONTACT_FORCE_N)
-    return float(t[idx[0]]) if idx.size else math.nan
-
-
-@dataclass(frozen=True)
-class StepFit:
-    time_constant_s: float     # first-order fit F0 + (F1 - F0)(1 - j e^{-t/tau}) ... see fit_step
-    jump: float                # share of the step reached in the first tick (the fit's j: 1 - j)
-    t63_s: float               # first time the force passes 63.2 % of the step (interpolated)
-    overshoot: float           # beyond the target, share of the step
-    rms_residual_n: float
-
-
-def fit_step(trace: Trace, at: float, before: float, after: float) -> StepFit:
-    """Fit F(t) = after - (after - before) * c * exp(-t / tau) to the STEP_FIT_S after the
-    step (t from the step; c < 1 allows the immediate jump a force loop has on a stiff
-    contact, paper3_modes). scipy's curve_fit, started at the paper's 30 ms."""
-    from scipy.optimize import curve_fit
-
-    t, f = trace.array("t"), trace.array("force")
-    sel = (t > at + 1e-9) & (t <= at + STEP_FIT_S + 1e-9)
-    ts, fs = t[sel] - at, f[sel]
-    size = after - before
-
-    def model(x, tau, c):
-        return after - size * c * np.exp(-x / tau)
-
-    (tau, c), _ = curve_fit(model, ts, fs, p0=(PAPER_TIME_CONSTANT_S, 1.0), bounds=((1e-4, 0.0), (1.0, 2.0)))
-    progress = np.concatenate([[0.0], (fs - before) / size])
-    times = np.concatenate([[0.0], ts])
-    above = np.flatnonzero(progress >= 1.0 - math.exp(-1.0))
-    if above.size:
-        i = above[0]
-        x0, x1, y0, y1 = times[i - 1], times[i], progress[i - 1], progress[i]
-        t63 = float(x0 + (1.0 - math.exp(-1.0) - y0) * (x1 - x0) / (y1 - y0)) if y1 != y0 else float(x1)
-    else:
-        t63 = math.nan
-    residual = float(np.sqrt(np.mean((model(ts, tau, c) - fs) ** 2)))
-    return StepFit(float(tau), float(1.0 - c), t63, max(0.0, float(np.max(progress)) - 1.0), residual)
-
-
-def predicted_time_constants(setup: FingerSetup, gains: Gains, period_s: float) -> list[float]:
-    """The slowest force-mode pole of paper3_stability's one-axis loop on the fingertip layer
-    (s), for the normal's mass with the other components free and held."""
-    out = []
-    for mass in setup.checked_masses():
-        case = loop_poles(mass=mass, nominal_mass=mass, g_dis=gains.g_dis, period=period_s,
-                          kappa=gains.k_pf * PAPER_K_PF_UNIT, k_pp=gains.k_pp, k_vp=gains.k_vp, mode="force",
-                          env_stiffness=setup.pad_stiffness, env_damping=setup.pad_damping, delay_samples=0,
-                          dob_discretisation=DOB_DISCRETISATION)
-        s = np.log(case.poles.astype(complex)) / period_s
-        out.append(float(1.0 / np.min(-s.real)))
-    return out
-
-
-@dataclass(frozen=True)
-class FingerStepModel:
-    """The force step of the whole finger's sampled loop without gear friction (finger_step_model)."""
-
-    fit: StepFit
-    spectral_radius: float
-    period_s: float
-    times_s: np.ndarray          # after the step, the run's tick grid
-    response: np.ndarray         # share of the step at those times
-
-
-def finger_step_model(setup: FingerSetup, gains: Gains, period_s: float, *, q=START_POSTURE,
-                      pad_stiffness: float | None = None) -> FingerStepModel:
-    """The force step as run here, on the whole finger, linearised and without gear friction.
-
-    Unlike the one-axis loop of paper3_stability (a single mass: its two cases bracket the
-    finger at 16 and 76 ms), this is the four joints: each joint the nominal inertia J_n the
-    observer assumes (MuJoCo's mass matrix at the start posture has it on the diagonal within
-    7 %; with the full matrix instead the fitted step differs by 0.1 ms), the fingertip layer
-    (``pad_stiffness``, the finger's damping) between the fingertip point and the rigid wall
-    along CNT x (a point contact: no moment about the fingertip point; the flat pad rocks on
-    its edges), integrated exactly over the period with the torque held. The controller as
-    FingerForcePosition runs it at ``q``: eqs. 6-7 (linearised: P = J_s q), the normal in
-    force mode (eq. 8), y, z and the tilt in position mode (eqs. 9-10, K_VP per component),
-    eq. 5, the observer of eqs. 2-4 with DOB_DISCRETISATION, lock-step (the command acts over
-    the period after the reading).
-    The unit step's response is fitted as the run's (fit_step).
-
-    What it shows (docs/rig_model.md): at 9 ms this loop steps in about 28 ms, as at the
-    paper's 0.25 ms; the period is not what slows the emulated step, the gear friction is."""
-    from scipy.linalg import expm
-
-    q = np.asarray(q, dtype=float)
-    k = setup.pad_stiffness if pad_stiffness is None else float(pad_stiffness)
-    c = setup.pad_damping
-    cnt = setup.contact_frame(q)
-    rotate = np.zeros((6, 6))
-    rotate[:3, :3] = rotate[3:, 3:] = cnt.T
-    jac = (rotate @ setup.kinematics().jacobian(q))[list(COMPONENTS)]
-    normal = jac[NORMAL]
-    inertia = setup.nominal_inertia
-    n = inertia.size
-    k_vp = np.array(gains.k_vp_axes(setup.task_inertia(q)))
-    kappa = gains.k_pf * PAPER_K_PF_UNIT
-    b = float(observer_gain(gains.g_dis, period_s, DOB_DISCRETISATION))
-    # plant J_n q'' = tau - J_x^T (k x + c x'), x = J_x q; the torque held over the period
-    a = np.zeros((3 * n, 3 * n))
-    a[:n, n:2 * n] = np.eye(n)
-    a[n:2 * n, :n] = -np.outer(normal, normal) * k / inertia[:, None]
-    a[n:2 * n, n:2 * n] = -np.outer(normal, normal) * c / inertia[:, None]
-    a[n:2 * n, 2 * n:] = np.diag(1.0 / inertia)
-    exp = expm(a * period_s)
-    phi, gamma = exp[:2 * n, :2 * n], exp[:2 * n, 2 * n:]
-
-    def tick(state: np.ndarray, force_cmd: float) -> tuple[np.ndarray, float]:
-        # state: q, q', q' of the tick before, the observer's estimate, the torque last issued
-        qs, qd, qd_prev, estimate, issued = np.split(state, 5)
-        p, pd = jac @ qs, jac @ qd
-        force = k * p[NORMAL] + c * pd[NORMAL]
-        target = k_vp * (gains.k_pp * -p - pd)                       # eqs. 10, 12 (P_cmd = 0)
-        target[NORMAL] = force_cmd                                    # eq. 8
-        measured = np.zeros(len(COMPONENTS))
-        measured[NORMAL] = force
-        a_ref = jac.T @ (kappa * (target - measured)) / inertia       # eq. 5
-        estimate = (1.0 - b) * estimate + b * (issued - inertia * (qd - qd_prev) / period_s)
-        torque = inertia * a_ref + estimate
-        moved = phi @ np.concatenate([qs, qd]) + gamma @ torque
-        return np.concatenate([moved[:n], moved[n:], qd, estimate, torque]), force
-
-    size = 5 * n
-    matrix = np.column_stack([tick(unit, 0.0)[0] for unit in np.eye(size)])
-    radius = float(np.max(np.abs(np.linalg.eigvals(matrix))))
-    # the response on the run's tick grid: the first tick at or after the step issues the command
-    first = math.ceil(STEP_AT_S / period_s - 1e-9) * period_s
-    ticks = int(math.ceil((STEP_AT_S + STEP_FIT_S - first) / period_s)) + 1
-    trace = Trace("finger model")
-    state = np.zeros(size)
-    for i in range(-3, ticks):
-        force = 0.0
-        if i >= 0:
-            state, force = tick(state, 1.0)
-        trace.t.append(first + i * period_s)
-        trace.force.append(force)
-    times = trace.array("t") - STEP_AT_S
-    return FingerStepModel(fit_step(trace, STEP_AT_S, 0.0, 1.0), radius, period_s, times, trace.array("force"))
-
-
-def step_ringing(trace: Trace, at: float, before: float, after: float) -> dict:
-    """How much the force rings after the step (N): its least and largest value from the first
-    tick at RISE_SHARE of the step to STEP_FIT_S after it, the RMS about ``after`` over
-    RINGING_WINDOW_S, and the peak-to-peak of the settled force (1 s after the step to END_S,
-    the stick-slip ripple)."""
-    t, f = trace.array("t"), trace.array("force")
-    after_step = (t > at + 1e-9) & (t <= at + STEP_FIT_S + 1e-9)
-    risen = np.flatnonzero(after_step & (f >= before + RISE_SHARE * (after - before)))
-    spread = f[risen[0]:np.flatnonzero(after_step)[-1] + 1] if risen.size else np.array([math.nan])
-    late = f[_window(trace, at + RINGING_WINDOW_S[0], at + RINGING_WINDOW_S[1])]
-    settled = f[_window(trace, at + 1.0, END_S)]
-    return {"min_after_rise_N": float(np.min(spread)), "max_after_rise_N": float(np.max(spread)),
-            "rms_about_command_N": float(np.sqrt(np.mean((late - after) ** 2))),
-            "rms_window_s": list(RINGING_WINDOW_S),
-            "settled_peak_to_peak_N": float(np.ptp(settled)),
-            "contact_lost_ticks": contact_lost_ticks(trace)}
-
-
-def contact_lost_ticks(trace: Trace) -> int:
-    """Ticks from 0.2 s after the first contact to the end at which the world's pad-wall force
-    is below CONTACT_FORCE_N: the pad bouncing off the wall (it is pressed throughout)."""
-    t, truth = trace.array("t"), trace.array("force_true")
-    contact = first_contact(trace)
-    if not math.isfinite(contact):
-        return 0
-    return int(np.count_nonzero((t >= contact + 0.2) & (truth < CONTACT_FORCE_N)))
-
-
-def max_tick_change(trace: Trace, name: str, at: float) -> float:
-    sel = _window(trace, at - SWITCH_WINDOW_S, at + SWITCH_WINDOW_S)
-    values = trace.array(name)[sel]
-    return float(np.max(np.abs(np.diff(values)))) if values.size > 1 else math.nan
 
 
 def _friction_note(params: dict) -> str:
@@ -653,107 +298,6 @@ def bus_budget_metrics(spec, period_s: float) -> dict:
             "utilisation": rep.utilisation, "max_rate_hz": rep.max_rate_hz, "describe": rep.describe(),
             "paper_0.25ms_bits_per_period": paper.total_bits, "paper_0.25ms_utilisation": paper.utilisation,
             "paper_0.25ms_bit_rate_needed": paper.total_bits / 0.25e-3, "paper_0.25ms_refused": refusal}
-
-
-# -- the figure -----------------------------------------------------------------------------
-
-_MODE_COLOURS = {int(Mode.POSITION): "#dde8f6", int(Mode.FORCE_CONSTRAINED_POSITION): "#f8ecd4",
-                 int(Mode.FORCE): "#e2f2df"}
-_MODE_NAMES = {int(Mode.POSITION): "position", int(Mode.FORCE_CONSTRAINED_POSITION): "force-constrained position",
-               int(Mode.FORCE): "force"}
-
-
-def _shade_modes(ax, trace: Trace) -> None:
-    t, mode = trace.array("t"), np.asarray(trace.mode)
-    start = 0
-    for i in range(1, len(mode) + 1):
-        if i == len(mode) or mode[i] != mode[start]:
-            ax.axvspan(t[start], t[i - 1] + (t[1] - t[0]), color=_MODE_COLOURS[int(mode[start])], lw=0, zorder=0)
-            start = i
-
-
-def plot(proposed: Trace, comparison: Trace, fit: dict, params: dict, period_s: float, path: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from handbus.experiments.figure_layout import save_figure
-    from matplotlib.patches import Patch
-
-    fig, axes = plt.subplots(3, 2, figsize=(13.0, 10.5))
-    for col, trace in enumerate((proposed, comparison)):
-        t = trace.array("t")
-        ax = axes[0, col]
-        _shade_modes(ax, trace)
-        ax.plot(t, 1e3 * trace.array("position_cmd"), "r--", lw=1.3, label="P_cmd (x, CNT)")
-        ax.plot(t, 1e3 * trace.array("position"), "b-", lw=1.2, label="P (x, eq. 7)")
-        ax.axhline(1e3 * trace.wall_x, color="k", lw=1.0, ls=":", label="wall surface")
-        ax.set_ylabel("fingertip position x [mm]")
-        ax.legend(loc="upper left", fontsize=8)
-        ax = axes[1, col]
-        _shade_modes(ax, trace)
-        ax.plot(t, trace.array("force"), "b-", lw=1.2, label="F (x, F/T via eq. 6)")
-        if col == 0:
-            ax.plot(t, trace.array("target"), color="darkorange", lw=1.0, ls="--",
-                    label="force target (cross-faded, eqs. 8-12)")
-            ax.axhline(params["f_max"], color="gray", lw=0.9, ls=":", label=f"F_max = {params['f_max']:g} N")
-        ax.set_ylabel("fingertip force x [N]")
-        ax.set_xlabel("time [s]")
-        ax.legend(loc="upper left", fontsize=8)
-        for a in axes[:2, col]:
-            a.set_xlim(0, t[-1] + period_s)
-            a.grid(True, alpha=0.3)
-    axes[0, 0].set_title("Fig. 9 (a) proposed: position")
-    axes[1, 0].set_title(f"Fig. 9 (b) proposed: force (impact at t = {expected_contact_s(params):.3g} s, "
-                         f"step at t = {STEP_AT_S:g} s)")
-    axes[0, 1].set_title("Fig. 10 (a) position control: position")
-    axes[1, 1].set_title("Fig. 10 (b) position control: force (force mode from t = 5.5 s)")
-
-    ax = axes[2, 0]
-    t, f = proposed.array("t"), proposed.array("force")
-    sel = (t >= STEP_AT_S - 0.05) & (t <= STEP_AT_S + 0.3)
-    ax.plot(1e3 * (t[sel] - STEP_AT_S), f[sel], "bo-", ms=3.5, lw=1.0, label=f"F (every {1e3 * period_s:g} ms tick)")
-    ax.step(1e3 * (t[sel] - STEP_AT_S), proposed.array("force_cmd")[sel], "r--", where="post", lw=1.2,
-            label="F_cmd")
-    x = np.linspace(0.0, 300.0, 200)
-    tau, jump = fit["time_constant_s"], fit["first_tick_jump_share"]
-    size = params["f_step"] - params["f_max"]
-    ax.plot(x, params["f_step"] - size * (1 - jump) * np.exp(-x / (1e3 * tau)), color="green", lw=1.2,
-            label=f"first-order fit: tau = {1e3 * tau:.1f} ms")
-    model = params.get("finger_model")
-    if model is not None:
-        ax.plot(1e3 * model.times_s, params["f_max"] + size * model.response, color="gray", lw=1.0, ls="-.",
-                label=f"finger loop model, no gear friction: tau = {1e3 * model.fit.time_constant_s:.1f} ms")
-    reference, reference_fit = params.get("reference"), params.get("reference_fit")
-    if reference is not None:
-        rt, rf = reference.array("t"), reference.array("force")
-        rsel = (rt >= STEP_AT_S - 0.05) & (rt <= STEP_AT_S + 0.3)
-        ax.plot(1e3 * (rt[rsel] - STEP_AT_S), rf[rsel], color="purple", lw=1.3,
-                label=f"paper's direct bus (reference: {1e3 * reference_fit['period_s']:g} ms, "
-                      f"{reference_fit['pad_stiffness_N_per_m'] / 1e3:g} kN/m fingertip): "
-                      f"tau = {1e3 * reference_fit['time_constant_s']:.1f} ms")
-    if not params.get("presliding_mrad"):      # the Coulomb friction's stall (docs/rig_model.md)
-        ax.annotate("stall: the distal joints reverse and stick\n(gear friction 0.08 N m per joint) until\n"
-                    "the observer integrates through it", xy=(120, 1.27), xytext=(140, 0.64), fontsize=7.5,
-                    arrowprops=dict(arrowstyle="->", lw=0.8))
-    ax.set_xlim(-50, 300)
-    ax.set_xlabel("time after the step at t = 7.6 s [ms]")
-    ax.set_ylabel("fingertip force x [N]")
-    ax.set_title("Fig. 9 (c) force step response (paper: tau about 30 ms)")
-    ax.set_ylim(params["f_max"] - 0.75 * size, params["f_step"] + 0.5 * size)
-    ax.legend(loc="lower right", fontsize=7)
-    ax.grid(True, alpha=0.3)
-
-    ax = axes[2, 1]
-    ax.axis("off")
-    handles = [Patch(color=c, label=f"{_MODE_NAMES[m]} mode") for m, c in _MODE_COLOURS.items()]
-    ax.legend(handles=handles, loc="upper left", fontsize=9, title="control mode of the x component")
-    ax.text(0.0, 0.55, params["summary"], fontsize=9, family="monospace", va="top", transform=ax.transAxes)
-    fig.suptitle(f"wall-push (third paper, Figs. 9-10): the thumb of the emulated three-finger hand\n"
-                 f"DOB + robust acceleration control in torque mode (eqs. 1-7), modes of eqs. 8-12, "
-                 f"{1e3 * period_s:g} ms loop (what 1 Mbit/s CAN carries)")
-    return save_figure(fig, path, dpi=100)      # titles and labels inside the figure
-
 
 # -- the experiment -------------------------------------------------------------------------
 
