@@ -21,6 +21,11 @@ with the table keeps MuJoCo's elliptic-cone friction.
 Derived quantities (contacts, sensors, site poses) are recomputed lazily with ``mj_forward``
 when read after a step; that call does not change the trajectory (checked bit for bit).
 Calling ``step``/``advance`` from inside a running asyncio event loop raises RuntimeError.
+
+Where things are: this module has World's state, stepping, hooks, joints, the motor and the
+table; loading and binding the model and GraspGeometry are in world_model.py, the readings
+(object, fingertips, pad contacts, tactile images, F/T) in world_sensing.py. World,
+GraspGeometry, PhysicsError and PreStepHook import from here as before.
 """
 
 from __future__ import annotations
@@ -28,9 +33,7 @@ from __future__ import annotations
 import asyncio
 import math
 import threading
-from dataclasses import dataclass
 from fractions import Fraction
-from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -41,93 +44,21 @@ from handbus.errors import ConfigError, HandbusError
 from handbus.protocol.tactile_layout import PAD_HEIGHT_M, PAD_WIDTH_M
 
 from .friction import PadFriction, PadFrictionSet, bristle_gains
-from .pad_layer import (LAYER_SHEAR_TO_NORMAL_STIFFNESS, PAD_LAYER_THICKNESS_M, SLIDING_LOAD, partial_slip_factor,
-                        tilt_pressure)
-from .tactile_projection import pressure_from_contacts
+# World's construction (loading, binding, the grasp geometry) and its readings (object, pads,
+# tactile, F/T) are in their own modules; the names callers import from here stay importable.
+from .world_model import _OBJ, _REQUIRED, _SIDES, GraspGeometry, _positive, _WorldModel  # noqa: F401
+from .world_sensing import PAD_LAYER_STIFFNESS_N_M, _WorldSensing  # noqa: F401
 
 __all__ = ["World", "GraspGeometry", "PhysicsError", "PreStepHook"]
 
 PreStepHook = Callable[["World", float], None]
-
-_SIDES = ("left", "right")
-#: The elastic layer under the reference rig's tactile pads, along the normal (N/m): the
-#: third paper's fingertip pad, as on the three-finger hand (its ``<finger>_tip`` slide,
-#: three_finger_hand.xml), 5 mm/N in shear. Imaging only (pad_layer.py): the physics' pad
-#: contact stays the stiff one of reference_rig.xml, its friction the 2e4 N/m bristle.
-PAD_LAYER_STIFFNESS_N_M = 2000.0
-_REQUIRED = {
-    "joint": ("motor", "finger_left", "finger_right", "tip_left", "tip_right", "table_z", "object"),
-    "site": ("ft_left", "ft_right", "pad_left_surface", "pad_right_surface"),
-    "geom": ("pad_left", "pad_right", "object"),
-    "body": ("object", "table"),
-    "equality": ("couple_left", "couple_right"),
-    "actuator": ("motor", "table"),
-    "numeric": (
-        "handbus_gear_ratio",
-        "handbus_pinion_radius",
-        "handbus_rated_torque",
-        "handbus_rated_grasp_force",
-        "handbus_kx",
-    ),
-}
 _SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _FREE_JOINT = int(mujoco.mjtJoint.mjJNT_FREE)
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
-_OBJ = {
-    "joint": mujoco.mjtObj.mjOBJ_JOINT,
-    "site": mujoco.mjtObj.mjOBJ_SITE,
-    "geom": mujoco.mjtObj.mjOBJ_GEOM,
-    "body": mujoco.mjtObj.mjOBJ_BODY,
-    "equality": mujoco.mjtObj.mjOBJ_EQUALITY,
-    "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR,
-    "numeric": mujoco.mjtObj.mjOBJ_NUMERIC,
-    "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
-}
 
 
 class PhysicsError(HandbusError):
     """The simulation diverged (MuJoCo reported bad accelerations and reset the state)."""
-
-
-@dataclass(frozen=True)
-class GraspGeometry:
-    """Drive-train and finger constants of the rig, read from the model (never hard-code).
-
-    Units: SI; motor quantities refer to the motor shaft (rad), finger quantities to one
-    finger. ``k2`` is finger travel per motor radian (the first paper's k2, Fig. 7);
-    ``Kx`` the grasp-force rise per motor radian after contact (second paper, 80 N/rad);
-    ``J``/``B`` the motor-side inertia (incl. reflected finger masses) and viscous damping
-    of the plant J w' = tau - B w that the amplifier's PI velocity loop closes (eq. 7).
-    """
-
-    k2: float
-    gear_ratio: float
-    pinion_radius: float
-    J: float
-    B: float
-    Kx: float
-    finger_spring_stiffness: float
-    rated_torque: float
-    rated_grasp_force: float
-    motor_angle_at_contact: float
-    fingertip_mass: float
-
-    def grasp_force_from_torque(self, tau: float) -> float:
-        """Static grasp force per finger for a motor torque (ideal transmission)."""
-        return tau / (2.0 * self.k2)
-
-    def torque_for_grasp_force(self, force: float) -> float:
-        """Static motor torque that squeezes each finger with ``force`` (N)."""
-        return 2.0 * self.k2 * force
-
-
-def _positive(name: str, value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ConfigError(f"{where}: {name} must be a positive number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ConfigError(f"{where}: {name} must be a positive finite number, got {value!r}")
-    return v
 
 
 # every accepted spelling of a side, looked up once (the F/T boards name their site per sample)
@@ -141,13 +72,17 @@ def _side(name: str) -> str:
     raise ConfigError(f"unknown side {name!r}: use 'left' or 'right' (or pad_/ft_ prefixed)")
 
 
-class World:
+class World(_WorldModel, _WorldSensing):
     """The reference rig in MuJoCo. Build with :meth:`from_file` or :meth:`reference`.
 
     Other rigs subclass it (``hand_world.HandWorld``): they bind their own names
     (``_bind_names``/``_bind_views``/``_compute_geometry``), name their pads and F/T sites
     (``_pad_keys``/``_ft_keys`` and the ``_pad_key``/``_ft_key`` lookups) and keep the
     rest: stepping, time, hooks, joints, the object, pad friction, tactile images, F/T.
+
+    Where the methods are: construction and binding (``from_file``, ``reference``, ``_bind_*``,
+    ``_compute_geometry``) in world_model.py; the object, pads, tactile images and F/T in
+    world_sensing.py; stepping, hooks, joints, the motor and the table here.
     """
 
     #: The pads (pad_<key> geom, pad_<key>_surface site) and F/T sites (ft_<key>) by key.
@@ -206,240 +141,6 @@ class World:
         )
         self._friction_bodies = frozenset({self._object_body, *(p.tip_body for p in self._pads.values())})
         self.reset()
-
-    # ------------------------------------------------------------------ construction
-    @classmethod
-    def from_file(
-        cls,
-        path: str | Path,
-        *,
-        physics_dt: float = 0.0005,
-        object_mass: float = 0.2,
-        object_friction: float = 0.4,
-        object_size: Iterable[float] | None = None,
-        seed: int = 0,
-        **options,
-    ) -> "World":
-        """Load a reference-rig MJCF file and set the construction-time parameters.
-
-        ``object_mass`` (kg) and ``object_friction`` (Coulomb mu of every contact of the
-        object: pads and table) override the file; ``object_size`` (full x, y, z extents in
-        m, box objects only) optionally resizes the object, which keeps standing on the
-        table. ``seed`` seeds :attr:`rng` (for emulators that add noise). ``options`` are the
-        rig's own construction parameters (see :meth:`_edit_spec`; the reference rig has
-        none). Bad values and missing or broken files raise :class:`handbus.errors.ConfigError`.
-        """
-        p = Path(path)
-        where = str(p)
-        if not p.is_file():
-            raise ConfigError(f"MuJoCo model file not found: {where}")
-        dt = _positive("physics_dt", physics_dt, where)
-        mass = _positive("object_mass", object_mass, where)
-        mu = _positive("object_friction", object_friction, where)
-        size = None
-        if object_size is not None:
-            size = [_positive(f"object_size[{i}]", v, where) for i, v in enumerate(object_size)]
-            if len(size) != 3:
-                raise ConfigError(f"{where}: object_size must have 3 entries (x, y, z), got {len(size)}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-            raise ConfigError(f"{where}: seed must be an integer, got {seed!r}")
-        try:
-            spec = mujoco.MjSpec.from_file(where)
-        except Exception as exc:  # MuJoCo raises ValueError with the parser's message
-            raise ConfigError(f"{where}: cannot load MJCF model: {exc}") from exc
-        body, geom = spec.body("object"), spec.geom("object")
-        if body is None or geom is None:
-            raise ConfigError(f"{where}: the model needs a body and a geom named 'object'")
-        mass = cls._edit_spec(spec, where, mass, options)
-        spec.option.timestep = dt
-        geom.friction[0] = mu
-        if size is not None:
-            if geom.type != mujoco.mjtGeom.mjGEOM_BOX:
-                raise ConfigError(f"{where}: object_size needs a box object geom")
-            half = [s / 2.0 for s in size]
-            body.pos[2] = body.pos[2] - geom.size[2] + half[2]
-            geom.size = half
-        body.explicitinertial = True
-        body.mass = mass
-        body.inertia = cls._object_inertia(geom, mass)
-        try:
-            model = spec.compile()
-        except Exception as exc:
-            raise ConfigError(f"{where}: cannot compile MJCF model: {exc}") from exc
-        return cls(model, path=p, seed=int(seed))
-
-    @classmethod
-    def _edit_spec(cls, spec, where: str, object_mass: float, options: dict) -> float:
-        """Apply a rig's own construction ``options`` to the model spec before the object is
-        sized and weighed; returns the object mass to use. The reference rig has none."""
-        if options:
-            raise ConfigError(f"{where}: unknown world option(s) {', '.join(sorted(options))} "
-                              f"(the reference rig takes physics_dt, object_mass, object_friction, "
-                              f"object_size, seed)")
-        return object_mass
-
-    @classmethod
-    def reference(cls, **kw) -> "World":
-        """The packaged reference rig (``handbus/firmware_sim/models/reference_rig.xml``)."""
-        res = resources.files("handbus.firmware_sim").joinpath("models", "reference_rig.xml")
-        with resources.as_file(res) as path:
-            return cls.from_file(path, **kw)
-
-    @staticmethod
-    def _object_inertia(geom, mass: float) -> list[float]:
-        s = list(geom.size)
-        if geom.type == mujoco.mjtGeom.mjGEOM_BOX:
-            x, y, z = (2 * s[0]) ** 2, (2 * s[1]) ** 2, (2 * s[2]) ** 2
-            return [mass * (y + z) / 12, mass * (x + z) / 12, mass * (x + y) / 12]
-        if geom.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            r, h = s[0], 2 * s[1]
-            i = mass * (3 * r * r + h * h) / 12
-            return [i, i, mass * r * r / 2]
-        if geom.type == mujoco.mjtGeom.mjGEOM_SPHERE:
-            i = 0.4 * mass * s[0] ** 2
-            return [i, i, i]
-        raise ConfigError(f"object geom type {geom.type} not supported (box, cylinder, sphere)")
-
-    def _id(self, kind: str, name: str) -> int:
-        i = mujoco.mj_name2id(self.model, _OBJ[kind], name)
-        if i < 0:
-            raise ConfigError(f"{self._path}: no {kind} named {name!r} in the model")
-        return i
-
-    def _bind_names(self) -> None:
-        m = self.model
-        missing = [
-            f"{kind} {name!r}"
-            for kind, names in _REQUIRED.items()
-            for name in names
-            if mujoco.mj_name2id(m, _OBJ[kind], name) < 0
-        ]
-        if missing:
-            raise ConfigError(f"{self._path}: not a reference-rig model, missing " + ", ".join(missing))
-        self._bind_common()
-        self._table_joint = self._id("joint", "table_z")
-        self._table_body = self._id("body", "table")
-        self._table_qadr = int(m.jnt_qposadr[self._table_joint])
-        self._table_dadr = int(m.jnt_dofadr[self._table_joint])
-        table_act = self._id("actuator", "table")
-        if m.actuator_ctrlnum[table_act] != 3:
-            raise ConfigError(f"{self._path}: actuator 'table' must be a pid with input='pos vel ff'")
-        self._table_ctrl = int(m.actuator_ctrladr[table_act])
-        if "motor" not in self._torque_ctrl:
-            raise ConfigError(f"{self._path}: actuator 'motor' must be a <motor> on joint 'motor', gear 1")
-
-    def _bind_common(self) -> None:
-        """Names every rig has: joints, the object, torque actuators, pads and F/T sites."""
-        m = self.model
-        self._joint = {m.joint(i).name: i for i in range(m.njnt)}
-        # (qpos address, dof address, type) per joint: model constants the drives read at
-        # every substep, looked up once instead of three numpy scalar reads per call
-        self._joint_info = {
-            name: (int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), int(m.jnt_type[j])) for name, j in self._joint.items()
-        }
-        self._object_body = self._id("body", "object")
-        self._object_geom = self._id("geom", "object")
-        self._object_qadr = int(m.jnt_qposadr[self._id("joint", "object")])
-        self._object_dadr = int(m.jnt_dofadr[self._id("joint", "object")])
-        # motor-type actuators driving a joint by the joint's name take set_joint_torque
-        self._torque_ctrl: dict[str, int] = {}
-        for a in range(m.nactuator):
-            name = m.actuator(a).name
-            if (
-                name in self._joint
-                and m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-                and m.actuator_trnid[a, 0] == self._joint[name]
-                and m.actuator_ctrlnum[a] == 1
-                and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE
-                and m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
-            ):
-                if m.actuator_gainprm[a, 0] != 1.0 or m.actuator_gear[a, 0] != 1.0:
-                    raise ConfigError(f"{self._path}: torque actuator {name!r} needs gain 1 and gear 1")
-                self._torque_ctrl[name] = int(m.actuator_ctrladr[a])
-        self._pad_geom = {s: self._id("geom", f"pad_{s}") for s in self._pad_keys}
-        self._pad_site = {s: self._id("site", f"pad_{s}_surface") for s in self._pad_keys}
-        self._ft_site = {s: self._id("site", f"ft_{s}") for s in self._ft_keys}
-        self._ft_body = {s: int(m.site_bodyid[self._ft_site[s]]) for s in self._ft_keys}
-        self._ft_adr: dict[str, tuple[int, int]] = {}
-        for s in self._ft_keys:
-            force = torque = None
-            for k in range(m.nsensor):
-                if m.sensor_objtype[k] != mujoco.mjtObj.mjOBJ_SITE or m.sensor_objid[k] != self._ft_site[s]:
-                    continue
-                if m.sensor_type[k] == mujoco.mjtSensor.mjSENS_FORCE:
-                    force = int(m.sensor_adr[k])
-                elif m.sensor_type[k] == mujoco.mjtSensor.mjSENS_TORQUE:
-                    torque = int(m.sensor_adr[k])
-            if force is None or torque is None:
-                raise ConfigError(f"{self._path}: site 'ft_{s}' needs a <force> and a <torque> sensor")
-            self._ft_adr[s] = (force, torque)
-
-    def _bind_views(self) -> None:
-        """numpy views of the MjModel/MjData arrays the per-substep accessors use.
-
-        Each ``data.qvel``-style attribute access builds a new array wrapper (0.25-1 us);
-        the views point into the same buffers, which MuJoCo never reallocates for the life
-        of an MjData (mj_resetData included), so they are read once here."""
-        m, d = self.model, self.data
-        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
-        self._qfrc_applied = d.qfrc_applied
-        self._sensordata, self._site_xmat, self._site_xpos = d.sensordata, d.site_xmat, d.site_xpos
-        self._subtree_com = d.subtree_com
-        self._body_subtreemass, self._gravity = m.body_subtreemass, m.opt.gravity
-
-    def _numeric(self, name: str) -> float:
-        i = self._id("numeric", name)
-        return float(self.model.numeric_data[self.model.numeric_adr[i]])
-
-    def _compute_geometry(self) -> GraspGeometry:
-        m = self.model
-        k2s = []
-        for s in _SIDES:
-            e = self._id("equality", f"couple_{s}")
-            if m.eq_type[e] != mujoco.mjtEq.mjEQ_JOINT or m.eq_obj2id[e] != self._joint["motor"]:
-                raise ConfigError(f"{self._path}: equality 'couple_{s}' must couple finger_{s} to motor")
-            if np.any(m.eq_data[e, 2:5] != 0.0) or m.eq_data[e, 0] != 0.0:
-                raise ConfigError(f"{self._path}: equality 'couple_{s}' must be linear (polycoef 0 k2 0 0 0)")
-            k2s.append(float(m.eq_data[e, 1]))
-        k2 = k2s[0]
-        N = self._numeric("handbus_gear_ratio")
-        r = self._numeric("handbus_pinion_radius")
-        if k2s[1] != k2 or not math.isclose(k2, r / N, rel_tol=1e-9):
-            raise ConfigError(
-                f"{self._path}: coupling polycoef {k2s} disagrees with pinion_radius/gear_ratio = {r / N}"
-            )
-        d = mujoco.MjData(m)
-        mujoco.mj_forward(m, d)
-        M = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, M)
-        dof = {n: int(m.jnt_dofadr[j]) for n, j in self._joint.items()}
-        J = M[dof["motor"], dof["motor"]] + k2 * k2 * (
-            M[dof["finger_left"], dof["finger_left"]] + M[dof["finger_right"], dof["finger_right"]]
-        )
-        B = float(m.dof_damping[dof["motor"]])
-        # motor angle at which both pads touch the object standing centred on the table
-        og = self._object_geom
-        half_x = float(m.geom_size[og, 0])
-        ox = float(d.geom_xpos[og, 0])
-        gaps = [
-            (ox - half_x) - float(d.site_xpos[self._pad_site["left"], 0]),
-            float(d.site_xpos[self._pad_site["right"], 0]) - (ox + half_x),
-        ]
-        tip_body = int(m.jnt_bodyid[self._joint["tip_left"]])
-        return GraspGeometry(
-            k2=k2,
-            gear_ratio=N,
-            pinion_radius=r,
-            J=float(J),
-            B=B,
-            Kx=self._numeric("handbus_kx"),
-            finger_spring_stiffness=float(m.jnt_stiffness[self._joint["tip_left"]]),
-            rated_torque=self._numeric("handbus_rated_torque"),
-            rated_grasp_force=self._numeric("handbus_rated_grasp_force"),
-            motor_angle_at_contact=float(np.mean(gaps) / k2),
-            fingertip_mass=float(m.body_subtreemass[tip_body]),
-        )
-
     # ------------------------------------------------------------------ properties
     @property
     def path(self) -> Path:
@@ -761,214 +462,6 @@ class World:
     def table_velocity(self) -> float:
         with self._lock:
             return float(self._qvel[self._table_dadr])
-
-    # ------------------------------------------------------------------ object and fingertips
-    def object_position(self) -> np.ndarray:
-        """World position (m) of the object's body frame (its centre)."""
-        with self._lock:
-            a = self._object_qadr
-            return self.data.qpos[a : a + 3].copy()
-
-    def object_quaternion(self) -> np.ndarray:
-        with self._lock:
-            a = self._object_qadr
-            return self.data.qpos[a + 3 : a + 7].copy()
-
-    def object_velocity(self) -> np.ndarray:
-        """World linear velocity (m/s) of the object's centre."""
-        with self._lock:
-            a = self._object_dadr
-            return self.data.qvel[a : a + 3].copy()
-
-    def fingertip_position(self, side: str) -> np.ndarray:
-        """World position (m) of the centre of the pad's contact face."""
-        s = self._pad_key(side)
-        with self._lock:
-            self._sync()
-            return self.data.site_xpos[self._pad_site[s]].copy()
-
-    def pad_frame(self, side: str) -> tuple[np.ndarray, np.ndarray]:
-        """(origin, 3x3 rotation with the pad axes as columns), world frame. The pad frame has
-        its origin at the centre of the contact face, z out of the pad toward the object,
-        y up (taxel row 0 is the top row), x = y cross z along the columns (TAXEL_XY)."""
-        s = self._pad_key(side)
-        with self._lock:
-            self._sync()
-            i = self._pad_site[s]
-            return self.data.site_xpos[i].copy(), self.data.site_xmat[i].reshape(3, 3).copy()
-
-    def mark_slip_reference(self) -> None:
-        """Remember which point of the object sits at each pad centre now (see object_slip)."""
-        with self._lock:
-            self._sync()
-            d, b = self.data, self._object_body
-            R_o = d.xmat[b].reshape(3, 3)
-            for s in self._pad_keys:
-                p = d.site_xpos[self._pad_site[s]]
-                self._slip_ref[s] = R_o.T @ (p - d.xpos[b])
-        self.__dict__.pop("_layer_drag_state", None)     # the layer's stick-slip restarts with it
-
-    def object_slip(self, side: str) -> np.ndarray:
-        """Tangential displacement (m, pad frame x and y) of the object relative to the
-        fingertip since :meth:`mark_slip_reference` (or reset). The object slipping down
-        through the fingers gives a negative y."""
-        s = self._pad_key(side)
-        with self._lock:
-            self._sync()
-            d, b = self.data, self._object_body
-            point = d.xpos[b] + d.xmat[b].reshape(3, 3) @ self._slip_ref[s]
-            i = self._pad_site[s]
-            rel = d.site_xmat[i].reshape(3, 3).T @ (point - d.site_xpos[i])
-            return rel[:2].copy()
-
-    def pad_contacts(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Active contacts of a pad: positions (n, 2) in the pad frame (m), normal forces (n,)
-        on the pad (N, compressive positive) and tangential forces (n, 2) exerted by the
-        object on the pad, in the pad frame (N; the pad's friction force shared out in
-        proportion to the normal forces)."""
-        s = self._pad_key(side)
-        with self._lock:
-            self._sync()
-            m, d = self.model, self.data
-            g = self._pad_geom[s]
-            i = self._pad_site[s]
-            origin, R = d.site_xpos[i], d.site_xmat[i].reshape(3, 3)
-            xy, fn = [], []
-            f6 = np.zeros(6)
-            for k in range(d.ncon):
-                c = d.contact[k]
-                if c.efc_address < 0 or g not in (c.geom1, c.geom2):
-                    continue
-                mujoco.mj_contactForce(m, d, k, f6)
-                frame = c.frame.reshape(3, 3)  # rows: normal (geom1 -> geom2), tangent1, tangent2
-                f_on_geom2 = frame.T @ f6[:3]
-                f_on_pad = f_on_geom2 if c.geom2 == g else -f_on_geom2
-                xy.append((R.T @ (c.pos - origin))[:2])
-                fn.append(-(R.T @ f_on_pad)[2])  # the object pushes the pad along -z (into it)
-            if not xy:
-                return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
-            fn_a = np.asarray(fn)
-            total = fn_a.sum()
-            friction_on_pad = -self._pads[s].force
-            share = fn_a / total if total > 0 else np.full(len(fn_a), 1.0 / len(fn_a))
-            return np.asarray(xy), fn_a, share[:, None] * friction_on_pad[None, :]
-
-    def friction_force(self, side: str) -> np.ndarray:
-        """Friction force (N) of the object on the pad, pad frame (x, y); the held object's
-        weight pulls the pads down: y < 0."""
-        s = self._pad_key(side)
-        with self._lock:
-            self._sync()
-            return -self._pads[s].force.copy()
-
-    def contact_normal_force(self, side: str) -> float:
-        """Total normal force (N) between the pad and what it touches (grasp force F)."""
-        return float(self.pad_contacts(side)[1].sum())
-
-    def tactile_pressure(self, pad: str) -> np.ndarray:
-        """Pressure (Pa) at the 86 taxels (TAXEL_XY order) of ``pad_left``/``pad_right``.
-
-        The contact's pressure (``pressure_from_contacts``: the object's face covers the
-        pad, so it is uniform) as the pad's elastic layer passes it to the taxels: the
-        layer's shear force (:meth:`_layer_shear` x its shear stiffness: the friction the
-        layer carries while it sticks, the stick-slip drag while it slides), carried through
-        the layer's thickness, tips it by thickness x tangential / normal force (pad_layer.py).
-        Without the layer a sliding object moved no taxel's pressure at all."""
-        s = self._pad_key(pad)
-        xy, fn, _ = self.pad_contacts(pad)
-        image = pressure_from_contacts(xy, fn)
-        total = float(fn[fn > 0.0].sum()) if len(fn) else 0.0
-        if total <= 0.0:
-            self.__dict__.get("_layer_drag_state", {}).pop(s, None)     # nothing to drag
-            return image
-        layer_force = self._layer_shear(s) * self._pad_layer_shear_stiffness(s)
-        return tilt_pressure(image, PAD_LAYER_THICKNESS_M * layer_force / total)
-
-    def _pad_layer_normal_stiffness(self, s: str) -> float:
-        """The taxels' elastic layer along the pad normal (N/m): PAD_LAYER_STIFFNESS_N_M."""
-        return PAD_LAYER_STIFFNESS_N_M
-
-    def _pad_layer_shear_stiffness(self, s: str) -> float:
-        return self._pad_layer_normal_stiffness(s) * LAYER_SHEAR_TO_NORMAL_STIFFNESS
-
-    def _layer_shear(self, s: str) -> np.ndarray:
-        """How far (m, pad frame) the layer's shear carries the pressure it passes to the taxels:
-        the friction bristle's elastic force over the layer's shear stiffness, times the
-        partial-slip factor, plus the stick-slip drag while the pad slides (see
-        :meth:`tactile_pressure`)."""
-        layer_stiffness = self._pad_layer_shear_stiffness(s)
-        with self._lock:
-            state = self._pads[s]
-            friction = state.force.copy()                 # on the object, pad frame (N)
-            limit = self._friction.mu * state.normal      # mu N (N)
-            load = float(np.hypot(*friction)) / limit if limit > 0.0 else 0.0
-            drag = self._layer_drag(s, limit / layer_stiffness, sliding=load >= SLIDING_LOAD)
-            # the bristle's elastic force (its damping is the object's stick dynamics, not a
-            # load the layer stores)
-            elastic = self._friction.gains.k_t * np.array([state.z1, state.z2])
-        return elastic / layer_stiffness * partial_slip_factor(load) + drag
-
-    def _layer_drag(self, pad: str, reach: float, *, sliding: bool) -> np.ndarray:
-        """Where the sliding object has dragged the layer's surface (m, pad frame): the slide
-        since the last image is added while the pad slides (its friction at mu N), and the
-        surface lets go and sticks again each time the drag passes ``reach`` (mu N over the
-        shear stiffness). Sticking, it stays where it was left (rolling is not sliding)."""
-        states = self.__dict__.setdefault("_layer_drag_state", {})
-        here = self.object_slip(pad)
-        last, drag = states.get(pad, (here, np.zeros(2)))
-        if reach <= 0.0:
-            drag = np.zeros(2)
-        elif sliding:
-            drag = drag + (here - last)
-            length = float(np.hypot(*drag))
-            if length > reach:
-                drag = drag * (math.fmod(length, reach) / length)
-        states[pad] = (here, drag)
-        return drag
-
-
-    # ------------------------------------------------------------------ F/T sensors
-    def ft_wrench(self, site: str, *, raw: bool = False) -> np.ndarray:
-        """True load on the F/T sensor ``ft_left``/``ft_right``: (Fx, Fy, Fz, Tx, Ty, Tz) in N
-        and N m, sensor frame (z from the object into the fingertip, x down, y = z cross x),
-        torques about the sensor origin.
-
-        Squeezing reads Fz > 0; the held object's weight reads Fx > 0 (about m g / 2 each).
-        The static weight of the fingertip below the sensor (5 g: 0.049 N on Fx, plus its
-        moment) is removed unless ``raw``; its inertial forces remain, as in a real sensor.
-        """
-        s = self._ft_key(site)
-        with self._lock:
-            self._sync()
-            fa, ta = self._ft_adr[s]
-            # MuJoCo reports the force of the parent on the child; the load is its opposite.
-            # Plain float arithmetic on 3-vectors: the F/T boards read this once per sample
-            # (2 kHz on the reference rig), and np.concatenate/np.cross/@ on 3-vectors made
-            # it 27 us per call, nearly all numpy call overhead (3 us now, same bits).
-            sensor = self._sensordata
-            fx, fy, fz = sensor[fa : fa + 3].tolist()
-            tx, ty, tz = sensor[ta : ta + 3].tolist()
-            if raw:
-                return np.array((-fx, -fy, -fz, -tx, -ty, -tz))
-            i = self._ft_site[s]
-            b = self._ft_body[s]
-            # R (row-major) has the sensor axes as columns: R.T @ v is the sensor-frame v
-            r0, r1, r2, r3, r4, r5, r6, r7, r8 = self._site_xmat[i].tolist()
-            mass = float(self._body_subtreemass[b])
-            gx, gy, gz = self._gravity.tolist()
-            wx, wy, wz = mass * gx, mass * gy, mass * gz  # weight of the fingertip below
-            cx, cy, cz = self._subtree_com[b].tolist()
-            px, py, pz = self._site_xpos[i].tolist()
-            ax, ay, az = cx - px, cy - py, cz - pz  # lever arm of that weight
-            mx, my, mz = ay * wz - az * wy, az * wx - ax * wz, ax * wy - ay * wx
-            return np.array((
-                -fx - (r0 * wx + r3 * wy + r6 * wz),
-                -fy - (r1 * wx + r4 * wy + r7 * wz),
-                -fz - (r2 * wx + r5 * wy + r8 * wz),
-                -tx - (r0 * mx + r3 * my + r6 * mz),
-                -ty - (r1 * mx + r4 * my + r7 * mz),
-                -tz - (r2 * mx + r5 * my + r8 * mz),
-            ))
 
     def __repr__(self) -> str:
         return (
