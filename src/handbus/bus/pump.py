@@ -56,13 +56,17 @@ failed (``tx_errors``) or still waiting (``tx_backlog``).
 
 Threading: all methods except the reader thread run in the loop thread; ``send`` and
 ``subscribe`` must be called from it.
+
+Where things are: FramePump's state, lifecycle and subscribing are here; its receive side
+(readers, the dispatch hot path, the echo filter) in pump_receive.py, its transmit side
+(send, backlog, retry) in pump_transmit.py, what it knows of python-can's interfaces in
+pump_interfaces.py.
 """
 
 from __future__ import annotations
 
 import asyncio
 import collections
-import errno
 import logging
 import os
 import secrets
@@ -73,11 +77,17 @@ from typing import Literal
 
 import can
 
-from .bus_errors import BusError, decode_error_frame
+from .bus_errors import BusError
 from .config import DEFAULT_BITRATE, BusConfig, open_bus
-from .counters import EXTENDED_KEY, BusCounters, NodeCounters
-from .frame_bits import batch_bits, frame_bits, message_bits
+from .counters import EXTENDED_KEY, BusCounters
 from .udp_datagrams import UdpDatagrams
+# The receive side (readers, dispatch), the transmit side (send, backlog, retry) and the
+# interface facts are their own modules; FramePump is put together from them here, and the
+# names other modules and tests import from here stay importable.
+from .pump_interfaces import (_BUSY_ERRNOS, _FD_READER_BUSES, _bus_fileno, _busy_error,  # noqa: F401
+                              _is_udp_multicast, _send_timeout)
+from .pump_receive import _PumpReceive, _Sub
+from .pump_transmit import _BUSY, _FAILED, _RETRY_MAX, _RETRY_MIN, _SENT, _PumpTransmit  # noqa: F401
 
 __all__ = ["FramePump"]
 
@@ -85,22 +95,6 @@ log = logging.getLogger(__name__)
 
 FrameCallback = Callable[[can.Message], None]
 ErrorCallback = Callable[[BusError], None]
-
-_SENT, _BUSY, _FAILED = 0, 1, 2
-_BUSY_ERRNOS = {errno.ENOBUFS, errno.EAGAIN, errno.EWOULDBLOCK}
-_FD_READER_BUSES = {"SocketcanBus", "UdpMulticastBus"}
-_RETRY_MIN = 0.001
-_RETRY_MAX = 0.05
-
-
-class _Sub:
-    __slots__ = ("key", "callback", "node", "errors")
-
-    def __init__(self, key: int, callback: FrameCallback, node: NodeCounters) -> None:
-        self.key = key
-        self.callback = callback
-        self.node = node
-        self.errors = 0
 
 
 def _key(arbitration_id: int, extended: bool | None) -> int:
@@ -111,56 +105,7 @@ def _key(arbitration_id: int, extended: bool | None) -> int:
         raise ValueError(f"arbitration id 0x{arbitration_id:X} out of range for a {kind} id")
     return arbitration_id | EXTENDED_KEY if extended else arbitration_id
 
-
-def _is_udp_multicast(bus: can.BusABC) -> bool:
-    # by class name, so subclasses count and python-can's module is not imported here
-    return any(c.__name__ == "UdpMulticastBus" for c in type(bus).__mro__)
-
-
-def _bus_fileno(bus: can.BusABC) -> int | None:
-    try:
-        fd = bus.fileno()
-    except (NotImplementedError, can.CanError, OSError, ValueError, AttributeError):
-        return None
-    return fd if isinstance(fd, int) and fd >= 0 else None
-
-
-def _busy_error(exc: BaseException) -> bool:
-    """Does this send failure mean "transmit queue full, try again later"?"""
-    seen = 0
-    e: BaseException | None = exc
-    while e is not None and seen < 4:  # the exception and its causes
-        if isinstance(e, (can.CanTimeoutError, BlockingIOError, TimeoutError)):
-            return True
-        if type(e).__name__ == "SerialTimeoutException":  # pyserial, without importing it
-            return True
-        code = getattr(e, "error_code", None) or getattr(e, "errno", None)
-        if code in _BUSY_ERRNOS:
-            return True
-        # socketcan's select()-says-not-writable path carries no errno
-        if "buffer full" in str(e).lower():
-            return True
-        e = e.__cause__
-        seen += 1
-    return False
-
-
-def _send_timeout(bus: can.BusABC) -> float | None:
-    """timeout for ``bus.send``: 0 (never wait) where a send is atomic, else python-can's default.
-
-    socketcan (one frame per write), udp_multicast (one datagram) and virtual (one queue
-    put) either take the whole frame or raise, so 0 is safe. Serial-line interfaces (slcan
-    and friends) write a byte stream: pyserial with write_timeout=0 may write part of a
-    command and drop the rest, corrupting the stream, so they keep the blocking default
-    (a few bytes into the OS buffer: short unless the adapter stalls).
-    """
-    names = {c.__name__ for c in type(bus).__mro__}
-    if names & {"SocketcanBus", "UdpMulticastBus", "VirtualBus"}:
-        return 0
-    return None
-
-
-class FramePump:
+class FramePump(_PumpReceive, _PumpTransmit):
     """One asyncio frame pump for one python-can bus. See the module docstring.
 
     ``bitrate`` is what bus load is measured against. ``drop_own_echoes=None`` enables
@@ -439,427 +384,3 @@ class FramePump:
                 lst.remove(callback)
 
         return remove
-
-    # -------------------------------------------------------------------- receive
-
-    def _on_readable(self) -> None:
-        udp = self._udp
-        batch = []
-        try:
-            if udp is not None:
-                recv_datagram = udp.recv
-                for _ in range(self._max_batch):
-                    msg = recv_datagram()
-                    if msg is None:
-                        break
-                    batch.append(msg)
-            else:
-                recv = self.bus.recv
-                for _ in range(self._max_batch):
-                    msg = recv(0)
-                    if msg is None:
-                        break
-                    batch.append(msg)
-        except Exception as exc:  # noqa: BLE001 - any interface failure is counted
-            self._on_rx_failure(exc)
-        if batch:
-            self._rx_fail_streak = 0
-            self._dispatch_batch(batch)
-
-    def _reader_thread(self) -> None:
-        recv = self.bus.recv
-        stop = self._stop_event
-        poll = self._poll
-        max_batch = self._max_batch
-        try:
-            while not stop.is_set():
-                try:
-                    msg = recv(poll)
-                except Exception as exc:  # noqa: BLE001
-                    if stop.is_set():
-                        break
-                    if not self._post(self._on_rx_failure, exc):
-                        break
-                    stop.wait(poll)  # do not spin on a broken interface
-                    continue
-                if msg is None:
-                    continue
-                batch = [msg]
-                try:
-                    while len(batch) < max_batch:
-                        msg = recv(0)
-                        if msg is None:
-                            break
-                        batch.append(msg)
-                except Exception as exc:  # noqa: BLE001
-                    if not self._post(self._on_rx_failure, exc):
-                        break
-                # backpressure: at most max_pending batches waiting in the loop
-                while not self._pending.acquire(timeout=poll):
-                    if stop.is_set():
-                        return
-                if not self._post(self._dispatch_posted, batch):
-                    break
-        finally:
-            self._post(self._on_thread_done)
-
-    def _post(self, fn, *args) -> bool:
-        try:
-            self._loop.call_soon_threadsafe(fn, *args)
-        except RuntimeError:  # loop closed
-            return False
-        return True
-
-    def _on_thread_done(self) -> None:
-        fut = self._thread_done
-        if fut is not None and not fut.done():
-            fut.set_result(None)
-
-    def _dispatch_posted(self, batch: list) -> None:
-        self._pending.release()
-        if not self._closed:
-            self._dispatch_batch(batch)
-
-    def _on_rx_failure(self, exc: BaseException) -> None:
-        self.counters.malformed += 1
-        self._rx_fail_streak += 1
-        streak = self._rx_fail_streak
-        if streak == 1 or streak in (10, 100, 1000):
-            log.warning("CAN receive failed on %s (%d in a row): %s", self.bus.channel_info, streak, exc)
-        if streak >= 1000 and self._reader_fd is not None:
-            # a readable fd that only ever fails (closed socket, vanished device) would
-            # spin the loop; give up reading, keep the pump object usable
-            log.error("CAN receive keeps failing on %s; reader removed", self.bus.channel_info)
-            self._loop.remove_reader(self._reader_fd)
-            self._reader_fd = None
-
-    def dispatch(self, msg: can.Message) -> None:
-        """Feed one received frame through the pump, as the reader does (tests, replay)."""
-        self._dispatch_batch((msg,))
-
-    def _dispatch_batch(self, batch) -> None:
-        # The hot path. Bit counts for the whole batch in one call (batch_bits: no Python
-        # call per frame), everything else bound to locals once per batch, BitWindow.add's
-        # same-bucket case inlined. F/T samples, valgrind, instructions per frame with the
-        # subscriber's struct decode: 21.7k with a frame_bits call and window.add per frame,
-        # 14.6k now (cantools decode_message alone: 33.6k).
-        try:
-            all_bits = batch_bits(batch)
-        except Exception:  # noqa: BLE001 - something in it is not a frame: go frame by frame
-            self._dispatch_checked(batch)
-            return
-        c = self.counters
-        subs_get = self._subs.get
-        window = c.window
-        inv = window._inv
-        echo_tag = self._echo_tag
-        echo_fp = self._echo_fp
-        taps = self._taps
-        now = time.time
-        for msg, bits in zip(batch, all_bits):
-            try:  # free in CPython 3.11 unless it raises (then exactly as _dispatch_checked)
-                if msg.is_error_frame:
-                    self._on_error_frame(msg)
-                    continue
-                if echo_tag is not None and msg.channel == echo_tag:
-                    c.own_echoes += 1
-                    continue
-                if echo_fp and self._is_fp_echo(msg):
-                    c.own_echoes += 1
-                    continue
-                c.frames_in += 1
-                c.bits_in += bits
-                ts = msg.timestamp or now()
-                if 0.0 <= ts * inv < window._cur_end:  # BitWindow.add's common case, inlined
-                    window._cur_bits += bits
-                else:
-                    window.add(ts, bits)
-                aid = msg.arbitration_id
-                key = aid | EXTENDED_KEY if msg.is_extended_id else aid
-            except Exception:  # noqa: BLE001 - not a frame we can even count: skip it
-                self._on_malformed(msg)
-                continue
-            sub = subs_get(key)
-            if sub is None:
-                self._on_unhandled(key, msg)
-            else:
-                node = sub.node
-                node.frames_in += 1
-                node.bits_in += bits
-                try:
-                    sub.callback(msg)
-                except Exception:  # noqa: BLE001 - a driver bug must not stop the bus
-                    self._callback_failed(sub, msg)
-            if taps:
-                self._run_callbacks(taps, msg, "tap")
-
-    def _dispatch_checked(self, batch) -> None:
-        """The dispatch loop frame by frame, for a batch with something unusable in it:
-        whatever cannot even be counted is dropped and counted as malformed."""
-        c = self.counters
-        window_add = c.window.add
-        echo_tag = self._echo_tag
-        echo_fp = self._echo_fp
-        now = time.time
-        for msg in batch:
-            try:
-                if msg.is_error_frame:
-                    self._on_error_frame(msg)
-                    continue
-                if echo_tag is not None and msg.channel == echo_tag:
-                    c.own_echoes += 1
-                    continue
-                if echo_fp and self._is_fp_echo(msg):
-                    c.own_echoes += 1
-                    continue
-                if msg.is_fd:
-                    bits = message_bits(msg)
-                else:
-                    bits = frame_bits(
-                        msg.arbitration_id, msg.data, msg.is_extended_id, msg.is_remote_frame, msg.dlc
-                    )
-                c.frames_in += 1
-                c.bits_in += bits
-                window_add(msg.timestamp or now(), bits)
-                aid = msg.arbitration_id
-                key = aid | EXTENDED_KEY if msg.is_extended_id else aid
-            except Exception:  # noqa: BLE001 - not a frame we can even count: skip it
-                self._on_malformed(msg)
-                continue
-            self._deliver(key, bits, msg)
-
-    def _deliver(self, key: int, bits: int, msg: can.Message) -> None:
-        """Hand one counted frame to its subscriber and the taps (the hot loop of
-        ``_dispatch`` inlines this; the checked path calls it)."""
-        sub = self._subs.get(key)
-        if sub is None:
-            self._on_unhandled(key, msg)
-        else:
-            node = sub.node
-            node.frames_in += 1
-            node.bits_in += bits
-            try:
-                sub.callback(msg)
-            except Exception:  # noqa: BLE001 - a driver bug must not stop the bus
-                self._callback_failed(sub, msg)
-        if self._taps:
-            self._run_callbacks(self._taps, msg, "tap")
-
-    def _on_malformed(self, msg) -> None:
-        self.counters.malformed += 1
-        if self.counters.malformed in (1, 10, 100, 1000):
-            log.warning("dropped an unusable received object %r", msg, exc_info=True)
-
-    def _on_unhandled(self, key: int, msg: can.Message) -> None:
-        self.counters.count_unhandled(key)
-        if self._unhandled_subs:
-            self._run_callbacks(self._unhandled_subs, msg, "unhandled-frame")
-
-    def _on_error_frame(self, msg: can.Message) -> None:
-        try:
-            err = decode_error_frame(msg)
-        except Exception:  # noqa: BLE001 - decode is total, but never trust input
-            self.counters.malformed += 1
-            log.exception("could not decode error frame %s", msg)
-            return
-        self.counters.count_error(err)
-        if self._error_subs:
-            self._run_callbacks(self._error_subs, err, "bus-error")
-
-    def _run_callbacks(self, callbacks: list, arg, what: str) -> None:
-        for cb in tuple(callbacks):
-            try:
-                cb(arg)
-            except Exception:  # noqa: BLE001
-                self.counters.callback_errors += 1
-                log.exception("%s callback %r raised", what, cb)
-
-    def _callback_failed(self, sub: _Sub, msg: can.Message) -> None:
-        self.counters.callback_errors += 1
-        sub.node.callback_errors += 1
-        sub.errors += 1
-        n = sub.errors
-        # log the first failure with its traceback, then only at 10, 100, 1000... so a
-        # callback failing on every frame at 4 kHz does not flood the log
-        if n == 1 or (n >= 10 and str(n).rstrip("0") == "1"):
-            log.error(
-                "callback of node %r for id 0x%X raised (%d so far) on %s",
-                sub.node.name,
-                msg.arbitration_id,
-                n,
-                msg,
-                exc_info=True,
-            )
-
-    def _is_fp_echo(self, msg: can.Message) -> bool:
-        fp = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, bytes(msg.data))
-        fps = self._echo_fp
-        if fps.get(fp):
-            fps[fp] -= 1
-            if not fps[fp]:
-                del fps[fp]
-            return True
-        return False
-
-    def _remember_fp(self, msg: can.Message) -> None:
-        fp = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, bytes(msg.data))
-        self._echo_fp[fp] += 1
-        order = self._echo_fp_order
-        order.append(fp)
-        if len(order) > 1024:  # forget echoes that never came back
-            old = order.popleft()
-            fps = self._echo_fp
-            if fps.get(old):
-                fps[old] -= 1
-                if not fps[old]:
-                    del fps[old]
-
-    # ------------------------------------------------------------------- transmit
-
-    def send(self, msg: can.Message, *, node: str | None = None) -> bool:
-        """Hand ``msg`` to the bus without blocking.
-
-        True: the interface took it. False: it waits in the backlog (the transmit queue
-        was full, counted in ``tx_queue_full``), or it failed (``tx_errors``), or the pump
-        is closed (``tx_dropped``). ``node`` attributes it to that node's counters.
-        A backlogged frame is kept by reference: do not mutate a message after sending it.
-        """
-        nc = self.counters.node(node) if node is not None else None
-        if self._closed:
-            self.counters.tx_dropped += 1
-            return False
-        if self._backlog:  # keep order behind frames already waiting
-            self._enqueue(msg, nc, None)
-            return False
-        result = self._transmit(msg)
-        if result == _SENT:
-            self._account_tx(msg, nc)
-            return True
-        if result == _BUSY:
-            self._enqueue(msg, nc, None)
-            self._schedule_flush(progress=True)
-        return False
-
-    async def send_wait(self, msg: can.Message, *, node: str | None = None) -> bool:
-        """Like ``send`` but, if the frame is backlogged, wait until it went out.
-
-        Returns True once sent, False if it was dropped or failed.
-        """
-        if self._closed:
-            self.counters.tx_dropped += 1
-            return False
-        nc = self.counters.node(node) if node is not None else None
-        was_empty = not self._backlog
-        if was_empty:
-            result = self._transmit(msg)
-            if result == _SENT:
-                self._account_tx(msg, nc)
-                return True
-            if result == _FAILED:
-                return False
-        fut = asyncio.get_running_loop().create_future()
-        self._enqueue(msg, nc, fut)
-        if was_empty:
-            self._schedule_flush(progress=True)
-        return await fut
-
-    def _transmit(self, msg: can.Message) -> int:
-        bus = self.bus
-        try:
-            tag = self._echo_tag
-            if tag is not None:
-                old = msg.channel
-                msg.channel = tag
-                try:
-                    bus.send(msg, timeout=self._send_timeout)
-                finally:
-                    msg.channel = old
-            else:
-                bus.send(msg, timeout=self._send_timeout)
-        except Exception as exc:  # noqa: BLE001 - classified below, never propagated
-            if isinstance(exc, (can.CanError, OSError)) and _busy_error(exc):
-                return _BUSY
-            self.counters.tx_errors += 1
-            n = self.counters.tx_errors
-            if n == 1 or (n >= 10 and str(n).rstrip("0") == "1"):
-                log.error("CAN send failed on %s (%d so far): %s", bus.channel_info, n, exc)
-            return _FAILED
-        if self._echo_fp is not None:
-            self._remember_fp(msg)
-        return _SENT
-
-    def _account_tx(self, msg: can.Message, nc: NodeCounters | None) -> None:
-        bits = message_bits(msg)
-        c = self.counters
-        c.frames_out += 1
-        c.bits_out += bits
-        c.window.add(time.time(), bits)
-        if nc is not None:
-            nc.frames_out += 1
-            nc.bits_out += bits
-        if self._tx_taps:
-            self._run_callbacks(self._tx_taps, msg, "sent-frame tap")
-
-    def _enqueue(self, msg: can.Message, nc: NodeCounters | None, fut) -> None:
-        c = self.counters
-        backlog = self._backlog
-        if len(backlog) >= self._backlog_max:
-            _m, _n, old_fut = backlog.popleft()  # drop the oldest (see module docstring)
-            c.tx_dropped += 1
-            if old_fut is not None and not old_fut.done():
-                old_fut.set_result(False)
-        backlog.append((msg, nc, fut))
-        c.tx_queue_full += 1
-        c.tx_backlog = len(backlog)
-        if c.tx_backlog > c.tx_backlog_max:
-            c.tx_backlog_max = c.tx_backlog
-
-    def _flush_backlog(self) -> bool:
-        """Send from the backlog head until the interface refuses; True if any went out."""
-        backlog = self._backlog
-        progress = False
-        while backlog:
-            msg, nc, fut = backlog[0]
-            result = self._transmit(msg)
-            if result == _BUSY:
-                break
-            backlog.popleft()
-            if result == _SENT:
-                progress = True
-                self._account_tx(msg, nc)
-            if fut is not None and not fut.done():
-                fut.set_result(result == _SENT)
-        self.counters.tx_backlog = len(backlog)
-        return progress
-
-    def _schedule_flush(self, progress: bool) -> None:
-        loop = self._loop
-        if loop is None or self._closed or not self._backlog:
-            return
-        if progress:
-            self._retry_delay = _RETRY_MIN
-        if progress and self._fd is not None:
-            if not self._writer_on:
-                loop.add_writer(self._fd, self._on_writable)
-                self._writer_on = True
-            return
-        if self._writer_on:
-            loop.remove_writer(self._fd)
-            self._writer_on = False
-        if self._flush_handle is None:
-            self._flush_handle = loop.call_later(self._retry_delay, self._on_retry_timer)
-            self._retry_delay = min(self._retry_delay * 2, _RETRY_MAX)
-
-    def _on_writable(self) -> None:
-        progress = self._flush_backlog()
-        if not self._backlog:
-            self._loop.remove_writer(self._fd)
-            self._writer_on = False
-        elif not progress:
-            # writable but still refused (e.g. a full socketcan qdisc): use the timer
-            self._schedule_flush(progress=False)
-
-    def _on_retry_timer(self) -> None:
-        self._flush_handle = None
-        progress = self._flush_backlog()
-        self._schedule_flush(progress=progress)
