@@ -10,6 +10,10 @@ It is a :class:`World` (same stepping, time, hooks, joints, object, pad friction
 images and F/T readings, tested on the reference rig) with its own names: the reference
 rig's gripper motor and ball-screw table do not exist here, and their methods say so.
 
+Where things are: the geometry records (JointDrive, FingerGeometry, HandGeometry) are in
+hand_geometry.py, the tactile images (``tactile_pressure``, the flat pad's Winkler layer,
+``winkler_indentation``) in hand_pads.py; the rest of HandWorld here.
+
 Keys: pads and tactile images by finger (``"thumb"``, ``"pad_thumb"``, ``"tactile_thumb"``),
 F/T sites by finger or ``"wrist"`` (``"ft_thumb"``, ``"ft_wrist"``).
 
@@ -37,7 +41,6 @@ the ``world_options`` of the experiment runner's ``open_rig``):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -46,12 +49,16 @@ import mujoco
 import numpy as np
 
 from handbus.errors import ConfigError
-from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY
+from handbus.protocol.tactile_layout import TAXEL_AREA_M2, TAXEL_XY  # noqa: F401
 
 from . import gear_friction
 from .pad_layer import (LAYER_SHEAR_TO_NORMAL_STIFFNESS, PAD_LAYER_THICKNESS_M, SLIDING_LOAD,  # noqa: F401 (re-exported)
                         partial_slip_factor, tilt_pressure)
-from .tactile_projection import pressure_from_contacts, pressure_from_dome
+from .tactile_projection import pressure_from_contacts, pressure_from_dome  # noqa: F401
+# The hand's geometry records and its tactile images are their own modules; their names
+# stay importable from here.
+from .hand_geometry import FingerGeometry, HandGeometry, JointDrive
+from .hand_pads import PAD_RAY_START_M, _HandPads, winkler_indentation  # noqa: F401
 from .world import _OBJ, World, _positive
 
 __all__ = ["HandWorld", "HandGeometry", "JointDrive", "FingerGeometry", "FINGERS", "FINGER_JOINTS",
@@ -71,9 +78,6 @@ DOME_RADIUS_M = 0.02
 #: (s): several 9 ms control periods, short enough that a host that stopped leaves the arm
 #: where it was going (set_arm_target).
 ARM_PLAN_HORIZON_S = 0.05
-#: Where the taxel rays onto the object start, behind the pad face (m): deeper than any
-#: penetration of the stiff contact, so an object pressing into the face is still ahead.
-PAD_RAY_START_M = 0.005
 #: Edge of the slippery cube (m) unless object_size says otherwise.
 DEFAULT_CUBE_EDGE_M = 0.04
 
@@ -89,60 +93,6 @@ _REQUIRED = {
     "actuator": ("arm",) + tuple(f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS),
     "numeric": ("handbus_encoder_increments",) + tuple(f"handbus_{f}_{j}" for f in FINGERS for j in FINGER_JOINTS),
 }
-
-
-@dataclass(frozen=True)
-class JointDrive:
-    """One joint's drive train (SI). Motor-side quantities refer to the motor shaft."""
-
-    joint: str
-    gear_ratio: float            # motor revolutions per joint revolution (Table I: 94..188)
-    rotor_inertia: float         # kg m^2, motor side (chosen)
-    back_emf_damping: float      # N m s/rad, motor side (Kt^2/R)
-    starting_torque: float       # N m, motor side (Table I: 8.7e-3 or 5.6e-3)
-    torque_constant: float       # N m/A
-    joint_inertia: float         # kg m^2, joint side, at the home pose: armature + links (M diagonal)
-    encoder_increments: int      # per motor revolution (Table I: 16000)
-
-    @property
-    def motor_side_inertia(self) -> float:
-        """joint_inertia / N^2: what the motor shaft sees (kg m^2)."""
-        return self.joint_inertia / self.gear_ratio ** 2
-
-    @property
-    def joint_torque_limit(self) -> float:
-        """starting torque x gear ratio (N m at the joint, ideal gear)."""
-        return self.starting_torque * self.gear_ratio
-
-
-@dataclass(frozen=True)
-class FingerGeometry:
-    """Where a finger is, for handbus.controllers.laws.paper3_kinematics (world frame, arm at home)."""
-
-    finger: str
-    joints: tuple[str, ...]          # abd, flex1, flex2, flex3 joint names
-    base_position: np.ndarray        # (3,) m: the universal joint (abduction x flexion 1)
-    base_rotation: np.ndarray        # (3, 3): finger base axes as columns
-    link_lengths: tuple[float, float, float]  # m: proximal, middle, distal (to the pad face)
-    tip_p_sensor: np.ndarray         # (3,) m: F/T origin in the fingertip frame
-    pad_stiffness: float             # N/m, the viscoelastic layer along the pad normal
-    pad_damping: float               # N s/m
-    pad_mass: float                  # kg on the layer (the pad carrier: the layer's spring-mass)
-
-    def layer_step_phase(self, physics_dt: float) -> float:
-        """omega h of the layer's spring-mass at ``physics_dt``: the model's 2000 N/m on 5 g
-        at 1 ms is 0.63; the explicit spring is well resolved below about that."""
-        return physics_dt * math.sqrt(self.pad_stiffness / self.pad_mass)
-
-
-@dataclass(frozen=True)
-class HandGeometry:
-    joints: dict[str, JointDrive]
-    fingers: dict[str, FingerGeometry]
-    wrist_position: np.ndarray       # (3,) m, F/T site ft_wrist, arm at home
-    hand_mass: float                 # kg below the wrist sensor (palm + fingers)
-
-
 def _key_table(keys: Iterable[str], prefixes: Iterable[str]) -> dict[str, str]:
     return {f"{p}{k}": k for k in keys for p in ("",) + tuple(prefixes)}
 
@@ -151,7 +101,7 @@ _PAD_OF = _key_table(FINGERS, ("pad_", "tactile_", "tip_"))
 _FT_OF = _key_table(FINGERS + ("wrist",), ("ft_",))
 
 
-class HandWorld(World):
+class HandWorld(_HandPads, World):
     """The three-finger hand in MuJoCo. Build with :meth:`from_file` or :meth:`packaged`."""
 
     _pad_keys = FINGERS
@@ -343,109 +293,6 @@ class HandWorld(World):
             if self._gear_friction is not None:
                 self._gear_friction.reset()              # the gears' bristles relax with the teleport
             self._teleported()
-
-    # ------------------------------------------------------------------ the tactile pads
-    def _pad_layer_normal_stiffness(self, s: str) -> float:
-        """The fingertip's viscoelastic layer along the normal: the ``<finger>_tip`` slide."""
-        return self._geometry.fingers[s].pad_stiffness
-
-    def tactile_pressure(self, pad: str) -> np.ndarray:
-        """Pressure (Pa) at the 86 taxels of a fingertip pad (TAXEL_XY order).
-
-        The domed pad touches the object at one point (MuJoCo's contact, the normal force
-        exactly MuJoCo's); the viscoelastic layer spreads it over the patch the dome presses
-        into it (``pressure_from_dome``: compression = force / the layer's stiffness, the
-        ``<finger>_tip`` slide's 2000 N/m), and the layer's shear carries that patch along
-        the friction force: the third paper's slip mechanism (Sec. IV-A: the viscoelastic
-        media shear, the centre of pressure moves before the object slips). Shear
-        displacement = the friction bristle's elastic force (friction.py; its damping is the
-        object's stick dynamics) / the layer's shear stiffness
-        (LAYER_SHEAR_TO_NORMAL_STIFFNESS x the slide's: 5 mm/N; the bristle is stiffer: it
-        is the object's stick, the layer is what the taxels under it see) times the
-        Mindlin-Cattaneo partial-slip factor (:func:`partial_slip_factor`: the rim of the
-        contact slips first, so the compliance grows as the load nears mu N).
-        While the object slides (gross slip), the layer's surface sticks to it and is
-        dragged along until its shear holds mu N, then lets go and sticks again: the
-        stick-slip of an elastomer, which moves the patch by up to mu N / shear stiffness
-        as the object slides.
-        (That state is sampled when an image is taken; it restarts whenever the pad loses
-        contact or the slip reference is marked.)
-        A flat (box) pad's image is its layer's pressure under the object's surface, tipped
-        by the same shear force carried through the layer's thickness
-        (:meth:`_flat_layer_pressure`); where the object is under no taxel (the wall), the
-        reference rig's projection of the contact points."""
-        s = self._pad_key(pad)
-        g = self._pad_geom[s]
-        xy, fn, _ = self.pad_contacts(pad)
-        keep = fn > 0.0
-        xy, fn = xy[keep], fn[keep]
-        total = float(fn.sum()) if len(fn) else 0.0
-        if total <= 0.0:
-            self.__dict__.get("_layer_drag_state", {}).pop(s, None)     # nothing to drag
-            return np.zeros(len(TAXEL_XY))
-        shear = self._layer_shear(s)
-        if int(self.model.geom_type[g]) != mujoco.mjtGeom.mjGEOM_SPHERE:
-            return self._flat_layer_pressure(s, xy, fn, total, shear)
-        centre = (fn @ xy) / total + shear
-        compression = total / self._geometry.fingers[s].pad_stiffness
-        return pressure_from_dome(centre, total, dome_radius=float(self.model.geom_size[g, 0]),
-                                  compression=compression)
-
-    def _flat_layer_pressure(self, s: str, xy: np.ndarray, fn: np.ndarray, total: float,
-                             shear: np.ndarray) -> np.ndarray:
-        """A flat pad's image: the pressure the pad's elastic layer passes to the taxels.
-
-        Why not MuJoCo's contact points: MuJoCo touches the flat pad at the corners of the
-        contact (the two ends of the cylinder's line, the corners of the cube's face) and
-        splits the force between them by micro-radians of tilt of a nearly rigid contact;
-        the split, and with it the centre of pressure, jumps from image to image by
-        millimetres with nothing slipping (measured on a held cylinder: COP steps of
-        0.3-1.5 mm per image, the slip extractor reading e_S of 10-90 mm where Table II's
-        threshold is 0.075). The real pad is a soft layer on a rigid carrier, so:
-
-        1. Winkler layer: each taxel's layer element is compressed by how far the object's
-           surface reaches past its undeformed position (the gap from the taxel along the
-           pad normal to the object, cast as a ray onto the object's geom), and presses with
-           ``k_a`` times that compression, ``k_a`` the layer's per-area stiffness (the
-           ``<finger>_tip`` slide's stiffness over the 86 taxels: the whole face pressed
-           flat compresses as the slide does). The object's indentation is the one at which
-           the taxels carry MuJoCo's normal force exactly. The image follows the object's
-           pose relative to the pad continuously (tilt, roll, position).
-        2. Layer statics: the friction force the object puts on the layer's face, carried
-           by the layer of thickness ``PAD_LAYER_THICKNESS_M`` down to the taxels, tips the
-           pressure toward it: the taxels' centre of pressure moves by thickness x
-           tangential force / normal force (the moment balance of the layer). The force is
-           the layer's shear (``shear`` m x its shear stiffness): the bristle's elastic
-           force with the partial-slip factor while it sticks, and the stick-slip drag while
-           it slides (see :meth:`tactile_pressure`).
-        """
-        m, d = self.model, self.data
-        with self._lock:
-            self._sync()
-            i = self._pad_site[s]
-            origin = d.site_xpos[i].copy()
-            R = d.site_xmat[i].reshape(3, 3).copy()
-            og = self._object_geom
-            gpos, gmat = d.geom_xpos[og].copy(), d.geom_xmat[og].copy()
-            gsize, gtype = m.geom_size[og].copy(), int(m.geom_type[og])
-        normal = R[:, 2]
-        start = origin[None, :] + TAXEL_XY @ R[:, :2].T - PAD_RAY_START_M * normal[None, :]
-        gaps = np.full(len(TAXEL_XY), np.inf)
-        for k, point in enumerate(start):
-            hit = mujoco.mju_rayGeom(gpos, gmat, gsize, point, normal, gtype)
-            if hit >= 0.0:
-                gaps[k] = hit - PAD_RAY_START_M
-        finite = np.isfinite(gaps)
-        if not finite.any():                          # the object's surface under no taxel
-            return pressure_from_contacts(xy, fn)
-        stiffness = self._geometry.fingers[s].pad_stiffness / len(TAXEL_XY)     # N/m per taxel
-        depth = winkler_indentation(gaps[finite], total / stiffness)
-        compression = np.zeros(len(TAXEL_XY))
-        compression[finite] = np.clip(depth - gaps[finite], 0.0, None)
-        pressure = compression * (total / compression.sum()) / TAXEL_AREA_M2
-        layer_force = shear * self._pad_layer_shear_stiffness(s)
-        return tilt_pressure(pressure, PAD_LAYER_THICKNESS_M * layer_force / total)
-
     def reset(self) -> None:
         m = self.model
         for f in FINGERS:               # a domed pad's layer disc resists twisting (friction.py)
@@ -558,23 +405,6 @@ class HandWorld(World):
     def __repr__(self) -> str:
         return (f"HandWorld({self._path.name}, t={self.time:.4f} s, dt={self._dt}, "
                 f"object {self.object_mass:g} kg mu {self.object_friction:g})")
-
-
-def winkler_indentation(gaps: np.ndarray, volume: float) -> float:
-    """How far (m) a rigid surface sinks into a layer of equal springs whose gaps to it are
-    ``gaps`` (m, one per spring) so that the springs' compressions sum to ``volume`` (m;
-    force over the per-spring stiffness): the level d with sum(max(0, d - gap)) == volume."""
-    h = np.sort(np.asarray(gaps, dtype=float))
-    if not volume > 0.0:
-        return float(h[0])
-    cumulative = np.cumsum(h)
-    for j in range(1, len(h) + 1):
-        level = (volume + cumulative[j - 1]) / j
-        if j == len(h) or level <= h[j]:
-            return float(level)
-    return float(h[-1])
-
-
 def world_class_for(path: str | Path) -> type[World]:
     """The World class of a model file, by its ``<mujoco model=...>`` name."""
     try:

@@ -13,12 +13,15 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 import mujoco
 import numpy as np
 
 from handbus.errors import ConfigError
+
+if TYPE_CHECKING:
+    from .world import World
 
 _SIDES = ("left", "right")
 _REQUIRED = {
