@@ -1,0 +1,204 @@
+"""The daemon's motion (mixed into Daemon, daemon.py): what is running (activities, jogs and
+the loop's controllers by name), stopping it (per device, all of it, the e-stop), resetting
+faulted and rebooted devices, enabling the table, selecting a controller, live parameters
+and the grasp with its hand-over. Runs on the control thread (daemon.py's threading rules).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+
+from handbus.controllers.runtime import declaration_of
+from handbus.devices.cia402.ball_screw_table import BallScrewTable
+from handbus.devices.cia402.servo_amp import ServoAmp
+from handbus.errors import HandbusError
+from handbus.protocol.cia402 import Mode
+from handbus.daemon import controllers as ctl
+from handbus.daemon.commands import CommandError
+
+# the daemon's logger, as before these methods had a module of their own
+log = logging.getLogger("handbus.daemon.daemon")
+
+
+class DaemonMotion:
+    """The half of Daemon's API that moves the rig and stops it (see the module docstring)."""
+
+    # -- motion ----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def activity(self, what: str):
+        """Something moving outside the loop's controllers (a table move): running."""
+        self._activities[what] = self._activities.get(what, 0) + 1
+        self._update_activity()
+        try:
+            yield
+        finally:
+            self._activities[what] -= 1
+            if not self._activities[what]:
+                del self._activities[what]
+            self._update_activity()
+
+    def _update_activity(self) -> None:
+        busy = bool(self.loop.active) or bool(self._activities)
+        before = self.state.state
+        self.state.activity(busy, ", ".join(list(self.loop.active) + list(self._activities)) or "idle")
+        if self.state.state != before:
+            self.status_changed()
+
+    def start_jog(self, axis: str, velocity: float, hold_s: float) -> bool:
+        jog = self._jogs.get(axis)
+        if jog is not None and jog.name in self.loop.active:
+            jog.renew(velocity, hold_s)
+            return True
+        jog = ctl.JogVelocity(axis, velocity, hold_s)
+        self._activate(jog)
+        self._jogs[axis] = jog
+        self._update_activity()
+        return False
+
+    def controllers_using(self, device: str) -> list[str]:
+        return [name for name in self.loop.active if device in self._declared_devices(name)]
+
+    def _declared_devices(self, name: str) -> set[str]:
+        controller = self._controllers.get(name)
+        return set(declaration_of(controller).devices) if controller is not None and name in self.loop.active else set()
+
+    def _activate(self, controller) -> None:
+        """Start ``controller`` in the loop, remembering the object by its name."""
+        self.loop.activate(controller)
+        self._controllers[declaration_of(controller).name] = controller
+
+    def _switch(self, old, new) -> None:
+        self.loop.switch(old, new)
+        self._controllers[declaration_of(new).name] = new
+
+    def stop_controllers_on(self, device: str) -> list[str]:
+        """Deactivate (zero command) every controller that reads or writes ``device``."""
+        stopped = []
+        for name in list(self.loop.active):
+            if self.loop.owner_of(device) == name or device in self._declared_devices(name):
+                self.loop.deactivate(name)
+                stopped.append(name)
+        self._update_activity()
+        return stopped
+
+    def stop_motion(self, reason: str, *, quick: bool) -> None:
+        """Stop every controller (quick: the drives' quick stop) and every drive's target."""
+        self.loop.stop_all(reason=reason, quick=quick)
+        moving = {what.partition(":")[2] for what in self._activities}    # table moves: "jog:<table>"
+        for drv in self.rig.drives:
+            if quick or drv.name in moving:
+                with contextlib.suppress(Exception):
+                    drv.quick_stop()
+        self._update_activity()
+        self.status_changed()        # the snapshot taken at a fault's state change still listed them
+
+    def estop(self, reason: str) -> None:
+        """Control thread: quick-stop every drive now and latch the estop state (``reset``
+        ends it). Takes nothing from a payload and awaits nothing. The drives' quick stop
+        frames go first; the state, the loop's controllers and the status follow. During
+        start-up (no rig or loop yet) it stops the drives there are and latches the state:
+        the rig comes up in estop."""
+        rig, loop = self.rig, self.loop
+        if rig is not None:
+            for drv in rig.drives:
+                try:
+                    drv.quick_stop()
+                except Exception:
+                    log.exception("estop: the quick stop of %s failed", drv.name)
+        self.state.estop(reason if loop is not None else f"estop during start-up ({reason})")
+        if loop is not None:
+            try:
+                loop.stop_all(reason=f"e-stop: {reason}", quick=True)
+                self._update_activity()
+            except Exception:
+                log.exception("estop: stopping the controllers failed (the drives are quick-stopped)")
+        self.status_changed()
+
+    async def reset_devices(self) -> list[str]:
+        """Configure again and start the nodes that rebooted (node_recovery.py), then
+        fault_reset every faulted drive; what is still faulted after it."""
+        still = []
+        if self._sim_watch is not None and not self._sim.alive:
+            return [f"hand-sim: {self._sim_watch.status}; reset again once the daemon's log says it restarted"]
+        redone, failed = await self.reboots.reconfigure_rebooted()
+        still.extend(failed)
+        for name in redone:
+            self._homed.discard(name)        # a table that rebooted lost its home: homed again on enable
+        for drv in self.rig.drives:
+            if drv.fault is not None:
+                try:
+                    await drv.fault_reset()
+                except (HandbusError, asyncio.TimeoutError) as exc:
+                    still.append(f"{drv.name}: {exc}")
+        for name, drv in self.rig.drivers.items():
+            hb = self.rig.presence.get(name)
+            if drv not in self.rig.drives and drv.fault is not None:
+                still.append(f"{name}: {drv.fault}")
+            elif drv not in self.rig.drives and hb is not None and hb.timeouts and not hb.alive:
+                still.append(f"{name}: heartbeat still lost")
+        self._pending_faults.clear()
+        return still
+
+    async def enable_table(self, table: BallScrewTable) -> None:
+        if table.name not in self._homed:       # home once per daemon run: where the table stood
+            await self.rig.enable(table, Mode.HOMING)
+            await table.home(method=35)
+            self._homed.add(table.name)
+        await self.rig.enable(table, Mode.PROFILE_POSITION)
+
+    def select_controller(self, name: str) -> bool:
+        self.selected = name
+        current = next((a for a in self.loop.active if a in ctl.CONTROLLERS), None)
+        if current is None or current == name:
+            self.status_changed()
+            return False
+        new = ctl.build(name, self.roles, self.params, self.rig.period_s)
+        self._switch(current, new)
+        self.status_changed()
+        return True
+
+    def apply_params_live(self, changed: dict) -> list[str]:
+        live = []
+        for name in self.loop.active:
+            c = self._controllers.get(name)
+            if isinstance(c, ctl.ForceHold) and "force" in changed:
+                c.reference = changed["force"]
+                live.append(f"{name}.force")
+            if isinstance(c, ctl.SlipGraspController):
+                for key, attr in (("mu", "mu"), ("contact_force", "contact_force"), ("slip_gain", "slip_gain")):
+                    if key in changed:
+                        setattr(c.law, attr, changed[key])
+                        live.append(f"{name}.{key}")
+        return live
+
+    async def grasp(self, gripper: ServoAmp, boards: tuple[str, ...], params: dict, controller: str | None = None) -> dict:
+        """Close on the object, then hand over (bumpless) to ``controller`` (default: the selected one)."""
+        # Refuse a rig without the controller's roles, bad parameters and unstable gains
+        # (the catalog entry's own check) before anything moves.
+        controller = ctl.build(controller or self.selected, self.roles, params, self.rig.period_s)
+        for name in self.stop_controllers_on(gripper.name):
+            log.info("grasp: stopped %s first", name)
+        close = ctl.closing(self.roles, params, self.rig.period_s)
+        self._activate(close)
+        self._update_activity()
+        # In rig time: an emulator on a loaded machine runs slower than the wall clock.
+        deadline = self.sampler.rig_time + params["close_timeout"]
+        while not close.touched:
+            if close.name not in self.loop.active:
+                raise CommandError("wrong_state", "grasp interrupted while closing (estop, fault or "
+                                   "another command stopped it); the gripper is stopped")
+            if self.sampler.rig_time > deadline:
+                self.loop.deactivate(close)
+                self._update_activity()
+                raise asyncio.TimeoutError(f"the fingers did not touch anything within "
+                                           f"{params['close_timeout']:g} s (touch = Fz > {params['touch_force']:g} N "
+                                           f"on {', '.join(boards)}); gripper stopped. Nothing between the fingers? "
+                                           f"Or a slow machine: handctl daemon set_params close_timeout=30")
+            await asyncio.sleep(0.005)
+        self._switch(close, controller)
+        self._update_activity()
+        self.status_changed()
+        return {"controller": controller.name, "touched_at_position": round(gripper.position, 4),
+                "force_target": params["force"] if controller.name in ("force_servo", "pid_grasp") else None}
