@@ -21,75 +21,43 @@ heartbeat or an unexpected boot-up latch ``drive.fault`` (a reason string) and c
 listeners once; the control runtime uses them to stop the controllers on this drive.
 ``enable`` (which resets a FAULT drive through the rising edge of bit 7) or ``fault_reset``
 clear it.
+
+Where things are: the bring-up over SDO (``configure``, the host watch, the PDO mapping
+check, Identity) is in drive_bringup.py, the power state walks (``enable``, ``disable``,
+``quick_stop``, ``fault_reset``, ``wait_status``) in drive_walks.py; the listeners, the
+feedback, faults and the PDO commands here.
 """
 
 from __future__ import annotations
 
-import asyncio
 import logging
-import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
 import can
 
-from handbus.devices.cia402 import power_state
 from handbus.devices.cia402.units import DriveScaling
 from handbus.devices.network.emcy import EmcyConsumer, describe_emcy
-from handbus.devices.network.errors import DeviceFault, DeviceTimeout, NotReady, PdoMappingError
+from handbus.devices.network.errors import DeviceFault, NotReady
 from handbus.devices.network.heartbeat import HeartbeatConsumer
 from handbus.devices.network.sdo_client import SdoClient
-from handbus.errors import ConfigError, ProtocolError
-from handbus.protocol import od_index as odi
-from handbus.protocol.cia402 import Command, Mode, PowerState, decode_state, modes_from_mask
+from handbus.errors import ProtocolError
+from handbus.protocol.cia402 import Mode, PowerState, decode_state
 from handbus.protocol.cob_id import Function, cob_id
 from handbus.protocol.eds import ObjectDictionary, load_eds, packaged_eds
 from handbus.protocol.emcy import Emcy, EmcyCode
-from handbus.protocol.nmt import NmtState
-from handbus.protocol.pdo import MAPPING, decode_tpdo1, decode_tpdo2, encode_rpdo1, encode_rpdo2
+from handbus.protocol.pdo import decode_tpdo1, decode_tpdo2, encode_rpdo1, encode_rpdo2
+# The bring-up over SDO and the power state walks are their own modules, mixed into
+# Cia402Drive; the names callers import from here stay importable.
+from handbus.devices.cia402.drive_bringup import CIA402_PROFILE, MAPPING_OBJECT, Identity, _DriveBringUp  # noqa: F401
+from handbus.devices.cia402.drive_walks import _DriveWalks, _StatusWaiter, _Walk  # noqa: F401
 
 log = logging.getLogger(__name__)
 
 FaultListener = Callable[["Cia402Drive", str], None]
 FeedbackListener = Callable[["Cia402Drive"], None]
 
-#: PDO -> its mapping parameter object (CiA 301 0x1600.. RPDO, 0x1A00.. TPDO)
-MAPPING_OBJECT = {"rpdo1": 0x1600, "rpdo2": 0x1601, "tpdo1": 0x1A00, "tpdo2": 0x1A01}
-CIA402_PROFILE = 402
-
-
-@dataclass(frozen=True)
-class Identity:
-    """0x1018 identity object."""
-
-    vendor_id: int
-    product_code: int
-    revision: int
-    serial: int
-
-
-class _Walk:
-    """One power state walk in progress: target state plus an extra completion check."""
-
-    def __init__(self, target: PowerState, done: Callable[[], bool], purpose: str,
-                 future: asyncio.Future, start_count: int):
-        self.target = target
-        self.done = done
-        self.purpose = purpose
-        self.future = future
-        self.start_count = start_count
-
-
-class _StatusWaiter:
-    """Awaits a statusword condition: ``check()`` returns True when met, or raises to fail."""
-
-    def __init__(self, check: Callable[[], bool], future: asyncio.Future):
-        self.check = check
-        self.future = future
-
-
-class Cia402Drive:
+class Cia402Drive(_DriveBringUp, _DriveWalks):
     """Base driver of a CiA 402 node with the handbus default PDO mapping.
 
     Subclasses say which modes they can command (``DRIVER_MODES``) and add the SI interface.
@@ -204,111 +172,6 @@ class Cia402Drive:
         self.heartbeat.close()
         self.emcy.close()
         self._fail_all(DeviceFault(f"{self.name}: driver closed"), including_walk=True)
-
-    # -- bring-up ------------------------------------------------------------------------
-    async def configure(self) -> None:
-        """Read identity, modes and factor objects; write heartbeat, watchdog, the consumer
-        heartbeat of the host (0x1016), max current; verify the PDO mapping. Call in
-        PRE_OPERATIONAL (or OPERATIONAL), before ``enable``, with the host's heartbeat running."""
-        read = self.sdo.read
-        device_type = await read(odi.DEVICE_TYPE)
-        if device_type & 0xFFFF != CIA402_PROFILE:
-            raise ConfigError(
-                f"{self.name}: node {self.node_id} device type 0x{device_type:08X} is not a "
-                f"CiA 402 drive: check the node id in the rig file")
-        self.identity = Identity(*[await read(odi.IDENTITY, sub) for sub in (1, 2, 3, 4)])
-        self._check_identity(self.identity)
-        mask = await read(odi.SUPPORTED_DRIVE_MODES)
-        self.supported_modes = frozenset(modes_from_mask(mask))
-
-        f = self.factors
-        f["encoder_increments"] = await read(odi.ENCODER_RESOLUTION, 1)
-        f["encoder_motor_revolutions"] = await read(odi.ENCODER_RESOLUTION, 2)
-        f["gear_motor_revolutions"] = await read(odi.GEAR_RATIO, 1)
-        f["gear_shaft_revolutions"] = await read(odi.GEAR_RATIO, 2)
-        if self.od.get(odi.FEED_CONSTANT, 1) is not None:
-            f["feed_um"] = await read(odi.FEED_CONSTANT, 1)
-            f["feed_shaft_revolutions"] = await read(odi.FEED_CONSTANT, 2)
-        f["rated_current_ma"] = await read(odi.RATED_CURRENT)
-        f["rated_torque_mnm"] = await read(odi.RATED_TORQUE)
-        self.scaling = self._make_scaling(f)
-
-        await self._check_pdo_mapping()
-        # Producer heartbeat at a third of our timeout: two lost heartbeats are tolerated.
-        await self.sdo.write(odi.PRODUCER_HEARTBEAT, 0, max(1, int(self.heartbeat_timeout_s * 1000 / 3)))
-        await self.sdo.write(odi.WATCHDOG_MS, 0, round(self.watchdog_s * 1000))
-        await self._configure_host_watch()
-        await self.sdo.write(odi.MAX_CURRENT, 0, self._max_current_per_mille())
-        await self._configure_more()
-        self.heartbeat.start_monitoring()
-        self.configured = True
-        log.info("%s: configured node %d, serial %d, modes %s", self.name, self.node_id,
-                 self.identity.serial, sorted(m.name for m in self.supported_modes))
-
-    def host_watch_entry(self) -> int:
-        """The 0x1016:1 value that makes the drive watch the host: producer node id in bits
-        16-23, consumer time (ms) in bits 0-15 (CiA 301); 0 when it should watch nothing."""
-        time_ms = round(self.consumer_heartbeat_s * 1000)
-        if not self.master_node_id or time_ms <= 0:
-            return 0
-        if time_ms > 0xFFFF:
-            raise ConfigError(f"{self.name}: consumer heartbeat time {time_ms} ms does not fit 0x1016 (at most 65535 ms)")
-        return (self.master_node_id & 0xFF) << 16 | time_ms
-
-    async def _configure_host_watch(self) -> None:
-        entry = self.host_watch_entry()
-        if self.od.get(odi.CONSUMER_HEARTBEAT, 1) is None:
-            if entry:
-                raise ConfigError(
-                    f"{self.name}: {Path(self.od.source).name} has no consumer heartbeat 0x1016, so this "
-                    f"drive cannot stop on its own when the host dies; set consumer_heartbeat_ms = 0 "
-                    f"for node '{self.name}' in the rig file only if something else stops it")
-            return
-        # Written even when 0: an entry a previous host left (another node id) must not
-        # stop this drive while this host is alive.
-        await self.sdo.write(odi.CONSUMER_HEARTBEAT, 1, entry)
-
-    async def release_host_watch(self) -> None:
-        """Clean shutdown: the drive stops watching the host (0x1016:1 = 0) before the host's
-        heartbeat ends, so a host that leaves on purpose is not reported as lost (EMCY 0x8130
-        to the next host on the bus). The drives are stopped before this (Rig.close)."""
-        if self.configured and self.host_watch_entry() and self.od.get(odi.CONSUMER_HEARTBEAT, 1) is not None:
-            await self.sdo.write(odi.CONSUMER_HEARTBEAT, 1, 0)
-
-    def _check_identity(self, identity: Identity) -> None:
-        expected = {sub: self.od.get(odi.IDENTITY, sub) for sub in (1, 2)}
-        got = {1: identity.vendor_id, 2: identity.product_code}
-        for sub, entry in expected.items():
-            if entry is not None and entry.default != got[sub]:
-                raise ConfigError(
-                    f"{self.name}: node {self.node_id} reports {entry.name} 0x{got[sub]:08X}, "
-                    f"but {Path(self.od.source).name} describes 0x{entry.default:08X}: wrong node "
-                    f"id or wrong EDS for this node in the rig file")
-
-    def _make_scaling(self, factors: dict[str, int]) -> DriveScaling:
-        raise NotImplementedError
-
-    async def _configure_more(self) -> None:
-        """Subclass hook, runs at the end of ``configure``."""
-
-    def _max_current_per_mille(self) -> int:
-        rated_a = self.factors["rated_current_ma"] / 1000.0
-        # round down: the drive's limit must never exceed the rig's
-        return math.floor(self.limits.max_current / rated_a * 1000.0 + 1e-9)
-
-    async def _check_pdo_mapping(self) -> None:
-        for pdo, expected in MAPPING.items():
-            index = MAPPING_OBJECT[pdo]
-            count = await self.sdo.read(index, 0)
-            actual = [await self.sdo.read(index, sub) for sub in range(1, count + 1)]
-            wanted = [(i << 16) | (s << 8) | bits for i, s, bits in expected]
-            if actual != wanted:
-                show = lambda words: ", ".join(f"0x{w:08X}" for w in words) or "nothing"  # noqa: E731
-                raise PdoMappingError(
-                    f"{self.name}: node {self.node_id} {pdo.upper()} mapping 0x{index:04X} is "
-                    f"[{show(actual)}], handbus needs the default [{show(wanted)}] "
-                    f"(docs/protocol.md): restore the drive's default PDO mapping")
-
     # -- feedback ------------------------------------------------------------------------
     def _on_tpdo1(self, msg) -> None:
         try:
@@ -441,154 +304,3 @@ class Cia402Drive:
         if self.mode not in modes:
             raise NotReady(f"{self.name}: cannot {what} in mode {self.mode.name}: needs "
                            f"{' or '.join(m.name for m in modes)}")
-
-    # -- power state walks ---------------------------------------------------------------
-    def _advance_walk(self, state: PowerState) -> None:
-        walk = self._walk
-        if walk.done():
-            self._walk = None
-            if not walk.future.done():
-                walk.future.set_result(state)
-            return
-        word = power_state.next_controlword(state, walk.target, self._controlword)
-        self.send_rpdo1(word)
-
-    async def _run_walk(self, target: PowerState, done: Callable[[], bool], purpose: str,
-                        timeout_s: float) -> PowerState:
-        if self._walk is not None and not self._walk.future.done():
-            self._walk.future.set_exception(
-                DeviceFault(f"{self.name}: {self._walk.purpose} superseded by {purpose}"))
-        fut = asyncio.get_running_loop().create_future()
-        walk = _Walk(target, done, purpose, fut, self.tpdo1_received)
-        self._walk = walk
-        if self.power_state is not None:
-            self._advance_walk(self.power_state)  # start now from the last known state
-        try:
-            return await asyncio.wait_for(fut, timeout_s)
-        except asyncio.TimeoutError:
-            raise DeviceTimeout(self._stuck_message(purpose, timeout_s, walk.start_count)) from None
-        finally:
-            if self._walk is walk:
-                self._walk = None
-
-    def _stuck_message(self, purpose: str, timeout_s: float, start_count: int) -> str:
-        if self.tpdo1_received == start_count:
-            return (f"{self.name}: {purpose} timed out after {timeout_s:g} s: no TPDO1 from node "
-                    f"{self.node_id} since it started (node not OPERATIONAL, or no SYNC being sent?)"
-                    + ("" if self.power_state is None else
-                       f"; last known state {self.power_state.name}"))
-        mode = "" if self.mode_display is None else f", mode display {self.mode_display}"
-        return (f"{self.name}: {purpose} timed out after {timeout_s:g} s: stuck in "
-                f"{self.power_state.name} (statusword 0x{self.statusword:04X}{mode})")
-
-    def _check_ready_to_enable(self, mode: Mode) -> None:
-        if not self.configured:
-            raise NotReady(f"{self.name}: configure() the drive before enabling it")
-        if mode not in self.DRIVER_MODES:
-            raise ValueError(f"{self.name}: {type(self).__name__} cannot command mode "
-                             f"{mode.name}; it drives {sorted(m.name for m in self.DRIVER_MODES)}")
-        if mode not in self.supported_modes:
-            raise ValueError(f"{self.name}: node {self.node_id} does not support mode {mode.name} "
-                             f"(0x6502 lists {sorted(m.name for m in self.supported_modes)})")
-        if self.heartbeat.timeouts and not self.heartbeat.alive:
-            raise DeviceFault(f"{self.name}: cannot enable, heartbeat lost ({self.fault})")
-        hb = self.heartbeat.state
-        if hb is not None and hb != NmtState.OPERATIONAL:
-            raise NotReady(f"{self.name}: node {self.node_id} is NMT {hb.name}; PDOs flow only in "
-                           f"OPERATIONAL: send NMT start first")
-
-    async def enable(self, mode: Mode | int, *, timeout_s: float | None = None) -> None:
-        """Walk to OPERATION_ENABLED in ``mode`` (resetting a FAULT on the way); returns when
-        the drive reports OPERATION_ENABLED and displays the mode. Targets are zeroed first
-        (velocity and torque 0, position target = actual position)."""
-        mode = Mode(mode)
-        self._check_ready_to_enable(mode)
-        self.mode = mode  # carried in every RPDO1: this is how 0x6060 is set
-        self.target_velocity_raw = 0
-        self.target_torque_raw = 0
-        self.target_position_raw = self.position_raw
-        self.send_rpdo2()
-
-        def done() -> bool:
-            return (self.power_state == PowerState.OPERATION_ENABLED
-                    and self.mode_display == int(mode))
-
-        await self._run_walk(PowerState.OPERATION_ENABLED, done, f"enable in {mode.name}",
-                             self.state_timeout_s if timeout_s is None else timeout_s)
-        self._controlword = int(Command.ENABLE_OPERATION)
-        if self.fault is not None:
-            log.info("%s: fault cleared by enable: %s", self.name, self.fault)
-        self.fault = None
-
-    async def disable(self, *, timeout_s: float | None = None) -> None:
-        """Disable voltage: walk to SWITCH_ON_DISABLED (a FAULT drive counts as disabled: its
-        power stage is off and it is not reset here)."""
-        self.target_velocity_raw = 0
-        self.target_torque_raw = 0
-        await self._run_walk(
-            PowerState.SWITCH_ON_DISABLED,
-            lambda: self.power_state in (PowerState.SWITCH_ON_DISABLED, PowerState.FAULT),
-            "disable", self.state_timeout_s if timeout_s is None else timeout_s)
-
-    def quick_stop(self) -> bool:
-        """Send quick stop now (the drive ramps down on its quick-stop deceleration); the walk
-        keeps the word going until the drive reports QUICK_STOP_ACTIVE or SWITCH_ON_DISABLED.
-        Returns False if the frame could not be queued."""
-        self.target_velocity_raw = 0
-        self.target_torque_raw = 0
-        if self._walk is not None and not self._walk.future.done():
-            self._walk.future.set_exception(DeviceFault(f"{self.name}: quick stop requested"))
-        fut = asyncio.get_running_loop().create_future()
-        fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # nobody awaits it
-        self._walk = _Walk(PowerState.QUICK_STOP_ACTIVE,
-                           lambda: power_state.reached(self.power_state, PowerState.QUICK_STOP_ACTIVE),
-                           "quick stop", fut, self.tpdo1_received)
-        return self.send_rpdo1(int(Command.QUICK_STOP))
-
-    async def fault_reset(self, *, timeout_s: float | None = None) -> None:
-        """Reset the drive (rising edge of controlword bit 7) to SWITCH_ON_DISABLED and clear
-        the latched fault. Also used to acknowledge an EMCY or a heartbeat loss."""
-        if self.heartbeat.timeouts and not self.heartbeat.alive:
-            raise DeviceFault(f"{self.name}: cannot reset, heartbeat still lost ({self.fault})")
-        await self._run_walk(PowerState.SWITCH_ON_DISABLED,
-                             lambda: self.power_state == PowerState.SWITCH_ON_DISABLED,
-                             "fault reset", self.state_timeout_s if timeout_s is None else timeout_s)
-        self.fault = None
-
-    # -- statusword conditions -------------------------------------------------------------
-    def _check_waiters(self) -> None:
-        keep = []
-        for waiter in self._waiters:
-            if waiter.future.done():
-                continue
-            try:
-                met = waiter.check()
-            except Exception as exc:
-                waiter.future.set_exception(exc)
-                continue
-            if met:
-                waiter.future.set_result(None)
-            else:
-                keep.append(waiter)
-        self._waiters = keep
-
-    async def wait_status(self, check: Callable[[], bool], what: str, timeout_s: float, *,
-                          check_now: bool = False) -> None:
-        """Wait until ``check()`` is true on a received TPDO1 (it may raise to fail the wait);
-        ``check_now`` also accepts the feedback already received. A fault latched meanwhile
-        fails the wait with DeviceFault."""
-        if self.fault is not None:
-            raise DeviceFault(f"{self.name}: {self.fault}")
-        if check_now and self.statusword is not None and check():
-            return
-        fut = asyncio.get_running_loop().create_future()
-        waiter = _StatusWaiter(check, fut)
-        self._waiters.append(waiter)
-        start = self.tpdo1_received
-        try:
-            await asyncio.wait_for(fut, timeout_s)
-        except asyncio.TimeoutError:
-            raise DeviceTimeout(self._stuck_message(what, timeout_s, start)) from None
-        finally:
-            if waiter in self._waiters:
-                self._waiters.remove(waiter)
