@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import TYPE_CHECKING
 
 import can
 
 from .bus_errors import decode_error_frame
 from .counters import EXTENDED_KEY, NodeCounters
 from .frame_bits import batch_bits, frame_bits, message_bits
+
+if TYPE_CHECKING:
+    from .pump import FrameCallback
 
 # the pump's one logger, whichever of its modules logs
 log = logging.getLogger("handbus.bus.pump")
