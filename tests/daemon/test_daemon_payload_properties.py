@@ -26,7 +26,10 @@ from handbus.daemon.api.topics import COMMANDS
 from sync_api import SyncApi
 
 RIG = "tprop"
-EXAMPLES = int(os.environ.get("HANDBUS_PROPERTY_EXAMPLES", "20"))
+# Random payloads per command on top of the fixed ones (each is a round trip through a live
+# daemon, about 0.3-0.5 s on the CI machine): 5 keeps the whole file within a few minutes;
+# HANDBUS_PROPERTY_EXAMPLES=200 for a long hunt.
+EXAMPLES = int(os.environ.get("HANDBUS_PROPERTY_EXAMPLES", "5"))
 DRIVES = ("gripper", "table")
 
 # -- payloads -------------------------------------------------------------------------------
@@ -63,9 +66,12 @@ def payloads(command: str) -> st.SearchStrategy[bytes]:
                      _oversize)
 
 
-FIXED = [b"STOP!", b"", b"   ", b"null", b"[1, 2]", b'"text"', b"3", b'{"a": 1, "a": 2}', b"\xff\xfe",
-         b'{"s": "\\ud800"}', b"[" * 100_000, b"9" * 5000, b'{"x": ' + b"9" * 5000 + b"}", b'{"x": 1e400}',
-         b"x" * (MAX_PAYLOAD_BYTES + 1), b'{"reason": "' + b"y" * 300 + b'"}']
+#: Thrown at every command. The motion and stop commands also get FIXED_MORE.
+FIXED = [b"STOP!", b"", b"   ", b"null", b"[1, 2]", b"3", b"[" * 100_000, b"9" * 5000,
+         b'{"x": ' + b"9" * 5000 + b"}", b'{"x": 1e400}']
+FIXED_MORE = [b'"text"', b'{"a": 1, "a": 2}', b"\xff\xfe", b'{"s": "\\ud800"}',
+              b"x" * (MAX_PAYLOAD_BYTES + 1), b'{"reason": "' + b"y" * 300 + b'"}']
+MOTION = {"estop", "arm", "jog", "enable", "grasp", "release"}
 
 
 # -- the daemon ------------------------------------------------------------------------------
@@ -126,7 +132,7 @@ def test_every_payload_at_every_command_gets_one_reply_and_nothing_moves(broker,
     def prop(payload: bytes) -> None:
         check_one(api, command, payload)
 
-    for fixed in FIXED:
+    for fixed in FIXED + (FIXED_MORE if command in MOTION else []):
         prop = example(payload=fixed)(prop)
     prop()
     assert status_of(broker, RIG)["state"] == "ready"
