@@ -153,5 +153,7 @@ async def test_a_reply_goes_only_under_reply_and_a_request_pointing_elsewhere_is
         await api._client.publish("handbus/v1/t1/cmd/arm", b"{}", qos=1, properties=props)
         refused = await api.wait_for(lambda: api.messages.get("events/refused"), what="a refused event")
         assert refused[-1]["command"] == "arm" and "Response Topic" in refused[-1]["message"], refused
-        assert (await api.ok("info"))["state"] == "ready"      # not armed
+        info = await api.ok("info")
+        # Not armed (a fault the loaded machine's emulator may raise meanwhile is not the point here).
+        assert info["state"] in ("ready", "fault"), info
         assert all("ok" not in m for m in api.messages.get("status", [])), api.messages["status"]

@@ -263,7 +263,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             return
         if request.response_topic is not None and not topics.is_reply_topic(self.rig_id, request.response_topic):
             self._refused(name, "bad_params", f"{name[:64]} not run: its Response Topic "
-                          f"{request.response_topic[:80]!r} is not under {topics.reply(self.rig_id, '')}; the "
+                          f"{request.response_topic[:80]!r} is not under {topics.reply(self.rig_id)}/; the "
                           f"daemon replies only there")
             return
         if request.retained:

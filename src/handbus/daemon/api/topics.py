@@ -78,13 +78,6 @@ def reply(rig: str, *levels: str) -> str:
     return "/".join((f"{rig_root(rig)}/reply", *levels))
 
 
-def is_reply_topic(rig: str, topic: str) -> bool:
-    """True for a topic under ``rig``'s reply/ subtree: the only place the daemon sends replies
-    (a Response Topic elsewhere, e.g. status or cmd/, would have it publish there)."""
-    prefix = f"{rig_root(rig)}/reply/"
-    return topic.startswith(prefix) and len(topic) > len(prefix) and not any(c in topic for c in "+#")
-
-
 def is_reply_topic(rig: str, topic: object) -> bool:
     """Whether the daemon may publish a reply on ``topic`` (a request's Response Topic): a
     topic name (no wildcards, no NUL, at most 65535 bytes) under ``rig``'s ``reply/``, so a
