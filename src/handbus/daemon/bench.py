@@ -8,7 +8,12 @@ broker) it starts ``hand-daemon --sim`` and measures, from an aiomqtt client:
 - telemetry messages/s received over ``--window`` s at the default rates, and at high
   rates (every node at 500 Hz), with the daemon's own count of dropped telemetry;
 - the daemon's resident memory (VmRSS) and CPU (utime+stime over the window, % of one
-  core) from /proc/<pid>, while streaming at the default rates.
+  core) from /proc/<pid>, while streaming at the default rates;
+- the loop's own figures over the window (from its telemetry/loop): rate, late ticks and
+  the p99 of its tick lateness.
+
+``--pacing timerfd spin`` runs each broker once per way of clocking the loop (hand-daemon
+``--pacing``), so the spin's cost and the kernel timer's are compared in one run.
 
 The machine's other load counts in every figure: run it on a quiet machine for numbers
 to compare.
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import itertools
 import json
 import os
 import shutil
@@ -34,6 +40,7 @@ import numpy as np
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
+from handbus.controllers.runtime.timer_ticker import PACING_MODES
 from handbus.daemon.mqtt_link import NO_DELAY
 from handbus.rig_catalog import packaged_rig
 
@@ -91,6 +98,7 @@ class Client:
         self.reply_topic = f"handbus/v1/{rig}/reply/{self.user or 'anonymous'}/{self.identifier}"
         self.pending: dict[bytes, asyncio.Future] = {}
         self.telemetry = 0
+        self.loop_messages: list[dict] = []     # telemetry/loop, in order
 
     async def run(self, body):
         async with aiomqtt.Client("127.0.0.1", self.port, protocol=aiomqtt.ProtocolVersion.V5,
@@ -111,6 +119,8 @@ class Client:
                     fut.set_result(json.loads(message.payload))
             else:
                 self.telemetry += 1
+                if str(message.topic).endswith("/telemetry/loop"):
+                    self.loop_messages.append(json.loads(message.payload))
 
     async def request(self, client, command: str, params: dict | None = None) -> dict:
         corr = uuid.uuid4().bytes
@@ -160,6 +170,7 @@ async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, arg
         await mqtt.subscribe(f"handbus/v1/{rig}/telemetry/#")
         await asyncio.sleep(1.0)
         client.telemetry = 0
+        client.loop_messages.clear()
         cpu0, _ = proc_figures(daemon.pid)
         t0 = time.perf_counter()
         await asyncio.sleep(args.window)
@@ -170,18 +181,24 @@ async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, arg
 
     rtt = await client.run(round_trips)
     rate, cpu, rss, info = await client.run(streaming)
-    out = {"broker": label, "rtt_p50_ms": round(float(np.percentile(rtt, 50)), 2),
+    loop = client.loop_messages
+    p99s = [m["period_error_p99_s"] for m in loop if m.get("period_error_p99_s") is not None]
+    out = {"broker": label, "pacing": args.current_pacing,
+           "loop_rate_hz": round(float(np.mean([m["rate_hz"] for m in loop])), 1) if loop else None,
+           "late_ticks": loop[-1]["late_ticks"] - loop[0]["late_ticks"] if loop else None,
+           "lateness_p99_us": round(1e6 * max(p99s), 1) if p99s else None,
+           "rtt_p50_ms": round(float(np.percentile(rtt, 50)), 2),
            "rtt_p99_ms": round(float(np.percentile(rtt, 99)), 2), "rtt_max_ms": round(float(rtt.max()), 2),
            "telemetry_msgs_per_s": round(rate, 1), "daemon_cpu_percent": round(cpu, 1), "daemon_rss_mb": round(rss / 1024, 1),
            "telemetry_dropped": info["mqtt"]["telemetry_dropped"], "expected_msgs_per_s": round(sum(info["telemetry_rates"].values()), 1)}
     return out
 
 
-def spawn_daemon(rig: str, *extra: str, log: Path) -> subprocess.Popen:
+def spawn_daemon(rig: str, *extra: str, log: Path, pacing: str = "timerfd") -> subprocess.Popen:
     # its local operator credential (embedded broker) goes under the bench's directory
     env = {**os.environ, "HANDBUS_LOCK_DIR": str(log.parent / "locks"), "XDG_STATE_HOME": str(log.parent / "state")}
     return subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
-                             "--rig-id", rig, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
+                             "--rig-id", rig, "--pacing", pacing, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -198,12 +215,14 @@ async def run(args) -> list[dict]:
     results = []
     with tempfile.TemporaryDirectory(prefix="hand-daemon-bench-") as tmp:
         tmp = Path(tmp)
-        for label, rates in (("default", []), ("high", HIGH_RATES)):
+        for pacing, (label, rates) in itertools.product(args.pacing, (("default", []), ("high", HIGH_RATES))):
+            args.current_pacing = pacing
             extra = [a for r in rates for a in ("--telemetry-rate", r)]
             if "mosquitto" in args.brokers:
                 port = free_port()
                 broker = start_mosquitto(tmp, port)
-                daemon = spawn_daemon("bench", "--mqtt", f"mqtt://127.0.0.1:{port}", *extra, log=tmp / "d1.log")
+                daemon = spawn_daemon("bench", "--mqtt", f"mqtt://127.0.0.1:{port}", *extra, log=tmp / "d1.log",
+                                      pacing=pacing)
                 try:
                     results.append({"rates": label, **await measure("mosquitto", port, daemon, "bench", args)})
                 finally:
@@ -211,7 +230,8 @@ async def run(args) -> list[dict]:
                     stop(broker)
             if "embedded" in args.brokers:
                 port = free_port()
-                daemon = spawn_daemon("bench", "--broker-port", str(port), *extra, log=tmp / "d2.log")
+                daemon = spawn_daemon("bench", "--broker-port", str(port), *extra, log=tmp / "d2.log",
+                                      pacing=pacing)
                 try:
                     wait_port(port)
                     from handbus.daemon.credentials import load_credential
@@ -229,15 +249,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--requests", type=int, default=300, help="info round trips per broker")
     p.add_argument("--window", type=float, default=10.0, help="s of telemetry counted")
     p.add_argument("--brokers", nargs="+", default=["mosquitto", "embedded"], choices=["mosquitto", "embedded"])
+    p.add_argument("--pacing", nargs="+", default=["timerfd"], choices=PACING_MODES,
+                   help="how the daemon's loop is clocked (hand-daemon --pacing); several: one run each")
     args = p.parse_args(argv)
     results = asyncio.run(run(args))
     print()
-    print(f"{'broker':10} {'rates':8} {'rtt p50':>9} {'rtt p99':>9} {'telemetry/s':>12} {'expected':>9} "
-          f"{'dropped':>8} {'CPU %':>6} {'RSS MB':>7}")
+    print(f"{'broker':10} {'pacing':8} {'rates':8} {'rtt p50':>9} {'rtt p99':>9} {'telemetry/s':>12} {'expected':>9} "
+          f"{'dropped':>8} {'CPU %':>6} {'RSS MB':>7} {'loop Hz':>8} {'late':>5} {'lateness p99':>13}")
     for r in results:
-        print(f"{r['broker']:10} {r['rates']:8} {r['rtt_p50_ms']:7.2f}ms {r['rtt_p99_ms']:7.2f}ms "
+        print(f"{r['broker']:10} {r['pacing']:8} {r['rates']:8} {r['rtt_p50_ms']:7.2f}ms {r['rtt_p99_ms']:7.2f}ms "
               f"{r['telemetry_msgs_per_s']:12.1f} {r['expected_msgs_per_s']:9.1f} {r['telemetry_dropped']:8d} "
-              f"{r['daemon_cpu_percent']:6.1f} {r['daemon_rss_mb']:7.1f}")
+              f"{r['daemon_cpu_percent']:6.1f} {r['daemon_rss_mb']:7.1f} {r['loop_rate_hz'] or 0:8.1f} "
+              f"{r['late_ticks'] if r['late_ticks'] is not None else '-':>5} "
+              f"{r['lateness_p99_us'] if r['lateness_p99_us'] is not None else '-':>10} us")
     return 0
 
 

@@ -34,7 +34,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from handbus.controllers.runtime import ControlLoop, PacedTicker
+from handbus.controllers.runtime import ControlLoop
+from handbus.controllers.runtime.timer_ticker import make_free_running_ticker
 from handbus.devices.network.errors import DeviceTimeout
 from handbus.devices.rig import Rig
 from handbus.bus.bus_lock import BusLock
@@ -91,7 +92,8 @@ class DaemonOptions:
     tls: TlsOptions | None = None
     presence_timeout_s: float = 15.0
     tare_at_start: bool = True
-    spin_s: float = 0.0005
+    spin_s: float = 0.0005              # --pacing spin only: yield-spin before each deadline
+    pacing: str = "timerfd"             # how the loop is clocked (timer_ticker.PACING_MODES)
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
@@ -103,14 +105,17 @@ class DaemonTicker:
     """The loop's tick: paced to wall time at the rig period; free-running sends SYNC at
     each deadline, lock-step steps the rig after it. Then telemetry samples (on_period)."""
 
-    def __init__(self, rig: Rig, spin_s: float, before_sync=None):
+    def __init__(self, rig: Rig, spin_s: float, before_sync=None, pacing: str = "timerfd"):
         self.rig = rig
         self.period_s = rig.period_s
         #: Called at each deadline before the SYNC goes out (the daemon's pending e-stop:
         #: its quick stop frames then precede the SYNC that applies the period's RPDOs).
         self.before_sync = before_sync
         on_deadline = None if rig.lock_step else self._sync
-        self._paced = PacedTicker(rig.period_s, spin_s=spin_s, on_deadline=on_deadline)
+        # The kernel's periodic timer clocks the loop (timer_ticker.py): the control thread
+        # sleeps in epoll between ticks instead of spinning (issue 15: CPU).
+        self._paced = make_free_running_ticker(rig.period_s, pacing=pacing, spin_s=spin_s,
+                                               on_deadline=on_deadline)
         self.stats = self._paced.stats
         self.on_period = None
 

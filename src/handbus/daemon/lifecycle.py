@@ -212,7 +212,8 @@ class DaemonLifecycle:
         self.reboots.mark_configured()
         self._watch_sensor_reboots()
         from handbus.daemon.daemon import DaemonTicker
-        self.ticker = DaemonTicker(self.rig, self.opts.spin_s, before_sync=self._take_stop)
+        self.ticker = DaemonTicker(self.rig, self.opts.spin_s, before_sync=self._take_stop,
+                                   pacing=self.opts.pacing)
         # Finger joints (role finger_joint: the three-finger hand) are torque-commanded, one RPDO2
         # each: the budget counts that, not the gripper's velocity RPDO1.
         budget = rig_bus_budget(spec, torque_commands=bool(self.roles.of("finger_joint")))

@@ -31,6 +31,7 @@ from pathlib import Path
 from handbus.errors import ConfigError, HandbusError
 from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
 from handbus.daemon.broker_choice import refuse_two_brokers
+from handbus.controllers.runtime.timer_ticker import PACING_MODES
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -76,7 +77,12 @@ def _parser() -> argparse.ArgumentParser:
                       help="most messages per second per live channel (default 20)")
     p.add_argument("--presence-timeout", type=float, default=15.0, help="s to wait for every node's heartbeat")
     p.add_argument("--no-tare", action="store_true", help="do not tare the F/T boards / baseline the tactile arrays at start")
-    p.add_argument("--spin-s", type=float, default=0.0005, help="loop pacing: s of yield-spin before each deadline")
+    p.add_argument("--pacing", choices=PACING_MODES, default="timerfd",
+                   help="how the loop is clocked: timerfd (the kernel's periodic timer; the loop sleeps between "
+                        "ticks) or spin (sleep, then yield-spin to each deadline: more CPU, steadier on a "
+                        "machine without timerfd) (default: %(default)s)")
+    p.add_argument("--spin-s", type=float, default=0.0005,
+                   help="--pacing spin: s of yield-spin before each deadline (default: %(default)s)")
     p.add_argument("--max-backoff", type=float, default=5.0, help="longest wait between broker reconnects, s")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -153,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
                             record_dir=args.record, telemetry_rates=args.telemetry_rate, broker_port=args.broker_port,
                             broker_password_file=args.broker_password_file, broker_acl_file=args.broker_acl_file,
                             tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
-                            spin_s=args.spin_s, max_backoff_s=args.max_backoff,
+                            spin_s=args.spin_s, pacing=args.pacing, max_backoff_s=args.max_backoff,
                             sim_port=args.sim_port, foxglove=foxglove, recordings_dir=args.recordings_dir)
     try:
         daemon = Daemon(options)

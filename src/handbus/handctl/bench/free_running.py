@@ -4,7 +4,8 @@ This is the configuration of a real rig: the emulator (`hand-sim`, its own proce
 paced to wall time) is on the far side of a socket (python-can ``udp_multicast`` on a port of
 its own), and the host runs the same controller objects the lock-step experiments run
 (`CloseOnObject`, then eq. 12 + the Fig. 7 PI servo in `SlipGraspController`) in a
-`ControlLoop` paced by `PacedTicker`, whose deadline sends the SYNC: one clock for the bus
+`ControlLoop` paced by a free-running ticker (the kernel's timerfd, or the spinning
+`PacedTicker` with ``pacing="spin"``) whose deadline sends the SYNC: one clock for the bus
 and the loop. Nothing here knows it is not talking to hardware; the only thing taken from
 the rig's model is where the fingers meet the object (an operator knows the object's width).
 
@@ -27,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from handbus.controllers.laws.grasp_force_law import GraspForceLaw
-from handbus.controllers.runtime import ControlLoop, PacedTicker
+from handbus.controllers.runtime import ControlLoop
+from handbus.controllers.runtime.timer_ticker import make_free_running_ticker
 from handbus.controllers.runtime.ticker import percentiles_us
 from handbus.devices.rig import Rig
 from handbus.errors import ConfigError
@@ -110,19 +112,27 @@ def hand_sim_process(rig_path: Path, port: int, period_s: float, *, mass: float 
             proc.wait(5)
 
 
-class StampedTicker(PacedTicker):
-    """PacedTicker that keeps the wall time each tick returned (for the period error)."""
+class StampedTicker:
+    """The loop's free-running ticker (``pacing``: the kernel timer or the spin) that keeps
+    the wall time each tick returned (for the period error)."""
 
-    def __init__(self, *args, keep: int = 200_000, **kw):
-        super().__init__(*args, **kw)
+    def __init__(self, period_s: float, *, pacing: str = "timerfd", keep: int = 200_000, **kw):
+        self._inner = make_free_running_ticker(period_s, pacing=pacing, **kw)
+        self.period_s = period_s
+        self.stats = self._inner.stats
         self.stamps: list[float] = []
         self._keep = keep
 
     async def tick(self) -> int:
-        elapsed = await super().tick()
+        elapsed = await self._inner.tick()
         if len(self.stamps) < self._keep:
             self.stamps.append(time.perf_counter())
         return elapsed
+
+    def close(self) -> None:
+        close = getattr(self._inner, "close", None)
+        if close is not None:
+            close()
 
 
 @dataclass
@@ -154,7 +164,8 @@ def period_error_stats(stamps, period_s: float) -> dict:
 
 async def run_free_running_grasp(rate_hz: float, hold_s: float, *, port: int, rig_path: Path = REFERENCE_RIG,
                                  mass: float = 0.2, mu: float = 0.4, contact_force: float = 1.0,
-                                 allow_over_budget: bool = False, presence_timeout_s: float = 20.0) -> FreeRunningResult:
+                                 allow_over_budget: bool = False, presence_timeout_s: float = 20.0,
+                                 pacing: str = "timerfd") -> FreeRunningResult:
     """Close on the object and hold it with eq. 12 + Fig. 7 for ``hold_s`` wall seconds at
     ``rate_hz``, SYNC period = loop period, against a hand-sim already listening on ``port``.
 
@@ -177,7 +188,7 @@ async def run_free_running_grasp(rate_hz: float, hold_s: float, *, port: int, ri
         for name in ("ft_left", "ft_right"):
             await rig.ft(name).tare(100, progress=False)
         gripper = rig.servo()
-        ticker = StampedTicker(period, on_deadline=rig.send_sync)
+        ticker = StampedTicker(period, pacing=pacing, on_deadline=rig.send_sync)
         devices = {"gripper": gripper, "ft_left": rig.ft("ft_left"), "ft_right": rig.ft("ft_right")}
         loop = ControlLoop(devices, ticker, period, bus_budget=None if over else budget)
         table = rig.table()

@@ -23,11 +23,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import itertools
 import sys
 import tempfile
 from pathlib import Path
 
 from handbus.cli_common import EXIT_FAILED, EXIT_PASSED, BadInput
+from handbus.controllers.runtime.timer_ticker import PACING_MODES
 
 NAME = "bench"
 HELP = "measure the loop rate/period error (free-running) and the experiments' wall time"
@@ -39,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     loop = sub.add_parser("loop", help="loop rate and period error, free-running over udp_multicast")
     loop.add_argument("--rates", type=float, nargs="+", default=[250.0, 500.0, 1000.0], metavar="HZ")
     loop.add_argument("--seconds", type=float, default=5.0, help="hold time measured per rate (wall s)")
+    loop.add_argument("--pacing", choices=PACING_MODES, nargs="+", default=["timerfd"],
+                      help="how the loop is clocked: the kernel's timerfd, the sleep-and-spin, or both "
+                           "(one row each) (default: timerfd)")
     loop.add_argument("--json", type=Path, help="also write the figures here")
     exp = sub.add_parser("experiments", help="wall time of each experiment against its simulated time")
     exp.add_argument("--only", nargs="+", metavar="NAME", help="just these experiments")
@@ -60,18 +65,19 @@ def _loop(args) -> int:
     if not 0.5 <= args.seconds <= 600:
         raise BadInput(f"--seconds must be 0.5..600, got {args.seconds:g}")
     rows = []
-    print(f"{'rate Hz':>8} {'achieved':>9} {'err p50 us':>11} {'err p99 us':>11} {'err max us':>11} "
+    print(f"{'pacing':>8} {'rate Hz':>8} {'achieved':>9} {'err p50 us':>11} {'err p99 us':>11} {'err max us':>11} "
           f"{'late':>6} {'overruns':>9} {'grasp N':>8} {'eq.12 N':>8}  bus")
-    for rate in args.rates:
+    for pacing, rate in itertools.product(args.pacing, args.rates):
         port = free_udp_port()
         with hand_sim_process(REFERENCE_RIG, port, 1.0 / rate):
-            result = asyncio.run(run_free_running_grasp(rate, args.seconds, port=port, allow_over_budget=True))
+            result = asyncio.run(run_free_running_grasp(rate, args.seconds, port=port, allow_over_budget=True,
+                                                        pacing=pacing))
         p, lp = result.pacing, result.loop
         bus = "OVER BUDGET on 1 Mbit/s (udp carries it)" if result.over_budget else "fits"
-        print(f"{rate:>8g} {p['achieved_hz']:>9} {p['period_error_p50_us']:>11} {p['period_error_p99_us']:>11} "
+        print(f"{pacing:>8} {rate:>8g} {p['achieved_hz']:>9} {p['period_error_p50_us']:>11} {p['period_error_p99_us']:>11} "
               f"{p['period_error_max_us']:>11} {lp['ticker'].get('late_ticks', 0):>6} {lp['overruns']:>9} "
               f"{result.grasp_force_n:>8} {result.reference_n:>8}  {bus}", flush=True)
-        rows.append(result.as_dict())
+        rows.append({"pacing_mode": pacing, **result.as_dict()})
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1, default=str) + "\n")
     return EXIT_PASSED if all(r["touched"] for r in rows) else EXIT_FAILED
