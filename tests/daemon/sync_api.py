@@ -21,14 +21,15 @@ class SyncApi:
     def __init__(self, broker: Mosquitto, rig: str, account: str = "operator"):
         self.rig = rig
         self.root = f"handbus/v1/{rig}"
-        self.reply_topic = f"{self.root}/reply/sync-{uuid.uuid4().hex[:8]}"
         self.replies: dict[bytes, list[dict]] = {}
         self.status: dict | None = None
         self.telemetry: dict[str, list[dict]] = {}
         self.refused: list[dict] = []
         self._cond = threading.Condition()
-        self._client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"sync-{uuid.uuid4().hex[:8]}",
-                                   protocol=mqtt.MQTTv5)
+        client_id = f"sync-{uuid.uuid4().hex[:8]}"
+        # The ACL lets a client read only the replies under reply/<its user>/<its client id>.
+        self.reply_topic = f"{self.root}/reply/{account}/{client_id}"
+        self._client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5)
         self._client.username_pw_set(account, PASSWORDS[account])
         self._client.on_message = self._on_message
         self._client.connect("127.0.0.1", broker.port, keepalive=30)

@@ -15,7 +15,7 @@ import os
 import time
 
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from daemon_fixtures import broker, running_daemon  # noqa: F401 (fixtures)
@@ -26,10 +26,10 @@ from handbus.daemon.api.topics import COMMANDS
 from sync_api import SyncApi
 
 RIG = "tprop"
-# Random payloads per command on top of the fixed ones (each is a round trip through a live
-# daemon, about 0.3-0.5 s on the CI machine): 5 keeps the whole file within a few minutes;
-# HANDBUS_PROPERTY_EXAMPLES=200 for a long hunt.
-EXAMPLES = int(os.environ.get("HANDBUS_PROPERTY_EXAMPLES", "5"))
+# Random payloads per command on top of the fixed ones (each a round trip through the live
+# daemon: the whole file took 30 s with 20 on this machine); HANDBUS_PROPERTY_EXAMPLES=200
+# for a long hunt.
+EXAMPLES = int(os.environ.get("HANDBUS_PROPERTY_EXAMPLES", "20"))
 DRIVES = ("gripper", "table")
 
 # -- payloads -------------------------------------------------------------------------------
@@ -126,7 +126,10 @@ def check_one(api: SyncApi, command: str, payload: bytes) -> None:
 def test_every_payload_at_every_command_gets_one_reply_and_nothing_moves(broker, api, command):
     strategy = payloads(command if command in COMMANDS else "info")
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None,
+    # No shrinking: every example is a round trip through the live daemon (and a failure can
+    # leave it out of ready, so each shrink step would fail again for the same reason): the
+    # first failing payload is reported as it was.
+    @settings(max_examples=EXAMPLES, deadline=None, database=None, phases=[Phase.explicit, Phase.generate],
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.large_base_example])
     @given(payload=strategy)
     def prop(payload: bytes) -> None:
