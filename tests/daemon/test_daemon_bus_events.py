@@ -336,7 +336,9 @@ async def test_a_short_daemon_stall_does_not_trip_the_drive_watchdog_a_long_one_
     """The emulated rig relaxes the drive watchdog to SIM_WATCHDOG_MS (2 s; the rig file says
     500 ms): a 0.8 s stall of the daemon (no SYNC, no RPDO) must not trip it, a 3.5 s one must
     (EMCY 0x8250 on the wire), which shows the watchdog was armed all along; the daemon then
-    faults (lost heartbeats) and comes back with reset."""
+    faults (lost heartbeats) and comes back with reset. The drive's watch on the host's
+    heartbeat (0x1016, relaxed to the same 2 s) ends at the same moment: whichever the drive
+    sees first stops it (EMCY 0x8130 instead), and either is the drive stopping itself."""
     rig = make_rig("be3")
     async with Api(rig.daemon.broker, "be3") as api:
         await api.subscribe("telemetry/gripper")
@@ -349,7 +351,7 @@ async def test_a_short_daemon_stall_does_not_trip_the_drive_watchdog_a_long_one_
         await asyncio.sleep(0.5)
         # The watchdog is on the drive's wall clock: it counted the whole stall, and 0.8 s is
         # more than the rig file's 500 ms but less than the emulated rig's 2 s.
-        assert 0x8250 not in rig.rogue.emcy_codes(GRIPPER_EMCY), rig.rogue.emcy
+        assert not {0x8250, 0x8130} & set(rig.rogue.emcy_codes(GRIPPER_EMCY)), rig.rogue.emcy
         assert not rig.log.events("emcy")
         # A daemon starved of CPU (a loaded test machine) may add enough lag to the stall to
         # miss its own 2 s heartbeat timeout: that fault is safe and not the watchdog's; clear
@@ -365,9 +367,10 @@ async def test_a_short_daemon_stall_does_not_trip_the_drive_watchdog_a_long_one_
         armed_to_fault = rig.log.states().count(("armed", "fault"))
         stall(rig.daemon, 3.5)
         # The drive stopped itself: watchdog EMCY on the wire, power stage off.
-        await wait_for(lambda: 0x8250 in rig.rogue.emcy_codes(GRIPPER_EMCY), "EMCY 0x8250 after a long stall")
+        await wait_for(lambda: {0x8250, 0x8130} & set(rig.rogue.emcy_codes(GRIPPER_EMCY)),
+                       "EMCY 0x8250 (watchdog) or 0x8130 (host heartbeat lost) after a long stall")
         await api.wait_for(lambda: api.telemetry("gripper")[-1]["state"] == "SWITCH_ON_DISABLED",
-                           what="gripper stopped by its watchdog")
+                           what="gripper stopped by its watchdog or heartbeat consumer")
         # The daemon, frozen meanwhile, may have lost that EMCY (its socket buffer overflows
         # within a fraction of a second of such a stall) and may or may not time out the
         # heartbeats (frames buffered from the stall's start can refresh them on waking).
@@ -377,7 +380,7 @@ async def test_a_short_daemon_stall_does_not_trip_the_drive_watchdog_a_long_one_
         await asyncio.sleep(2.0)
         if rig.log.states().count(("armed", "fault")) > armed_to_fault:
             reasons = [f["reason"] for f in rig.log.events("fault")]
-            assert any("heartbeat lost" in r or "0x8250" in r or "left OPERATION_ENABLED on its own" in r
+            assert any("heartbeat lost" in r or "0x8250" in r or "0x8130" in r or "left OPERATION_ENABLED on its own" in r
                        for r in reasons), reasons
             await assert_reset_and_usable(api, rig, heartbeats_returning=True)
         else:

@@ -145,7 +145,7 @@ def test_even_knowing_its_client_id_no_other_account_takes_the_daemons_session(d
     """The embedded broker refuses a takeover by another user (0x85). The id is read here from
     the daemon's own log (-v), as if it had leaked."""
     import re
-    found = re.findall(r"connected as '(hand-daemon-[0-9a-f]{32})' \(user 'hand-daemon'", default_daemon.log_path.read_text())
+    found = re.findall(r"as '(hand-daemon-[0-9a-f]{32})' \(user 'hand-daemon'", default_daemon.log_path.read_text())
     assert found, default_daemon.log()
     daemon_id = found[-1]
     c = default_daemon.credential()

@@ -284,7 +284,10 @@ class MqttLink:
                     await client.subscribe(topics.command(self.rig), options=COMMAND_SUBSCRIPTION)
                     self.connected.set()
                     self.last_error = None
-                    log.info("connected to %s, serving %s", self.url.redacted(), topics.command(self.rig))
+                    # The client id goes only to this log (-v), never to MQTT: knowing it does
+                    # not let another account take the session over (the broker refuses, 0x85).
+                    log.info("connected to %s as %r (user %r), serving %s", self.url.redacted(), self._client_id,
+                             self.url.username, topics.command(self.rig))
                     self._status_dirty = True
                     self._wake.set()
                     await self._serve(client)
