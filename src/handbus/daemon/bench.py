@@ -215,7 +215,8 @@ async def run(args) -> list[dict]:
     results = []
     with tempfile.TemporaryDirectory(prefix="hand-daemon-bench-") as tmp:
         tmp = Path(tmp)
-        for pacing, (label, rates) in itertools.product(args.pacing, (("default", []), ("high", HIGH_RATES))):
+        rate_sets = [r for r in (("default", []), ("high", HIGH_RATES)) if r[0] in getattr(args, "rate_sets", ("default", "high"))]
+        for pacing, (label, rates) in itertools.product(args.pacing, rate_sets):
             args.current_pacing = pacing
             extra = [a for r in rates for a in ("--telemetry-rate", r)]
             if "mosquitto" in args.brokers:

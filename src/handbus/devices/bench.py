@@ -59,7 +59,9 @@ def _spawn(rig_path: str, port: int) -> subprocess.Popen:
     raise RuntimeError(proc.stderr.read())
 
 
-async def _over_udp(rig_path: str, n_sdo: int, n_cycles: int) -> dict:
+async def measure_over_udp(rig_path: str, n_sdo: int, n_cycles: int) -> dict:
+    """SDO round trips, then lock-step cycles with every stream on, against hand-sim in
+    another process over udp_multicast: the SDO and PDO-cycle percentiles and the RTF."""
     port = _free_port()
     proc = _spawn(rig_path, port)
     try:
@@ -107,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     print("1/2 frame pump throughput ...", file=sys.stderr, flush=True)
     results = {"pump_throughput": measure_pump_throughput(n_frames=n, repeats=1 if args.quick else 3)}
     print("2/2 SDO, PDO cycle and lock-step RTF over udp_multicast (hand-sim in its own process) ...", file=sys.stderr, flush=True)
-    results.update(asyncio.run(_over_udp(args.rig, 200 if args.quick else 1000, 500 if args.quick else 3000)))
+    results.update(asyncio.run(measure_over_udp(args.rig, 200 if args.quick else 1000, 500 if args.quick else 3000)))
     text = json.dumps(results, indent=2, default=str)
     if args.json is None:
         print(render_table(figures(results)))

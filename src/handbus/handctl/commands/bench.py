@@ -4,6 +4,8 @@
     handctl bench loop --rates 500 --seconds 10
     handctl bench experiments                # every experiment in lock-step: wall vs simulated time
     handctl bench experiments --only force-step fuzzy-slip
+    handctl bench goals                      # every performance figure beside its goal (issue 15's table)
+    handctl bench goals --quick --parts daemon loop
 
 `loop`: for each rate, hand-sim runs the reference rig free-running in its own process on a
 private udp_multicast port, and the host closes on the object and holds it with the first
@@ -12,6 +14,10 @@ loop period. Printed per rate: the achieved loop rate, the p50/p99/max of the pe
 |interval - T|, late ticks and overruns, the grasp force against eq. 12. A rate the reference
 rig's 1 Mbit/s bus cannot carry (1 kHz: see docs/design-decisions.md) is still measured over
 udp_multicast, and flagged "over budget".
+
+`goals`: every figure of docs/performance.md's table in one run, each beside its goal with
+a verdict (handbus.handctl.bench.goals says where each comes from); --test-suite adds the
+host test suite's wall time.
 
 `experiments`: runs each experiment once (lock-step, its default parameters) and prints its
 wall time against its simulated duration. Figures depend on the machine's load; --json FILE
@@ -30,6 +36,7 @@ from pathlib import Path
 
 from handbus.cli_common import EXIT_FAILED, EXIT_PASSED, BadInput
 from handbus.controllers.runtime.timer_ticker import PACING_MODES
+from handbus.handctl.bench.goals import PARTS as GOAL_PARTS
 
 NAME = "bench"
 HELP = "measure the loop rate/period error (free-running) and the experiments' wall time"
@@ -45,6 +52,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="how the loop is clocked: the kernel's timerfd, the sleep-and-spin, or both "
                            "(one row each) (default: timerfd)")
     loop.add_argument("--json", type=Path, help="also write the figures here")
+    goals = sub.add_parser("goals", help="every performance figure beside its goal, in one run")
+    goals.add_argument("--parts", nargs="+", choices=GOAL_PARTS, default=list(GOAL_PARTS),
+                       help="which figures (default: all)")
+    goals.add_argument("--experiments", nargs="+", metavar="NAME", help="experiments timed (default: all)")
+    goals.add_argument("--quick", action="store_true", help="fewer samples, one experiment (a smoke run)")
+    goals.add_argument("--test-suite", action="store_true", help="also time the host test suite (minutes)")
+    goals.add_argument("--json", type=Path, help="also write the figures here")
     exp = sub.add_parser("experiments", help="wall time of each experiment against its simulated time")
     exp.add_argument("--only", nargs="+", metavar="NAME", help="just these experiments")
     exp.add_argument("--json", type=Path, help="also write the figures here")
@@ -53,7 +67,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     if args.what == "loop":
         return _loop(args)
+    if args.what == "goals":
+        return _goals(args)
     return _experiments(args)
+
+
+def _goals(args) -> int:
+    from handbus.experiments import get_experiment
+    from handbus.handctl.bench.goals import collect, render
+
+    try:
+        for name in args.experiments or ():
+            get_experiment(name)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    rows = collect(args)
+    print(render(rows))
+    if args.json:
+        args.json.write_text(json.dumps([r.as_dict() for r in rows], indent=1) + "\n")
+    return EXIT_PASSED
 
 
 def _loop(args) -> int:
