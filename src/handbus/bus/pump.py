@@ -147,11 +147,14 @@ class FramePump(_PumpReceive, _PumpTransmit):
             drop_own_echoes = udp
         # exact tag on udp_multicast; approximate fingerprints elsewhere (see docstring)
         self._echo_tag: str | None = None
+        self._echo_tag_bytes: bytes | None = None
         self._echo_fp: collections.Counter | None = None
         self._echo_fp_order: collections.deque | None = None
         if drop_own_echoes:
             if udp:
                 self._echo_tag = f"handbus:{os.getpid()}:{secrets.token_hex(6)}"
+                # as it appears in the datagram (msgpack keeps a str's UTF-8 bytes as they are)
+                self._echo_tag_bytes = self._echo_tag.encode()
             else:
                 self._echo_fp = collections.Counter()
                 self._echo_fp_order = collections.deque()

@@ -46,12 +46,23 @@ class _PumpReceive:
         batch = []
         try:
             if udp is not None:
-                recv_datagram = udp.recv
+                receive, decode = udp.receive, udp.decode
+                # Our own frames come back through the multicast loopback carrying our tag
+                # (pump.py, "Own echoes"): recognised in the datagram's bytes, they are
+                # dropped before msgpack and Message construction (a quarter of what the
+                # daemon receives is its own SYNC and RPDOs).
+                tag = self._echo_tag_bytes
                 for _ in range(self._max_batch):
-                    msg = recv_datagram()
-                    if msg is None:
+                    got = receive()
+                    if got is None:
                         break
-                    batch.append(msg)
+                    data, stamp = got
+                    if tag is not None and tag in data:
+                        self.counters.own_echoes += 1
+                        continue
+                    msg = decode(data, stamp)
+                    if msg is not None:          # None: the bus's filters or FD rule drop it
+                        batch.append(msg)
             else:
                 recv = self.bus.recv
                 for _ in range(self._max_batch):
