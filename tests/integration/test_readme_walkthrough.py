@@ -125,7 +125,7 @@ def test_the_daemon_says_it_is_starting_then_ready_with_the_command_that_connect
     ready = daemon.next_line(BOOT_TIMEOUT_S)
     assert ready.startswith("hand-daemon: ready: rig 'reference' as 'reference', 6 nodes up"), daemon.lines
     assert re.search(r"bus udp_multicast \S+ port \d+ \(hand-sim pid \d+\)", ready), ready
-    assert f"broker mqtt://127.0.0.1:{daemon.port}" in ready
+    assert re.search(rf"broker mqtt://(hand-daemon:\*\*\*@)?127\.0\.0\.1:{daemon.port}", ready), ready
     assert ready.endswith(f"connect: handctl daemon status --mqtt mqtt://127.0.0.1:{daemon.port}"), ready
     status = daemon.handctl(ready.rsplit("connect: ", 1)[1])       # the printed command works as typed
     assert status.returncode == 0 and "state: ready" in status.stdout, status.stderr

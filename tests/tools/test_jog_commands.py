@@ -80,7 +80,7 @@ def test_timed_jog_refusals(capsys):
     assert main(["jog", "servo", "gripper", "--sim", "--velocity", "4"]) == 2
     assert "go together" in capsys.readouterr().err
     assert main(["jog", "servo", "table", "--sim", "--velocity", "4", "--for", "1"]) == 2
-    assert "no servo named 'table'" in capsys.readouterr().err
+    assert "'table' is a ball_screw_table, not a servo" in capsys.readouterr().err
 
 
 def test_interactive_jog_needs_a_terminal(capsys, monkeypatch):
