@@ -201,6 +201,17 @@ def spawn_daemon(rig: str, *extra: str, log: Path, pacing: str = "timerfd") -> s
                              "--rig-id", rig, "--pacing", pacing, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
 
 
+def operator_login(work: Path) -> tuple[str, str]:
+    """The local operator credential a daemon started by ``spawn_daemon(log=work / ...)``
+    made for its embedded broker (under work/state)."""
+    from handbus.daemon.credentials import load_credential
+
+    credential = load_credential(work / "state" / "handbus" / "operator.json")
+    if credential is None:
+        raise RuntimeError(f"the daemon made no operator credential under {work / 'state'}")
+    return credential.username, credential.password
+
+
 def stop(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.terminate()
@@ -235,10 +246,8 @@ async def run(args) -> list[dict]:
                                       pacing=pacing)
                 try:
                     wait_port(port)
-                    from handbus.daemon.credentials import load_credential
-                    operator = load_credential(tmp / "state" / "handbus" / "operator.json")
                     results.append({"rates": label, **await measure("embedded", port, daemon, "bench", args,
-                                                                    (operator.username, operator.password))})
+                                                                    operator_login(tmp))})
                 finally:
                     stop(daemon)
             print(json.dumps(results[-2:] if len(args.brokers) == 2 else results[-1:], indent=None), flush=True)

@@ -33,7 +33,7 @@ from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
 from handbus.bus.config import free_udp_port
-from handbus.daemon.bench import REFERENCE_RIG, free_port, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import REFERENCE_RIG, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
 from handbus.protocol.cia402 import PowerState, decode_state
 from handbus.protocol.pdo import decode_tpdo1
 from handbus.rig_file import load_rig
@@ -87,14 +87,19 @@ class BusWatch:
 class Requests:
     """A paho client (MQTT v5): requests with response topic and correlation data."""
 
-    def __init__(self, port: int, rig: str):
+    def __init__(self, port: int, rig: str, login: tuple[str, str] | None = None):
+        """``login``: (user, password); the embedded broker takes commands only from the local
+        operator (``operator_login``). Replies come under reply/<user>/<client id>, the only
+        replies the broker's ACL lets a client read."""
         self.root = f"handbus/v1/{rig}"
-        self.reply_topic = f"{self.root}/reply/estop-bench-{uuid.uuid4().hex[:6]}"
+        client_id = f"estop-bench-{uuid.uuid4().hex[:6]}"
+        self.reply_topic = f"{self.root}/reply/{login[0] if login else 'anonymous'}/{client_id}"
         self.replies: dict[bytes, dict] = {}
         self.state: str | None = None
         self._cond = threading.Condition()
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"estop-bench-{uuid.uuid4().hex[:6]}",
-                                  protocol=mqtt.MQTTv5)
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5)
+        if login:
+            self.client.username_pw_set(*login)
         self.client.on_message = self._on_message
         self.client.connect("127.0.0.1", port)
         self.client.loop_start()
@@ -194,7 +199,7 @@ def run(args) -> dict:
         try:
             wait_port(port)
             bus = BusWatch(spec.bus["channel"], sim_port, [n.node_id for n in drives])
-            api = Requests(port, RIG)
+            api = Requests(port, RIG, None if broker is not None else operator_login(tmp))
             api.wait_state("ready")
             stopping, disabled = [], []
             for i in range(args.rounds):

@@ -36,15 +36,18 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
-from handbus.daemon.bench import free_port, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.estop_bench import Requests
 
 RIG = "flood-bench"
 TICK_S = 0.005       # publishers send their share in bursts this often
 
 
-def _client(port: int, name: str) -> mqtt.Client:
+def _client(port: int, name: str, login: tuple[str, str] | None = None) -> mqtt.Client:
     c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"{name}-{uuid.uuid4().hex[:6]}",
                     protocol=mqtt.MQTTv5)
+    if login:
+        c.username_pw_set(*login)
     c.max_queued_messages_set(0)
     c.max_inflight_messages_set(1000)
     c.connect("127.0.0.1", port, keepalive=30)
@@ -73,9 +76,8 @@ def flood_proc(port: int, rate: float, seconds: float, index: int, out) -> None:
     out.put(("flood", n))
 
 
-def command_proc(port: int, rate: float, seconds: float, out) -> None:
+def command_proc(port: int, rate: float, seconds: float, out, login: tuple[str, str] | None = None) -> None:
     root = f"handbus/v1/{RIG}"
-    reply_topic = f"{root}/reply/flood-{uuid.uuid4().hex[:6]}"
     counts = {"ok": 0, "busy": 0, "other": 0}
     lock = threading.Lock()
 
@@ -85,7 +87,9 @@ def command_proc(port: int, rate: float, seconds: float, out) -> None:
         with lock:
             counts[key] += 1
 
-    c = _client(port, "commands")
+    c = _client(port, "commands", login)
+    # the only replies the broker's ACL lets a client read: reply/<user>/<client id>
+    reply_topic = f"{root}/reply/{login[0] if login else 'anonymous'}/{c._client_id.decode()}"
     c.on_message = on_message
     c.loop_start()
     c.subscribe(reply_topic, qos=0)
@@ -167,7 +171,11 @@ def run(args) -> dict:
             out = mp.Queue()
             procs = [mp.Process(target=flood_proc, args=(port, args.flood_rate / args.flood_procs, args.window, i, out))
                      for i in range(args.flood_procs)]
-            procs.append(mp.Process(target=command_proc, args=(port, args.command_rate, args.window, out)))
+            # The flood is anonymous (read-only on the embedded broker: it may connect, and its
+            # publishes cost the broker parsing before the ACL drops them); the commands come
+            # from the operator, as a real one's would.
+            login = None if broker is not None else operator_login(tmp)
+            procs.append(mp.Process(target=command_proc, args=(port, args.command_rate, args.window, out, login)))
             faults_before, states_before = len(watch.faults), len(watch.states)
             flood_start = time.monotonic()
             for p in procs:
@@ -184,8 +192,7 @@ def run(args) -> dict:
             log_lines = (tmp / "daemon.log").read_text(errors="replace").splitlines()
             notable = [line for line in log_lines if " ERROR " in line or " CRITICAL " in line or "-> fault" in line]
             time.sleep(2.0)
-            from handbus.daemon.estop_bench import Requests
-            api = Requests(port, RIG)
+            api = Requests(port, RIG, login)
             try:
                 link = api.ok("info")["mqtt"]
             finally:
