@@ -82,7 +82,18 @@ class _PumpTransmit:
         bus = self.bus
         try:
             tag = self._echo_tag
-            if tag is not None:
+            udp = self._udp
+            if tag is not None and udp is not None:
+                # udp_multicast with the datagram path attached: the datagram python-can
+                # would send, straight to the socket (no select() per frame, never blocks)
+                old = msg.channel
+                msg.channel = tag
+                try:
+                    data = udp.encode(msg)
+                finally:
+                    msg.channel = old
+                udp.send_nowait(data)
+            elif tag is not None:
                 old = msg.channel
                 msg.channel = tag
                 try:

@@ -157,6 +157,17 @@ class UdpDatagrams:
         self._templates[(arbitration_id, n)] = template
         return template
 
+    def send_nowait(self, data: bytes) -> None:
+        """Send one datagram from ``encode`` without ever blocking, whatever the socket's
+        timeout mode: BlockingIOError when the socket's buffer is full (the pump's "busy":
+        it backlogs the frame), other failures as python-can's ``CanOperationError``."""
+        try:
+            self._socket.sendto(data, _DONTWAIT, self._destination)
+        except BlockingIOError:
+            raise
+        except OSError as error:
+            raise can.CanOperationError("failed to send via socket") from error
+
     def send(self, data: bytes) -> None:
         """Send one datagram from ``encode``; errors as python-can's blocking ``send``."""
         sock = self._socket
