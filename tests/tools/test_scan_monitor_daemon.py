@@ -38,6 +38,11 @@ def _free_tcp_port() -> int:
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
     root = tmp_path_factory.mktemp("daemon")
+    # A state directory with no local operator credential: this Mosquitto is anonymous and
+    # runs as its own user, and handctl rightly refuses to send a credential it found (one an
+    # earlier test's embedded-broker daemon made) to a port another user holds.
+    saved_state = os.environ.get("XDG_STATE_HOME")
+    os.environ["XDG_STATE_HOME"] = str(root / "state")
     port = _free_tcp_port()
     conf = root / "mosquitto.conf"
     conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
@@ -64,6 +69,10 @@ def daemon(tmp_path_factory):
         stop_process(proc)
         log.close()
         stop_process(broker)
+        if saved_state is None:
+            os.environ.pop("XDG_STATE_HOME", None)
+        else:
+            os.environ["XDG_STATE_HOME"] = saved_state
 
 
 async def _status(url: str) -> dict:
