@@ -101,7 +101,9 @@ if [ "$host" -ne 0 ] && [ "$host" -ne 5 ]; then exit "$host"; fi
 # fresh venv outside the checkout, the tools run from an empty directory.
 stage_start "wheel outside the checkout"
 PKG=$(mktemp -d /tmp/handbus-wheel.XXXXXX)
-"$PY" -m build --sdist --wheel --outdir "$PKG/dist" . > "$PKG/build.log" 2>&1 \
+# PYTHONDONTWRITEBYTECODE (set on some machines) makes setuptools print "byte-compiling is
+# disabled" warnings, which are about this shell, not the package: built without it.
+env -u PYTHONDONTWRITEBYTECODE "$PY" -m build --sdist --wheel --outdir "$PKG/dist" . > "$PKG/build.log" 2>&1 \
   || { cat "$PKG/build.log"; die "python -m build failed"; }
 if grep -iE "warning|deprecat" "$PKG/build.log" | grep -v "^ *$" > "$PKG/warnings.txt"; then
   cat "$PKG/warnings.txt"; die "the build printed warnings (above)"
