@@ -194,7 +194,13 @@ def run(args) -> dict:
             time.sleep(2.0)
             api = Requests(port, RIG, login)
             try:
-                link = api.ok("info")["mqtt"]
+                # the flood's commands may still be queued at the daemon: "busy" until they drain
+                for _ in range(30):
+                    reply = api.request("info")
+                    if reply["ok"] or reply["error"]["code"] != "busy":
+                        break
+                    time.sleep(1.0)
+                link = reply["result"]["mqtt"] if reply["ok"] else {"error": reply["error"]}
             finally:
                 api.close()
             if args.verbose:
