@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from handbus.controllers.runtime import ControlLoop
-from handbus.controllers.runtime.timer_ticker import make_free_running_ticker
+from handbus.controllers.runtime.timer_ticker import TimerFdTicker, make_free_running_ticker
 from handbus.devices.network.errors import DeviceTimeout
 from handbus.devices.rig import Rig
 from handbus.bus.bus_lock import BusLock
@@ -117,6 +117,9 @@ class DaemonTicker:
         self._paced = make_free_running_ticker(rig.period_s, pacing=pacing, spin_s=spin_s,
                                                on_deadline=on_deadline)
         self.stats = self._paced.stats
+        #: How the loop is clocked in fact: "timerfd", or "spin" (asked for, or the fallback
+        #: on a machine without timerfd).
+        self.pacing = "timerfd" if isinstance(self._paced, TimerFdTicker) else "spin"
         self.on_period = None
 
     def _sync(self) -> None:
@@ -244,6 +247,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
                 "selected_controller": self.selected, "active": list(self.loop.active),
                 "params": dict(self.params), "param_specs": [p.describe() for p in ctl.PARAMS.values()],
                 "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,
+                "pacing": self.ticker.pacing if self.ticker is not None else None,
                 "telemetry_rates": self.sampler.effective_rates(), "mqtt": dict(self.link.stats),
                 "recording": self.recording_dir is not None and self.recorder is not None,
                 "untared": list(self.untared),
