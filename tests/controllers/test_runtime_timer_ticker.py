@@ -81,20 +81,32 @@ def test_restart_forgets_the_schedule():
 
 
 def test_the_loop_sleeps_between_ticks_instead_of_spinning():
-    """The point of the timer: between ticks the process runs nothing. The CPU time the
-    ticks cost is a fraction of the wall time they span (a spin uses all of it); a ratio
-    within one run, which a loaded machine only makes smaller, not a speed."""
+    """The point of the timer: between ticks the event loop waits in its selector for the
+    timerfd, it does not poll. Counted as selector calls per tick (a spin makes hundreds per
+    period), not timed."""
     async def body():
+        loop = asyncio.get_running_loop()
+        selector = loop._selector                     # the loop's own epoll selector
+        calls = 0
+        real_select = selector.select
+
+        def counting_select(timeout=None):
+            nonlocal calls
+            calls += 1
+            return real_select(timeout)
+
+        selector.select = counting_select
         ticker = TimerFdTicker(T)
         await ticker.tick()
-        for _ in range(25):
+        calls = 0
+        ticks = 25
+        for _ in range(ticks):
             await ticker.tick()
         ticker.close()
+        return calls, ticks
 
-    cpu0, wall0 = time.process_time(), time.perf_counter()
-    run(body())
-    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-    assert cpu < 0.5 * wall, (cpu, wall)
+    calls, ticks = run(body())
+    assert calls <= 3 * ticks, (calls, ticks)
 
 
 def test_a_closed_ticker_releases_its_descriptor():
