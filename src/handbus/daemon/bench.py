@@ -33,6 +33,7 @@ import sys
 import tempfile
 import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import aiomqtt
@@ -194,11 +195,49 @@ async def measure(label: str, port: int, daemon: subprocess.Popen, rig: str, arg
     return out
 
 
-def spawn_daemon(rig: str, *extra: str, log: Path, pacing: str = "timerfd") -> subprocess.Popen:
+def spawn_daemon(rig: str, *extra: str, log: Path, pacing: str = "timerfd",
+                 scheduling: "Scheduling | None" = None) -> subprocess.Popen:
     # its local operator credential (embedded broker) goes under the bench's directory
     env = {**os.environ, "HANDBUS_LOCK_DIR": str(log.parent / "locks"), "XDG_STATE_HOME": str(log.parent / "state")}
+    preexec = None
+    if scheduling is not None:
+        env.update(scheduling.env())
+        preexec = scheduling.preexec
     return subprocess.Popen([sys.executable, "-m", "handbus.daemon.main", "--rig", str(REFERENCE_RIG), "--sim",
-                             "--rig-id", rig, "--pacing", pacing, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
+                             "--rig-id", rig, "--pacing", pacing, *extra], stdout=open(log, "wb"), stderr=subprocess.STDOUT,
+                            env=env, preexec_fn=preexec)
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """How a bench runs the daemon's process: ``deployed`` as deploy/systemd/hand-daemon.service
+    does (Nice=-10 for the daemon and its hand-sim child, the control thread under SCHED_FIFO
+    via HANDBUS_RT_PRIORITY), ``plain`` at the priority of whoever runs the bench."""
+    name: str
+    nice: int = 0
+    rt_priority: int | None = None
+
+    def env(self) -> dict[str, str]:
+        return {"HANDBUS_RT_PRIORITY": str(self.rt_priority)} if self.rt_priority else {}
+
+    def preexec(self) -> None:
+        if self.nice:
+            os.nice(self.nice)
+
+    def permitted(self) -> str | None:
+        """None when this process may grant it (root or CAP_SYS_NICE), else why not."""
+        if not self.nice and not self.rt_priority:
+            return None
+        try:
+            before = os.getpriority(os.PRIO_PROCESS, 0)
+            os.setpriority(os.PRIO_PROCESS, 0, before - 1)
+            os.setpriority(os.PRIO_PROCESS, 0, before)
+        except PermissionError:
+            return "a negative nice and SCHED_FIFO need root or CAP_SYS_NICE"
+        return None
+
+
+SCHEDULINGS = {"deployed": Scheduling("deployed", nice=-10, rt_priority=20), "plain": Scheduling("plain")}
 
 
 def operator_login(work: Path) -> tuple[str, str]:

@@ -50,6 +50,7 @@ from handbus.daemon.motion import DaemonMotion
 from handbus.daemon.mqtt_link import MqttLink, Request, TlsOptions
 from handbus.daemon.node_recovery import RebootTracker
 from handbus.daemon.recording_paths import recording_dir
+from handbus.daemon.request_queue import RequestQueue
 from handbus.daemon.sim_child import SimChild
 from handbus.daemon.sim_recovery import SimWatch
 from handbus.daemon.state_machine import RigState, StateMachine
@@ -181,6 +182,8 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self._stop = asyncio.Event()
         self._tasks: list[asyncio.Task] = []
         self._request_tasks: set[asyncio.Task] = set()
+        self._requests = RequestQueue(self._start_request)    # control thread: a few per turn
+        self._info_static: tuple[object, dict] | None = None  # (the rig it describes, its part of info)
         self._pending_faults: list[tuple[str, str]] = []
         self._jogs: dict[str, ctl.JogVelocity] = {}
         self.untared: list[str] = []
@@ -225,12 +228,16 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         return self._sim
 
     def info(self) -> dict:
+        """The rig's description and state. What changes only with the rig (the controllers
+        it can serve, the parameter specs, its roles and clock) is built once per rig: info
+        is the command a monitor polls, and each one runs on the control thread (the flood
+        bench sends 2,000 a second)."""
         nodes = []
         for node in self.spec.nodes:
             drv = self.rig.drivers[node.name]
             hb = self.rig.presence.get(node.name)
             identity = {}
-            if getattr(drv, "identity", None) is not None:
+            if getattr(drv, "identity", None) is not None:     # read again when a node reboots
                 i = drv.identity
                 identity = {"vendor_id": i.vendor_id, "product_code": i.product_code, "revision": i.revision,
                             "serial": i.serial}
@@ -239,19 +246,29 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             nodes.append({"name": node.name, "kind": node.kind, "node_id": node.node_id,
                           "nmt_state": hb.state.name if hb is not None and hb.state is not None else None,
                           "identity": identity, "fault": getattr(drv, "fault", None)})
-        return {"api": topics.API_VERSION, "rig": self.rig_id, "rig_name": self.spec.name,
-                "state": self.state.state.value, "reason": self.state.reason, "nodes": nodes,
-                "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()
-                                if not ctl.entry_of(n).missing(self.roles)],
-                "roles": self.roles.describe(),
+        return {**self._static_info(), "nodes": nodes,
+                "state": self.state.state.value, "reason": self.state.reason,
                 "selected_controller": self.selected, "active": list(self.loop.active),
-                "params": dict(self.params), "param_specs": [p.describe() for p in ctl.PARAMS.values()],
-                "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,
+                "params": dict(self.params),
                 "pacing": self.ticker.pacing if self.ticker is not None else None,
                 "telemetry_rates": self.sampler.effective_rates(), "mqtt": dict(self.link.stats),
                 "recording": self.recording_dir is not None and self.recorder is not None,
                 "untared": list(self.untared),
-                "pid": os.getpid(), "uptime_s": round(time.time() - self.started, 1)}
+                "uptime_s": round(time.time() - self.started, 1)}
+
+    def _static_info(self) -> dict:
+        """info's part that only a new rig changes (rebuilt after the emulator restarts)."""
+        if self._info_static is not None and self._info_static[0] is self.rig:
+            return self._info_static[1]
+        static = {"api": topics.API_VERSION, "rig": self.rig_id, "rig_name": self.spec.name,
+                  "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()
+                                  if not ctl.entry_of(n).missing(self.roles)],
+                  "roles": self.roles.describe(),
+                  "param_specs": [p.describe() for p in ctl.PARAMS.values()],
+                  "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,
+                  "pid": os.getpid()}
+        self._info_static = (self.rig, static)
+        return static
 
     # -- requests --------------------------------------------------------------------------
     def on_request(self, request: Request) -> None:
@@ -291,7 +308,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             self.link.reply(request, refusal)
             return
         self._in_flight += 1
-        self.control.call_soon(self._start_request, request, params)
+        self.control.call_soon(self._requests.put, (request, params))
 
     def _refused(self, name: str, code: str, message: str) -> dict:
         """Main thread: a request refused before it reached the control thread, as an event
@@ -329,7 +346,9 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             reply = error("internal", f"estop: the rig is stopped, but the reply failed: {type(exc).__name__}: {exc}")
         self.outbox.post(self.link.reply, request, reply)
 
-    def _start_request(self, request: Request, params: dict) -> None:
+    def _start_request(self, item: tuple[Request, dict]) -> None:
+        """Control thread, from ``self._requests`` (a few per turn of its loop)."""
+        request, params = item
         self._take_stop()            # an estop that arrived meanwhile goes first
         task = asyncio.create_task(self._serve_request(request, params))
         self._request_tasks.add(task)

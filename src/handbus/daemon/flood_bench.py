@@ -36,7 +36,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
-from handbus.daemon.bench import free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import SCHEDULINGS, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
 from handbus.daemon.estop_bench import Requests
 
 RIG = "flood-bench"
@@ -154,7 +154,7 @@ def run(args) -> dict:
             extra = ["--mqtt", f"mqtt://127.0.0.1:{port}"]
         else:
             extra = ["--broker-port", str(port)]
-        daemon = spawn_daemon(RIG, *extra, log=tmp / "daemon.log")
+        daemon = spawn_daemon(RIG, *extra, log=tmp / "daemon.log", scheduling=args.scheduling)
         watch = None
         try:
             wait_port(port)
@@ -206,7 +206,7 @@ def run(args) -> dict:
             if args.verbose:
                 print("loop telemetry at (s from the flood's start):",
                       [round(t - flood_start, 1) for t, _ in watch.loop], file=sys.stderr)
-            return {"broker": args.broker, "window_s": args.window, "daemon_log_errors": notable[:10],
+            return {"broker": args.broker, "scheduling": args.scheduling.name, "window_s": args.window, "daemon_log_errors": notable[:10],
                     "flood_msgs_per_s": round(flooded / args.window), "commands_per_s": round(commands[1] / args.window),
                     "replies": commands[2], "daemon_link": link, "idle": idle, "flooded": busy,
                     "p99_ratio_flooded_to_idle": None if ratio is None else round(ratio, 2),
@@ -231,11 +231,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flood-rate", type=float, default=10_000.0, help="messages/s at the broker")
     p.add_argument("--flood-procs", type=int, default=2, help="publishing processes sharing the flood")
     p.add_argument("--command-rate", type=float, default=2_000.0, help="commands/s at the daemon")
+    p.add_argument("--scheduling", choices=sorted(SCHEDULINGS), default="plain",
+                   help="deployed: the daemon as deploy/systemd/hand-daemon.service runs it (Nice=-10, the control "
+                        "thread SCHED_FIFO 20; needs root or CAP_SYS_NICE, else plain); plain: at this shell's priority")
     p.add_argument("-v", "--verbose", action="store_true", help="also the arrival times of the loop telemetry")
     args = p.parse_args(argv)
+    args.scheduling = SCHEDULINGS[args.scheduling]
+    refused = args.scheduling.permitted()
+    if refused:
+        print(f"flood bench: scheduling {args.scheduling.name} is not available here ({refused}); "
+              f"the daemon runs plain", file=sys.stderr)
+        args.scheduling = SCHEDULINGS["plain"]
     r = run(args)
     print(json.dumps(r))
-    print(f"{args.broker} broker: flood {r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s "
+    print(f"{args.broker} broker, daemon scheduled {args.scheduling.name}: flood {r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s "
           f"(replies {r['replies']})")
     for label in ("idle", "flooded"):
         s = r[label]

@@ -35,6 +35,7 @@ from handbus.bus.bus_lock import BusLock, bus_key
 from handbus.rig_budget import rig_bus_budget
 from handbus.daemon import systemd
 from handbus.daemon.broker_process import BrokerProcess
+from handbus.daemon.commands import error
 from handbus.daemon.control_thread import Outbox
 from handbus.daemon.events import EventSource
 from handbus.daemon.mqtt_link import BrokerUrl, MqttLink, parse_broker_url
@@ -329,6 +330,9 @@ class DaemonLifecycle:
                 await asyncio.wait_for(drv.disable(), 2.0)
 
     async def _stop_request_tasks(self) -> None:
+        for request, _params in self._requests.take_all():     # queued, not started: still one reply
+            self.outbox.post(self._send_reply, request,
+                             error("wrong_state", f"{request.name}: the daemon is stopping; it was not run"))
         for task in list(self._request_tasks):
             task.cancel()
         await asyncio.gather(*self._request_tasks, return_exceptions=True)
