@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from handbus.errors import ConfigError
+from handbus.rig_hand import HandSpec, parse_hand
 from handbus.protocol.cob_id import MAX_CANOPEN_NODE_ID, MAX_CUSTOM_NODE_ID
 from handbus.rig_schema import (CLOCK_KEYS, LIMIT_KEYS, MASTER_KEYS, NODE_KEYS, NODE_SIM_KEYS, REQUIRED_LIMITS,
                                 RIG_KEYS, SIM_KEYS, TOP_KEYS, check_keys)
@@ -102,6 +103,7 @@ class RigSpec:
     calibration_dir: Path
     description: str = ""
     master: MasterSpec = MasterSpec()
+    hand: HandSpec | None = None          # [hand]: a multi-finger hand's geometry (rig_hand.py)
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -296,10 +298,11 @@ def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
         if n.node_id in seen_ids:
             raise ConfigError(f"{source}: duplicate node id {n.node_id}: '{seen_ids[n.node_id]}' and '{n.name}'")
         seen_ids[n.node_id] = n.name
+    hand = parse_hand(data.get("hand"), source, {n.name for n in nodes if n.kind == "servo_amp"})
     return RigSpec(
         name=str(rig.get("name", source.stem)), source=source, bus=dict(bus), clock=clock, sim=sim, nodes=nodes,
         calibration_dir=(source.parent / str(rig.get("calibration_dir", "calibration"))).resolve(),
-        description=str(rig.get("description", "")), master=master,
+        description=str(rig.get("description", "")), master=master, hand=hand,
     )
 
 

@@ -128,15 +128,19 @@ async def lift(ctx: ExperimentContext, params: dict, *, rig_path, object_kind: s
         rig.settle_sdo_in_step = False
         servos = [n.name for n in spec.nodes_of("servo_amp")]
         await emu.prepare(servo_modes={name: Mode.CYCLIC_SYNC_TORQUE for name in servos})
-        geometry = world.hand_geometry()
-        layout = hand.hand_layout(geometry, np.asarray(geometry.wrist_position, dtype=float))
+        # The hand's geometry is the rig file's ([hand]); the world's model only simulates it
+        # (tests/sim check that the two agree). The pads' stiffness sets the press below.
+        if spec.hand is None:
+            raise ExperimentError(f"{spec.source}: the rig file has no [hand] table (the hand's geometry)")
+        geometry = spec.hand
+        layout = hand.hand_layout(geometry, geometry.palm)
         reduction, torque_limit = {}, {}
         for name in servos:
             drive = rig.servo(name)
             gear = drive.factors["gear_motor_revolutions"] / drive.factors["gear_shaft_revolutions"]
             reduction[name] = gear
             torque_limit[name] = drive.limits.torque_limit() * gear
-        inertia = {name: geometry.joints[name].joint_inertia for name in servos}
+        inertia = {name: geometry.joint_inertia[name] for name in servos}
         wirings = hand.finger_wirings(layout, inertia, reduction, torque_limit)
         trace.shares = tuple(w.share for w in wirings)
         extractors = [SlipExtractor(TAXEL_ROW_COL, TAXEL_XY, (9, 10),

@@ -24,8 +24,8 @@ No I/O: the controller reads the signals it declares and returns torques, so it 
 the emulated rig or a real one unchanged. Its catalog entry (``tactile_adaptive_hand``) binds
 the finger_joint, finger_ft and finger_tactile roles; each finger's kinematics and drive
 train (`FingerWiring`) is a property of the hand the binder gives as
-``DeviceRoles.properties["finger_wirings"]`` (the experiment: from the emulator's model; the
-rig file does not carry a hand's geometry yet), the pads' taxels as "taxel_layout".
+``DeviceRoles.properties["finger_wirings"]``, built by paper3_hand_layout.py from the rig
+file's ``[hand]`` table and the drives' gear ratios; the pads' taxels as "taxel_layout".
 """
 
 from __future__ import annotations
