@@ -240,6 +240,24 @@ class Scheduling:
 SCHEDULINGS = {"deployed": Scheduling("deployed", nice=-10, rt_priority=20), "plain": Scheduling("plain")}
 
 
+def add_scheduling_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scheduling", choices=sorted(SCHEDULINGS), default="plain",
+                        help="deployed: the daemon as deploy/systemd/hand-daemon.service runs it (Nice=-10, the "
+                             "control thread SCHED_FIFO 20; needs root or CAP_SYS_NICE, else plain); plain: at "
+                             "this shell's priority")
+
+
+def chosen_scheduling(name: str, prog: str) -> Scheduling:
+    """``--scheduling``'s Scheduling, or plain (said on stderr) where it is not permitted."""
+    scheduling = SCHEDULINGS[name]
+    refused = scheduling.permitted()
+    if refused:
+        print(f"{prog}: scheduling {name} is not available here ({refused}); the daemon runs plain",
+              file=sys.stderr)
+        return SCHEDULINGS["plain"]
+    return scheduling
+
+
 def operator_login(work: Path) -> tuple[str, str]:
     """The local operator credential a daemon started by ``spawn_daemon(log=work / ...)``
     made for its embedded broker (under work/state)."""

@@ -7,9 +7,10 @@ thread"):
 - the **control thread** (this module): the frame pump, the drivers, the ControlLoop and
   its ticker (SYNC at 500 Hz), telemetry sampling, events, the supervisor, and every
   command's handler (they read and write the drivers, which belong to this loop);
-- the **main thread**: signals, the MQTT link (aiomqtt/paho: packet parsing, JSON decoding
-  of requests, JSON encoding of replies, telemetry and events), the recorder's telemetry
-  rows, the hand-sim child and the embedded broker's process.
+- the **main thread**: signals, the pipe to the MQTT link's process (link_process.py: paho's
+  packet parsing and all JSON encoding happen there), schema checks of requests, the answer
+  to ``info`` (from the control thread's snapshot), the recorder's telemetry rows, the
+  hand-sim child and the embedded broker's process.
 
 The two talk only through ``ControlThread.call_soon`` / ``run`` (main -> control:
 ``loop.call_soon_threadsafe``, ``run_coroutine_threadsafe``) and ``Outbox.post``

@@ -3,10 +3,11 @@ recording, telemetry and events. Its life cycle (start-up, supervisor, recovery,
 stop) is lifecycle.py, mixed in; so is its motion (what runs, stopping it, the e-stop, reset,
 controller selection, the grasp), motion.py.
 
-Two threads (control_thread.py): the rig, the control loop, telemetry sampling and every
-command's handler run on the control thread's event loop; the MQTT link (requests decoded,
-replies/telemetry/events encoded), the recorder's telemetry rows, the emulator child and
-the embedded broker's process are the main thread's. A request is decoded and checked
+Two threads (control_thread.py) and a link process: the rig, the control loop, telemetry
+sampling and every command's handler run on the control thread's event loop; the pipe to
+the MQTT link's process (link_process.py: the session, paho, JSON), the recorder's
+telemetry rows, the emulator child and the embedded broker's process are the main
+thread's. ``info`` is answered on the main thread from the control thread's snapshot. A request is decoded and checked
 against the schema on the main thread (``CommandHandlers.parse``), handed to the control
 thread (``ControlThread.call_soon``), executed there, and its reply handed back through the
 ``Outbox``. So the control loop never waits on the network: a flood of MQTT traffic costs
@@ -42,12 +43,13 @@ from handbus.bus.bus_lock import BusLock
 from handbus.rig_file import load_rig
 from handbus.daemon.api import topics
 from handbus.daemon import controllers as ctl
-from handbus.daemon.commands import CommandError, CommandHandlers, error
+from handbus.daemon.commands import CommandError, CommandHandlers, error, ok
 from handbus.daemon.control_thread import ControlThread, Outbox
 from handbus.daemon.events import EventSource
 from handbus.daemon.lifecycle import DaemonLifecycle
 from handbus.daemon.motion import DaemonMotion
-from handbus.daemon.mqtt_link import MqttLink, Request, TlsOptions
+from handbus.daemon.link_process import LinkProcess
+from handbus.daemon.mqtt_link import Request, TlsOptions
 from handbus.daemon.node_recovery import RebootTracker
 from handbus.daemon.recording_paths import recording_dir
 from handbus.daemon.request_queue import RequestQueue
@@ -160,7 +162,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self.ticker: DaemonTicker | None = None
         self.sampler: TelemetrySampler | None = None
         self.events: EventSource | None = None
-        self.link: MqttLink | None = None
+        self.link: LinkProcess | None = None       # the MQTT session, in its own process
         self.control = ControlThread(rt_priority=options.rt_priority)
         self.stop_signal = StopSignal(self.control.call_soon)   # link -> control thread, first
         self.stop_signal.on_wake = self._take_stop
@@ -184,6 +186,9 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self._request_tasks: set[asyncio.Task] = set()
         self._requests = RequestQueue(self._start_request)    # control thread: a few per turn
         self._info_static: tuple[object, dict] | None = None  # (the rig it describes, its part of info)
+        #: info as the control thread last saw it (refresh_info): the main thread answers info
+        #: from it, so a client polling info costs the control loop nothing per request.
+        self._info_snapshot: dict | None = None
         self._pending_faults: list[tuple[str, str]] = []
         self._jogs: dict[str, ctl.JogVelocity] = {}
         self.untared: list[str] = []
@@ -210,6 +215,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         """Control thread: snapshot the status here, where it changes, and publish it there."""
         snapshot = self.status()
         self._status_snapshot = snapshot
+        self.refresh_info()
         if self.outbox is not None:
             self.outbox.post(self._publish_status)
 
@@ -251,10 +257,22 @@ class Daemon(DaemonLifecycle, DaemonMotion):
                 "selected_controller": self.selected, "active": list(self.loop.active),
                 "params": dict(self.params),
                 "pacing": self.ticker.pacing if self.ticker is not None else None,
-                "telemetry_rates": self.sampler.effective_rates(), "mqtt": dict(self.link.stats),
+                "telemetry_rates": self.sampler.effective_rates(),
                 "recording": self.recording_dir is not None and self.recorder is not None,
-                "untared": list(self.untared),
+                "untared": list(self.untared), **self._link_info()}
+
+    def _link_info(self) -> dict:
+        """info's part that the main thread owns (the link's counters, the uptime)."""
+        return {"mqtt": dict(self.link.stats) if self.link is not None else {},
                 "uptime_s": round(time.time() - self.started, 1)}
+
+    def refresh_info(self) -> None:
+        """Control thread: take info's snapshot now (after each command, each status change,
+        and every 0.1 s from the supervisor), for the main thread to answer info from."""
+        if self.rig is not None and self.loop is not None and self.sampler is not None:
+            snapshot = self.info()
+            del snapshot["mqtt"], snapshot["uptime_s"]
+            self._info_snapshot = snapshot
 
     def _static_info(self) -> dict:
         """info's part that only a new rig changes (rebuilt after the emulator restarts)."""
@@ -301,6 +319,11 @@ class Daemon(DaemonLifecycle, DaemonMotion):
                 f"{topics.command(self.rig_id, name[:64])}"))
             return
         params, refusal = self.commands.parse(name, request.payload)
+        if refusal is None and name == "info" and self._info_snapshot is not None:
+            # Read-only and answered here, from the control thread's last snapshot (at most
+            # 0.1 s old, and taken after every command): polling info costs the loop nothing.
+            self.link.reply(request, ok({**self._info_snapshot, **self._link_info()}))
+            return
         if refusal is None and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:
             refusal = error("busy", f"{name} refused: {self._in_flight} requests are still being "
                             f"served; retry later (estop is always accepted)")
@@ -371,6 +394,11 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             log.exception("serving %s failed", request.name)
             reply = error("internal", f"{request.name}: internal error {type(exc).__name__}: {exc}")
         finally:
+            if request.name != "info":
+                try:
+                    self.refresh_info()          # what the command changed is in the next info
+                except Exception:
+                    log.exception("refreshing info failed")
             self.outbox.post(self._send_reply, request, reply)
 
     def _send_reply(self, request: Request, reply: dict | None) -> None:

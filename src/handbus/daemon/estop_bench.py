@@ -33,7 +33,7 @@ from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
 from handbus.bus.config import free_udp_port
-from handbus.daemon.bench import REFERENCE_RIG, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import REFERENCE_RIG, add_scheduling_argument, chosen_scheduling, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
 from handbus.protocol.cia402 import PowerState, decode_state
 from handbus.protocol.pdo import decode_tpdo1
 from handbus.rig_file import load_rig
@@ -194,7 +194,8 @@ def run(args) -> dict:
             extra = ["--mqtt", f"mqtt://127.0.0.1:{port}"]
         else:
             extra = ["--broker-port", str(port)]
-        daemon = spawn_daemon(RIG, "--sim-port", str(sim_port), *extra, log=tmp / "daemon.log")
+        daemon = spawn_daemon(RIG, "--sim-port", str(sim_port), *extra, log=tmp / "daemon.log",
+                              scheduling=args.scheduling)
         bus = api = None
         try:
             wait_port(port)
@@ -228,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m handbus.daemon.estop_bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--rounds", type=int, default=100, help="estops measured")
     p.add_argument("--broker", choices=["embedded", "mosquitto"], default="embedded")
+    add_scheduling_argument(p)
     args = p.parse_args(argv)
+    args.scheduling = chosen_scheduling(args.scheduling, "estop bench")
     result = run(args)
     print(json.dumps(result))
     for what in ("stopping", "disabled"):

@@ -36,7 +36,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
-from handbus.daemon.bench import SCHEDULINGS, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import add_scheduling_argument, chosen_scheduling, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
 from handbus.daemon.estop_bench import Requests
 
 RIG = "flood-bench"
@@ -231,17 +231,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flood-rate", type=float, default=10_000.0, help="messages/s at the broker")
     p.add_argument("--flood-procs", type=int, default=2, help="publishing processes sharing the flood")
     p.add_argument("--command-rate", type=float, default=2_000.0, help="commands/s at the daemon")
-    p.add_argument("--scheduling", choices=sorted(SCHEDULINGS), default="plain",
-                   help="deployed: the daemon as deploy/systemd/hand-daemon.service runs it (Nice=-10, the control "
-                        "thread SCHED_FIFO 20; needs root or CAP_SYS_NICE, else plain); plain: at this shell's priority")
+    add_scheduling_argument(p)
     p.add_argument("-v", "--verbose", action="store_true", help="also the arrival times of the loop telemetry")
     args = p.parse_args(argv)
-    args.scheduling = SCHEDULINGS[args.scheduling]
-    refused = args.scheduling.permitted()
-    if refused:
-        print(f"flood bench: scheduling {args.scheduling.name} is not available here ({refused}); "
-              f"the daemon runs plain", file=sys.stderr)
-        args.scheduling = SCHEDULINGS["plain"]
+    args.scheduling = chosen_scheduling(args.scheduling, "flood bench")
     r = run(args)
     print(json.dumps(r))
     print(f"{args.broker} broker, daemon scheduled {args.scheduling.name}: flood {r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s "

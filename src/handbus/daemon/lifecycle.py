@@ -38,7 +38,8 @@ from handbus.daemon.broker_process import BrokerProcess
 from handbus.daemon.commands import error
 from handbus.daemon.control_thread import Outbox
 from handbus.daemon.events import EventSource
-from handbus.daemon.mqtt_link import BrokerUrl, MqttLink, parse_broker_url
+from handbus.daemon.link_process import LinkProcess
+from handbus.daemon.mqtt_link import BrokerUrl, parse_broker_url
 from handbus.daemon.node_recovery import RebootTracker
 from handbus.daemon.sim_child import SimChild, relaxed_timers
 from handbus.daemon.sim_recovery import SimWatch
@@ -54,6 +55,8 @@ EXIT_UNRECOVERABLE = 1
 #: before the daemon gives up (exit 1): a loop that keeps failing is a bug, not a glitch.
 LOOP_FAILURES_MAX = 5
 LOOP_FAILURE_WINDOW_S = 10.0
+#: How often the control thread refreshes info's snapshot (the main thread answers info from it).
+INFO_REFRESH_S = 1.0
 
 
 class DaemonLifecycle:
@@ -75,8 +78,8 @@ class DaemonLifecycle:
     # -- supervisor (control thread) ------------------------------------------------------
     async def _supervise(self) -> None:
         """Every 10 ms: faults -> fault state, expired jogs out of the loop, activity; every
-        second: overruns, sensor faults, recorder health."""
-        next_poll = time.monotonic()
+        0.1 s: info's snapshot; every second: overruns, sensor faults, recorder health."""
+        next_poll = next_info = time.monotonic()
         while True:
             await asyncio.sleep(0.01)
             self.control.beat()
@@ -94,6 +97,9 @@ class DaemonLifecycle:
                     del self._jogs[axis]
             self._update_activity()
             now = time.monotonic()
+            if now >= next_info:
+                next_info = now + INFO_REFRESH_S
+                self.refresh_info()
             if now >= next_poll:
                 next_poll = now + 1.0
                 self.events.poll(self.loop.stats)
@@ -167,9 +173,12 @@ class DaemonLifecycle:
 
     async def _start(self) -> None:
         url = await self._broker_url()
-        self.link = MqttLink(url, self.rig_id, on_request=self.on_request, status=self._status_for_link,
-                             tls=self.opts.tls, max_backoff_s=self.opts.max_backoff_s,
-                             on_estop=lambda request: self.emergency_stop("cmd/estop"))
+        # The MQTT session runs in a process of its own (link_process.py says why).
+        level = logging.getLogger().getEffectiveLevel()
+        self.link = LinkProcess(url, self.rig_id, on_request=self.on_request, status=self._status_for_link,
+                                tls=self.opts.tls, max_backoff_s=self.opts.max_backoff_s,
+                                on_estop=lambda request: self.emergency_stop("cmd/estop"),
+                                verbose=2 if level <= logging.DEBUG else 1 if level <= logging.INFO else 0)
         self.link.start()
         self._load_recorder()        # before the rig: importing it (pyarrow) takes a while
         spec = self.spec
