@@ -80,3 +80,34 @@ def test_info_follows_every_command_and_a_killed_link_process_comes_back(broker,
         new = _link_children(d.proc.pid)
         assert len(new) == 1 and new != children
         assert "the MQTT link process ended" in d.log()
+
+
+def test_the_stop_pipe_calls_the_stop_on_the_control_thread_and_closes_with_the_child():
+    import threading
+
+    from handbus.daemon.control_thread import ControlThread
+    from handbus.daemon.link_process import StopPipe
+
+    control = ControlThread(switch_interval_s=None).start()
+    try:
+        stops: list[str] = []
+        done = threading.Event()
+
+        def on_stop():
+            stops.append(threading.current_thread().name)
+            done.set()
+
+        pipe = StopPipe(control.call_soon, on_stop)
+        write_fd = pipe.open()
+        os.write(write_fd, b"!")
+        assert done.wait(5.0)
+        assert stops == ["control-loop"]          # acted on by the control thread itself
+        assert len(pipe.watched) == 1
+        os.close(write_fd)                        # the child gone: the read end is closed there
+        deadline = time.monotonic() + 5.0
+        while pipe.watched and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert not pipe.watched and stops == ["control-loop"]
+    finally:
+        control.stop()
+

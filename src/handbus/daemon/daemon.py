@@ -185,6 +185,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self._tasks: list[asyncio.Task] = []
         self._request_tasks: set[asyncio.Task] = set()
         self._requests = RequestQueue(self._start_request)    # control thread: a few per turn
+        self._stop_pipe = None         # link_process.StopPipe: the link's e-stop byte, read here
         self._info_static: tuple[object, dict] | None = None  # (the rig it describes, its part of info)
         #: info as the control thread last saw it (refresh_info): the main thread answers info
         #: from it, so a client polling info costs the control loop nothing per request.
@@ -352,6 +353,12 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         quick-stops every drive: nothing queued there before it runs first (stop_signal.py)."""
         self.stop_signal.trip(source)
 
+    def _stop_from_link(self) -> None:
+        """Control thread: the link process's e-stop byte (link_process.StopPipe): latched and
+        acted on here and now."""
+        self.emergency_stop("cmd/estop")
+        self._take_stop()
+
     def _take_stop(self) -> None:
         """Control thread: act on an e-stop signalled and not acted on yet (cheap when none)."""
         if self.stop_signal.pending:
@@ -361,6 +368,8 @@ class Daemon(DaemonLifecycle, DaemonMotion):
 
     def _answer_estop(self, request: Request, reason: str | None, warnings: list[str]) -> None:
         """Control thread, after the stop: the estop's reply (ok, the state, warnings)."""
+        if self._stop_pipe is not None:
+            self._stop_pipe.drain()      # the link's stop byte, if this turn has not read it yet
         self._take_stop()
         try:
             reply = self.commands.estop_result(reason, warnings)

@@ -38,7 +38,7 @@ from handbus.daemon.broker_process import BrokerProcess
 from handbus.daemon.commands import error
 from handbus.daemon.control_thread import Outbox
 from handbus.daemon.events import EventSource
-from handbus.daemon.link_process import LinkProcess
+from handbus.daemon.link_process import LinkProcess, StopPipe
 from handbus.daemon.mqtt_link import BrokerUrl, parse_broker_url
 from handbus.daemon.node_recovery import RebootTracker
 from handbus.daemon.sim_child import SimChild, relaxed_timers
@@ -173,12 +173,15 @@ class DaemonLifecycle:
 
     async def _start(self) -> None:
         url = await self._broker_url()
-        # The MQTT session runs in a process of its own (link_process.py says why).
+        # The MQTT session runs in a process of its own (link_process.py says why); its
+        # e-stop byte comes straight to the control thread.
+        self._stop_pipe = StopPipe(self.control.call_soon, self._stop_from_link)
         level = logging.getLogger().getEffectiveLevel()
         self.link = LinkProcess(url, self.rig_id, on_request=self.on_request, status=self._status_for_link,
                                 tls=self.opts.tls, max_backoff_s=self.opts.max_backoff_s,
                                 on_estop=lambda request: self.emergency_stop("cmd/estop"),
-                                verbose=2 if level <= logging.DEBUG else 1 if level <= logging.INFO else 0)
+                                verbose=2 if level <= logging.DEBUG else 1 if level <= logging.INFO else 0,
+                                stop_pipe=self._stop_pipe)
         self.link.start()
         self._load_recorder()        # before the rig: importing it (pyarrow) takes a while
         spec = self.spec

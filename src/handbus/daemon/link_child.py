@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import os
 import sys
 import time
 
@@ -31,8 +32,9 @@ YIELD_EVERY = 16
 
 
 class LinkChild:
-    def __init__(self, out: asyncio.StreamWriter):
+    def __init__(self, out: asyncio.StreamWriter, stop_fd: int | None = None):
         self.out = out
+        self.stop_fd = stop_fd
         self.link: MqttLink | None = None
         self.status: dict = {}
         self.closed = asyncio.Event()
@@ -49,8 +51,15 @@ class LinkChild:
 
     # -- MqttLink's callbacks ----------------------------------------------------------------
     def on_estop(self, request: Request) -> None:
-        # inside paho's receive callback, before anything decodes the payload: to the daemon now
-        self.send(("estop", self._stats()))
+        # inside paho's receive callback, before anything decodes the payload: the byte to the
+        # daemon's control thread first, then the message (counters; the stop, if the byte failed)
+        sent = False
+        if self.stop_fd is not None:
+            try:
+                sent = os.write(self.stop_fd, b"!") == 1
+            except OSError as exc:
+                log.error("the e-stop's pipe to the daemon failed (%s): the stop goes the slow way", exc)
+        self.send(("estop", self._stats(), sent))
 
     def on_request(self, request: Request) -> None:
         self.send(("request", request.name, request.payload, request.response_topic, request.correlation_data,
@@ -98,7 +107,7 @@ async def _read_config(reader: asyncio.StreamReader, frames: FrameReader) -> tup
             return config, messages[1:]
 
 
-async def run() -> int:
+async def run(stop_fd: int | None = None) -> int:
     loop = asyncio.get_running_loop()
     reader = asyncio.StreamReader(limit=2 ** 24)
     await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(reader), sys.stdin.buffer)
@@ -106,7 +115,7 @@ async def run() -> int:
     out = asyncio.StreamWriter(transport, protocol, None, loop)
     frames = FrameReader()
     config, early = await _read_config(reader, frames)
-    child = LinkChild(out)
+    child = LinkChild(out, stop_fd)
     child.status = config.get("status", {})
     child.link = MqttLink(config["url"], config["rig"], on_request=child.on_request, status=child.status_for_link,
                           on_estop=child.on_estop, tls=config.get("tls"),
@@ -138,13 +147,16 @@ def main(argv: list[str] | None = None) -> int:
     # broker package knows nothing of the daemon, so they share only die_with_parent.
     p = argparse.ArgumentParser(prog="python -m handbus.daemon.link_child", description=__doc__.split("\n\n")[0])
     p.add_argument("--parent-pid", type=int, help="end with this process (set by hand-daemon)")
+    p.add_argument("--stop-fd", type=int, help="the e-stop's pipe to the daemon's control thread (set by hand-daemon)")
     p.add_argument("-v", "--verbose", action="count", default=0)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="hand-daemon %(levelname)s %(name)s: %(message)s")
     die_with_parent(args.parent_pid)
+    if args.stop_fd is not None:
+        os.set_blocking(args.stop_fd, False)    # a full pipe (a stop already pending) never blocks paho
     try:
-        return asyncio.run(run())
+        return asyncio.run(run(args.stop_fd))
     except (EOFError, ValueError) as exc:
         print(f"hand-daemon link: {exc}", file=sys.stderr, flush=True)
         return 2

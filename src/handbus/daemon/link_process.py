@@ -14,9 +14,12 @@ and reconnect), ``stats`` (the child's counters, which come with every request a
 0.2 s), ``url``, ``await close()``. None of them blocks: a message for the child is
 written to the pipe's buffer, or kept (bounded) while the child starts.
 
-Stop first: the child writes ``("estop", ...)`` from paho's receive callback, before
-anything decodes the payload, and the daemon calls ``on_estop`` for it before the other
-messages of the same read (so a backlog of requests in the pipe does not go first).
+Stop first: from paho's receive callback, before anything decodes the payload, the child
+writes one byte to a pipe of the e-stop's own (``StopPipe``), which the *control thread*
+reads: its quick stop does not wait for the daemon's main thread, nor for the messages
+queued in the main pipe. The child's ``("estop", ...)`` message follows on the main pipe (the
+counters, and the stop itself should the byte not have gone: then ``on_estop`` is called for
+it before the other messages of the same read).
 
 If the child dies while the daemon runs (a bug, the OOM killer), the daemon starts it
 again (backoff 0.5 s doubling to 5 s, each attempt logged); meanwhile the daemon is
@@ -43,10 +46,61 @@ PENDING_CAP = 20_000
 MIN_RESTART_S, MAX_RESTART_S = 0.5, 5.0
 
 
+class StopPipe:
+    """The e-stop's own pipe from the link process, read on the control thread's loop.
+
+    ``open()`` (main thread, before each child starts) makes the pipe, has the control
+    thread watch its read end and returns the write end for the child. Each byte read calls
+    ``on_stop()`` there; the end of file (the child gone) closes it."""
+
+    def __init__(self, call_soon: Callable[..., None], on_stop: Callable[[], None]):
+        self._call_soon = call_soon       # ControlThread.call_soon
+        self._on_stop = on_stop
+        self.watched: set[int] = set()    # read ends the control thread watches now
+
+    def open(self) -> int | None:
+        """The write end for the child, or None when the control thread is not running (the
+        stop then goes through the main pipe)."""
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(read_fd, False)
+        try:
+            self._call_soon(self._watch, read_fd)
+        except RuntimeError:
+            os.close(read_fd)
+            os.close(write_fd)
+            return None
+        return write_fd
+
+    def drain(self) -> None:
+        """Control thread: read the pipe now (the estop's answer calls it first: the byte was
+        written before the message that asks for the answer, so its stop goes first)."""
+        for fd in list(self.watched):
+            self._readable(fd)
+
+    def _watch(self, fd: int) -> None:
+        asyncio.get_running_loop().add_reader(fd, self._readable, fd)
+        self.watched.add(fd)
+
+    def _readable(self, fd: int) -> None:
+        try:
+            data = os.read(fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            asyncio.get_running_loop().remove_reader(fd)
+            os.close(fd)
+            self.watched.discard(fd)
+            return
+        self._on_stop()
+
+
 class LinkProcess:
     def __init__(self, url: BrokerUrl, rig: str, *, on_request: Callable[[Request], None],
                  status: Callable[[], dict], on_estop: Callable[[Request], None] | None = None,
-                 tls: TlsOptions | None = None, max_backoff_s: float = 5.0, verbose: int = 0):
+                 tls: TlsOptions | None = None, max_backoff_s: float = 5.0, verbose: int = 0,
+                 stop_pipe: StopPipe | None = None):
         self.url = url
         self.rig = rig
         self._on_request = on_request
@@ -54,6 +108,7 @@ class LinkProcess:
         self._status = status
         self._config = {"url": url, "rig": rig, "tls": tls, "max_backoff_s": max_backoff_s}
         self.verbose = verbose
+        self._stop_pipe = stop_pipe
         self.stats: dict = {"connects": 0, "disconnects": 0, "published": 0, "requests": 0,
                             "telemetry_dropped": 0, "events_dropped": 0, "replies_dropped": 0, "ignored": 0,
                             "replies_refused": 0, "estops": 0, "retained": 0}
@@ -111,9 +166,9 @@ class LinkProcess:
     def start(self) -> None:
         self._task = asyncio.create_task(self._run(), name="mqtt-link-process")
 
-    def _argv(self) -> list[str]:
+    def _argv(self, stop_fd: int | None) -> list[str]:
         return [sys.executable, "-m", "handbus.daemon.link_child", "--parent-pid", str(os.getpid()),
-                *(["-v"] * self.verbose)]
+                *(["--stop-fd", str(stop_fd)] if stop_fd is not None else []), *(["-v"] * self.verbose)]
 
     async def _run(self) -> None:
         delay = MIN_RESTART_S
@@ -134,9 +189,15 @@ class LinkProcess:
             delay = min(2 * delay, MAX_RESTART_S)
 
     async def _serve_child(self) -> int | None:
-        proc = await asyncio.create_subprocess_exec(
-            *self._argv(), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-            start_new_session=True)       # Ctrl-C reaches the daemon, which closes the link itself
+        stop_fd = self._stop_pipe.open() if self._stop_pipe is not None else None
+        try:
+            proc = await asyncio.create_subprocess_exec(
+                *self._argv(stop_fd), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+                pass_fds=() if stop_fd is None else (stop_fd,),
+                start_new_session=True)   # Ctrl-C reaches the daemon, which closes the link itself
+        finally:
+            if stop_fd is not None:
+                os.close(stop_fd)         # the child's now: its end of file tells the control thread
         self._proc = proc
         proc.stdin.write(frame(("config", {**self._config, "status": self._status()})))
         while self._pending:
@@ -159,7 +220,7 @@ class LinkProcess:
         for message in messages:
             if message[0] == "estop":
                 self._take_stats(message[1])
-                if self._on_estop is not None:
+                if self._on_estop is not None and not message[2]:     # the stop pipe did not carry it
                     try:
                         self._on_estop(Request("estop", b"", None, None))
                     except Exception:

@@ -6,7 +6,8 @@ is the cheapest encoding for the dicts that cross (a telemetry message, a reply)
 from the network is unpickled here; what clients send crosses as the raw bytes of their
 payload.
 
-Messages, child -> daemon: ``("estop", stats)`` the moment anything arrives on cmd/estop;
+Messages, child -> daemon: ``("estop", stats, sent)`` the moment anything arrives on
+cmd/estop (``sent``: the byte on the e-stop's own pipe went, link_process.StopPipe);
 ``("request", name, payload, response_topic, correlation, retained, stopped, stats)``;
 ``("stats", stats)``. Daemon -> child: ``("config", dict)`` first, then ``("reply",
 response_topic, correlation, name, payload)``, ``("telemetry", device, message)``,
