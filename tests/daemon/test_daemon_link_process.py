@@ -76,7 +76,8 @@ def test_info_follows_every_command_and_a_killed_link_process_comes_back(broker,
         assert info["result"]["state"] == "ready"            # the rig never noticed
         assert info["result"]["params"]["kp"] == pytest.approx(0.9)
         assert info["result"]["mqtt"]["connects"] == 2       # counted across the two processes
-        assert info["result"]["mqtt"]["requests"] > before["requests"]
+        # carried over (what the dead process counted in its last 0.2 s may be lost)
+        assert info["result"]["mqtt"]["requests"] >= before["requests"]
         new = _link_children(d.proc.pid)
         assert len(new) == 1 and new != children
         assert "the MQTT link process ended" in d.log()

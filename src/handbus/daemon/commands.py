@@ -46,13 +46,14 @@ from handbus.protocol.cia402 import Mode, PowerState
 from handbus.daemon import hints
 from handbus.daemon.api import schema
 from handbus.daemon.api.payload import PayloadError
-from handbus.daemon.api.topics import COMMANDS, LONG_COMMANDS
+from handbus.daemon.api.topics import LONG_COMMANDS
 from handbus.daemon import controllers as ctl
 from handbus.daemon.state_machine import RigState, StateError
 # The reply shapes and CommandError, and the calibration commands, are their own modules;
 # their names stay importable from here.
 from handbus.daemon.command_replies import MAX_MESSAGE, CommandError, _shown, error, ok, parse_payload  # noqa: F401
 from handbus.daemon.calibration_commands import CalibrationCommands
+from handbus.daemon.request_check import check_request
 
 if TYPE_CHECKING:
     from handbus.daemon.daemon import Daemon
@@ -81,25 +82,10 @@ class CommandHandlers(CalibrationCommands):
         its main thread, so decoding a flood of requests never costs the control thread
         anything (control_thread.py)."""
         try:
-            return self._parse(name, payload)
+            return check_request(name, payload)
         except Exception as exc:         # a bug in the checks: still an answer, and a log line
             log.exception("checking %s failed", _shown(name))
             return None, error("internal", f"{_shown(name)}: internal error {type(exc).__name__}: {exc}")
-
-    def _parse(self, name: str, payload: bytes) -> tuple[dict | None, dict | None]:
-        try:
-            params = parse_payload(payload)
-        except PayloadError as exc:
-            return None, error("bad_json", f"the payload of {_shown(name)} is refused: {exc}; send a JSON object "
-                               f"such as {{}} or {{\"axis\": \"gripper\", \"velocity\": 2.0}}; nothing done")
-        if name not in COMMANDS:
-            return None, error("unknown_command", f"no command '{_shown(name)}'; the commands are: "
-                               f"{', '.join(COMMANDS)}")
-        try:
-            schema.check_params(name, params)
-        except schema.SchemaError as exc:
-            return None, error("bad_params", f"{name}: {exc}; nothing done")
-        return params, None
 
     async def execute(self, name: str, params: dict) -> dict:
         """The reply to a request that passed ``parse`` (never raises); on the control thread."""

@@ -274,6 +274,10 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             snapshot = self.info()
             del snapshot["mqtt"], snapshot["uptime_s"]
             self._info_snapshot = snapshot
+            if self.outbox is not None and self.link is not None:
+                # the link's process answers info from it; in the outbox's order, so it is
+                # there before the reply of the command that changed it
+                self.outbox.post(self.link.push_info, snapshot)
 
     def _static_info(self) -> dict:
         """info's part that only a new rig changes (rebuilt after the emulator restarts)."""

@@ -181,7 +181,7 @@ class DaemonLifecycle:
                                 tls=self.opts.tls, max_backoff_s=self.opts.max_backoff_s,
                                 on_estop=lambda request: self.emergency_stop("cmd/estop"),
                                 verbose=2 if level <= logging.DEBUG else 1 if level <= logging.INFO else 0,
-                                stop_pipe=self._stop_pipe)
+                                stop_pipe=self._stop_pipe, started=self.started)
         self.link.start()
         self._load_recorder()        # before the rig: importing it (pyarrow) takes a while
         spec = self.spec

@@ -18,8 +18,11 @@ import os
 import sys
 import time
 
+from handbus.daemon.api import topics
+from handbus.daemon.command_replies import ok
 from handbus.daemon.link_wire import FrameReader, frame
 from handbus.daemon.mqtt_link import MqttLink, Request
+from handbus.daemon.request_check import check_request
 from handbus.mqtt_broker.serve import die_with_parent
 
 log = logging.getLogger(__name__)
@@ -37,6 +40,9 @@ class LinkChild:
         self.stop_fd = stop_fd
         self.link: MqttLink | None = None
         self.status: dict = {}
+        self.info: dict | None = None         # the daemon's info snapshot, without mqtt/uptime_s
+        self.started = time.time()            # the daemon's start (its config says)
+        self.stats_base: dict = {}            # counters of the link processes before this one
         self.closed = asyncio.Event()
         self._sent_stats: dict | None = None
 
@@ -62,8 +68,31 @@ class LinkChild:
         self.send(("estop", self._stats(), sent))
 
     def on_request(self, request: Request) -> None:
+        if self._answered_here(request):
+            return
         self.send(("request", request.name, request.payload, request.response_topic, request.correlation_data,
                    request.retained, request.stopped, self._stats()))
+
+    def _answered_here(self, request: Request) -> bool:
+        """A request this process answers itself, so that it never reaches the daemon's
+        process: one that fails the checks needing no rig (request_check.py), and ``info``,
+        from the daemon's latest snapshot (pushed after every command, each status change
+        and once a second). Estops, retained commands and Response Topics outside reply/
+        go to the daemon, which acts on them and logs them."""
+        if request.name == "estop" or request.retained or request.response_topic is None:
+            return False
+        if not topics.is_reply_topic(self.link.rig, request.response_topic):
+            return False
+        params, refusal = check_request(request.name, request.payload)
+        if refusal is not None:
+            self.link.reply(request, refusal)
+            return True
+        if request.name == "info" and self.info is not None:
+            mqtt = {k: self.stats_base.get(k, 0) + v for k, v in self.link.stats.items()}
+            self.link.reply(request, ok({**self.info, "mqtt": mqtt,
+                                         "uptime_s": round(time.time() - self.started, 1)}))
+            return True
+        return False
 
     def status_for_link(self) -> dict:
         return {**self.status, "time": round(time.time(), 3)}
@@ -79,6 +108,8 @@ class LinkChild:
             link.reply(Request(name, b"", response_topic, correlation), payload)
         elif kind == "event":
             link.publish_event(message[1], message[2])
+        elif kind == "info":
+            self.info = message[1]
         elif kind == "status":
             self.status = message[1]
             link.status_changed()
@@ -117,6 +148,8 @@ async def run(stop_fd: int | None = None) -> int:
     config, early = await _read_config(reader, frames)
     child = LinkChild(out, stop_fd)
     child.status = config.get("status", {})
+    child.started = config.get("started", child.started)
+    child.stats_base = config.get("stats_base", {})
     child.link = MqttLink(config["url"], config["rig"], on_request=child.on_request, status=child.status_for_link,
                           on_estop=child.on_estop, tls=config.get("tls"),
                           max_backoff_s=config.get("max_backoff_s", 5.0))

@@ -11,7 +11,7 @@ What stays the same for the daemon (daemon.py, lifecycle.py): ``start()``,
 ``reply(request, payload)``, ``publish_telemetry``, ``publish_event``,
 ``status_changed()`` (the snapshot goes to the child, which publishes it on every change
 and reconnect), ``stats`` (the child's counters, which come with every request and every
-0.2 s), ``url``, ``await close()``. None of them blocks: a message for the child is
+0.2 s, carried over when a child is started again: a crash may lose its last 0.2 s), ``url``, ``await close()``. None of them blocks: a message for the child is
 written to the pipe's buffer, or kept (bounded) while the child starts.
 
 Stop first: from paho's receive callback, before anything decodes the payload, the child
@@ -100,13 +100,15 @@ class LinkProcess:
     def __init__(self, url: BrokerUrl, rig: str, *, on_request: Callable[[Request], None],
                  status: Callable[[], dict], on_estop: Callable[[Request], None] | None = None,
                  tls: TlsOptions | None = None, max_backoff_s: float = 5.0, verbose: int = 0,
-                 stop_pipe: StopPipe | None = None):
+                 stop_pipe: StopPipe | None = None, started: float | None = None):
         self.url = url
         self.rig = rig
         self._on_request = on_request
         self._on_estop = on_estop
         self._status = status
-        self._config = {"url": url, "rig": rig, "tls": tls, "max_backoff_s": max_backoff_s}
+        self._config = {"url": url, "rig": rig, "tls": tls, "max_backoff_s": max_backoff_s,
+                        **({"started": started} if started is not None else {})}
+        self._info: dict | None = None     # the latest snapshot, for a child that (re)starts
         self.verbose = verbose
         self._stop_pipe = stop_pipe
         self.stats: dict = {"connects": 0, "disconnects": 0, "published": 0, "requests": 0,
@@ -162,6 +164,11 @@ class LinkProcess:
     def status_changed(self) -> None:
         self._send(("status", self._status()))
 
+    def push_info(self, snapshot: dict) -> None:
+        """The daemon's info snapshot: the child answers info from it (link_child.py)."""
+        self._info = snapshot
+        self._send(("info", snapshot))
+
     # -- the child ---------------------------------------------------------------------------
     def start(self) -> None:
         self._task = asyncio.create_task(self._run(), name="mqtt-link-process")
@@ -199,7 +206,9 @@ class LinkProcess:
             if stop_fd is not None:
                 os.close(stop_fd)         # the child's now: its end of file tells the control thread
         self._proc = proc
-        proc.stdin.write(frame(("config", {**self._config, "status": self._status()})))
+        proc.stdin.write(frame(("config", {**self._config, "status": self._status(), "stats_base": dict(self._base)})))
+        if self._info is not None:
+            proc.stdin.write(frame(("info", self._info)))
         while self._pending:
             proc.stdin.write(self._pending.popleft())
         self._writer = proc.stdin
