@@ -7,7 +7,8 @@ Two threads (control_thread.py) and a link process: the rig, the control loop, t
 sampling and every command's handler run on the control thread's event loop; the pipe to
 the MQTT link's process (link_process.py: the session, paho, JSON), the recorder's
 telemetry rows, the emulator child and the embedded broker's process are the main
-thread's. ``info`` is answered on the main thread from the control thread's snapshot. A request is decoded and checked
+thread's. ``info`` is answered from the control thread's snapshot, by the link process
+(link_child.py) or, until it has one, on the main thread. A request is decoded and checked
 against the schema on the main thread (``CommandHandlers.parse``), handed to the control
 thread (``ControlThread.call_soon``), executed there, and its reply handed back through the
 ``Outbox``. So the control loop never waits on the network: a flood of MQTT traffic costs
@@ -236,9 +237,8 @@ class Daemon(DaemonLifecycle, DaemonMotion):
 
     def info(self) -> dict:
         """The rig's description and state. What changes only with the rig (the controllers
-        it can serve, the parameter specs, its roles and clock) is built once per rig: info
-        is the command a monitor polls, and each one runs on the control thread (the flood
-        bench sends 2,000 a second)."""
+        it can serve, the parameter specs, its roles and clock) is built once per rig. Called
+        by ``refresh_info`` (the snapshot clients are answered from) and the info command."""
         nodes = []
         for node in self.spec.nodes:
             drv = self.rig.drivers[node.name]
@@ -269,7 +269,8 @@ class Daemon(DaemonLifecycle, DaemonMotion):
 
     def refresh_info(self) -> None:
         """Control thread: take info's snapshot now (after each command, each status change,
-        and every 0.1 s from the supervisor), for the main thread to answer info from."""
+        and every INFO_REFRESH_S from the supervisor), for the link process and the main
+        thread to answer info from."""
         if self.rig is not None and self.loop is not None and self.sampler is not None:
             snapshot = self.info()
             del snapshot["mqtt"], snapshot["uptime_s"]
@@ -325,8 +326,9 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             return
         params, refusal = self.commands.parse(name, request.payload)
         if refusal is None and name == "info" and self._info_snapshot is not None:
-            # Read-only and answered here, from the control thread's last snapshot (at most
-            # 0.1 s old, and taken after every command): polling info costs the loop nothing.
+            # Read-only and answered here, from the control thread's last snapshot (taken after
+            # every command and status change): polling info costs the loop nothing. The link
+            # process answers it itself once it has the snapshot (link_child.py).
             self.link.reply(request, ok({**self._info_snapshot, **self._link_info()}))
             return
         if refusal is None and self._in_flight >= MAX_REQUESTS_IN_FLIGHT:

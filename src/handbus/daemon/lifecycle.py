@@ -78,7 +78,7 @@ class DaemonLifecycle:
     # -- supervisor (control thread) ------------------------------------------------------
     async def _supervise(self) -> None:
         """Every 10 ms: faults -> fault state, expired jogs out of the loop, activity; every
-        0.1 s: info's snapshot; every second: overruns, sensor faults, recorder health."""
+        INFO_REFRESH_S: info's snapshot; every second: overruns, sensor faults, recorder health."""
         next_poll = next_info = time.monotonic()
         while True:
             await asyncio.sleep(0.01)

@@ -21,6 +21,11 @@ queued in the main pipe. The child's ``("estop", ...)`` message follows on the m
 counters, and the stop itself should the byte not have gone: then ``on_estop`` is called for
 it before the other messages of the same read).
 
+The child answers two kinds of request itself (link_child.py): those failing the checks
+that need no rig (request_check.py), and ``info``, from the snapshot ``push_info`` sends
+after every command and status change. Everything else, estops, retained commands and
+Response Topics outside reply/ included, comes to the daemon, which checks it again.
+
 If the child dies while the daemon runs (a bug, the OOM killer), the daemon starts it
 again (backoff 0.5 s doubling to 5 s, each attempt logged); meanwhile the daemon is
 without MQTT, as when the broker is away, and the drives' own heartbeat watch and the
