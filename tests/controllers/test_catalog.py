@@ -84,11 +84,37 @@ def test_the_tactile_contender_needs_the_taxel_layout_from_whoever_binds_the_rig
         CATALOG["tactile_slip"].build(DeviceRoles.from_rig(REFERENCE), {}, 0.002)
 
 
-def test_the_three_finger_hand_has_the_roles_of_the_tactile_adaptive_hand_but_not_yet_its_kinematics():
-    roles = DeviceRoles.from_rig(THREE_FINGER, properties={"taxel_layout": LAYOUT})
+class _Drive:
+    """A brought-up servo amp as rig_binding reads it: its 0x6091 gear and its torque limit."""
+
+    def __init__(self, name, gear=100):
+        self.name = name
+        self.factors = {"gear_motor_revolutions": gear, "gear_shaft_revolutions": 1}
+        self.limits = type("Limits", (), {"torque_limit": staticmethod(lambda: 0.01)})()
+
+
+def test_the_three_finger_hand_serves_the_tactile_adaptive_hand_once_its_drives_are_bound():
+    from handbus.rig_binding import bound_roles
+
+    roles = bound_roles(THREE_FINGER)             # before bring-up: no drive trains yet
     assert len(roles.of("finger_joint")) == 12 and roles.of("wrist_ft") == ("ft_wrist",)
     missing = CATALOG["tactile_adaptive_hand"].missing(roles)
-    assert len(missing) == 1 and "rig property 'finger_wirings'" in missing[0]
+    assert [m.split("'")[1] for m in missing] == ["finger_wirings", "hand_layout"], missing
+    drives = {name: _Drive(name) for name in roles.of("finger_joint")}
+    roles = bound_roles(THREE_FINGER, drives)
+    assert "tactile_adaptive_hand" in servable(roles)
+    wirings = roles.properties["finger_wirings"]
+    assert [w.name for w in wirings] == ["thumb", "index", "middle"]
+    assert wirings[0].reduction == (100.0,) * 4 and wirings[0].torque_limit == pytest.approx((1.0,) * 4)
+    procedure = CATALOG["tactile_adaptive_hand"].build(roles, {}, THREE_FINGER.clock.period_s)
+    decl = declaration_of(procedure)
+    assert decl.name == "tactile_adaptive_hand" and len(decl.writes) == 12
+    assert set(decl.reads) >= {"ft_thumb", "tactile_thumb"} and procedure.phase == "approach"
+    # an object the fingers cannot reach round, and a half-chosen law, are refused before anything runs
+    with pytest.raises(ValueError, match="out of the fingers' reach"):
+        CATALOG["tactile_adaptive_hand"].build(roles, {"object_radius": 0.06}, THREE_FINGER.clock.period_s)
+    with pytest.raises(ValueError, match="law must be a whole number"):
+        CATALOG["tactile_adaptive_hand"].build(roles, {"law": 0.5}, THREE_FINGER.clock.period_s)
 
 
 def test_force_servo_starts_bumpless_from_the_handed_over_command():

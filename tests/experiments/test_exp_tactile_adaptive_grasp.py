@@ -241,7 +241,8 @@ def test_the_figure_is_written(tmp_path):
 # -- the hand's layout against its model ----------------------------------------------------
 def test_layout_matches_the_model_and_balances_the_three_forces():
     from handbus.firmware_sim.world import HandWorld
-    from handbus.experiments import tactile_adaptive_hand as hand
+    from handbus.controllers.catalog import paper3_hand_grasp as grasp
+    from handbus.controllers.catalog import paper3_hand_layout as hand
 
     world = HandWorld.packaged()
     geometry = world.hand_geometry()
@@ -253,20 +254,20 @@ def test_layout_matches_the_model_and_balances_the_three_forces():
     radial = sum(shares[f] * np.array([math.cos(layout[f].azimuth), math.sin(layout[f].azimuth)])
                  for f in hand.FINGERS)
     assert radial == pytest.approx(np.zeros(2), abs=1e-9)
-    postures = {f: hand.pregrasp_posture(layout[f], 0.027) for f in hand.FINGERS}
+    postures = {f: grasp.pregrasp_posture(layout[f], 0.027) for f in hand.FINGERS}
     world.set_joint_positions({f"{f}_{j}": q for f in hand.FINGERS for j, q in zip(hand.JOINTS, postures[f])})
     for f in hand.FINGERS:
         p, R = layout[f].kinematics.forward(postures[f])
         origin, pad_axes = world.pad_frame(f)
         assert p + palm == pytest.approx(origin, abs=1e-9)             # the pad face centre
-        assert hand.radial_distance(layout[f], postures[f]) == pytest.approx(0.027, abs=1e-9)
+        assert grasp.radial_distance(layout[f], postures[f]) == pytest.approx(0.027, abs=1e-9)
         # the pad stands vertical (its normal horizontal), facing the palm axis along CNT y
         assert pad_axes[2, 2] == pytest.approx(0.0, abs=1e-9)
         assert pad_axes[:, 2] == pytest.approx(layout[f].base_R_cnt[:, 1], abs=1e-9)
         # CNT x is the finger's flexion axis (base y): the tilt component rx is the flexion's
         assert layout[f].base_R_cnt[:, 0] == pytest.approx(geometry.fingers[f].base_rotation[:, 1], abs=1e-9)
     with pytest.raises(ValueError, match="out of the fingers' reach"):
-        hand.pregrasp_posture(layout["thumb"], 0.08)
+        grasp.pregrasp_posture(layout["thumb"], 0.08)
 
 
 def test_the_grasp_posture_keeps_the_finger_away_from_the_aligned_phalanges_singularity(monkeypatch):
@@ -275,14 +276,15 @@ def test_the_grasp_posture_keeps_the_finger_away_from_the_aligned_phalanges_sing
     # force falls short of its command: the planner keeps every finger's weakest lever >= 4 mm
     # and refuses the old, nearly straight finger.
     from handbus.firmware_sim.world import HandWorld
-    from handbus.experiments import tactile_adaptive_hand as hand
+    from handbus.controllers.catalog import paper3_hand_grasp as grasp
+    from handbus.controllers.catalog import paper3_hand_layout as hand
 
     geometry = HandWorld.packaged().hand_geometry()
     layout = hand.hand_layout(geometry, np.asarray(geometry.wrist_position, dtype=float))
     for f in hand.FINGERS:
         for radius in (0.027, 0.022, 0.022 / math.cos(math.radians(35))):   # cylinder, cube faces
-            q = hand.pregrasp_posture(layout[f], radius)
-            assert hand.contact_space(layout[f], np.ones(4)).weakest_lever(q) >= hand.MIN_LEVER_M
-    monkeypatch.setattr(hand, "FLEX2_SHARE", -0.2)
+            q = grasp.pregrasp_posture(layout[f], radius)
+            assert hand.contact_space(layout[f], np.ones(4)).weakest_lever(q) >= grasp.MIN_LEVER_M
+    monkeypatch.setattr(grasp, "FLEX2_SHARE", -0.2)
     with pytest.raises(ValueError, match=r"near-singular \(weakest lever 1\.0 mm < 4 mm\)"):
-        hand.pregrasp_posture(layout["thumb"], 0.027)
+        grasp.pregrasp_posture(layout["thumb"], 0.027)

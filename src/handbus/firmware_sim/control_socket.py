@@ -11,6 +11,8 @@ A Unix stream socket, one JSON object per line each way (request, then its reply
     {"op": "ft_load", "node": "ft_left", "wrench": [0, 0, 20, 0, 0, 0]}
         -> {"ok": true, "node": "ft_left", "wrench": [...], "sim_time": 12.345}
     {"op": "ft_unload", "node": "ft_left"}  -> {"ok": true, "node": "ft_left", "wrench": [0,...], "sim_time": ...}
+    {"op": "arm_move", "height": 0.02, "time_s": 1.5}
+        -> {"ok": true, "arm_position": 0.02, "object_position": [x, y, z], "sim_time": ...}
     {"op": "ping"}                           -> {"ok": true, "sim_time": ...}
     anything wrong                           -> {"ok": false, "error": "<what and what to do>"}
 
@@ -20,6 +22,11 @@ socket's thread is as safe as from the tool's thread in process. A reply is sent
 the world has stepped ``settle_s`` of simulated time past the change, so every sample the
 board takes after the reply already feels the new load (the fingertip spring settles in a
 few milliseconds) and the frames sampled before it are already on the bus.
+
+``arm_move`` moves the manipulator the three-finger hand hangs on (not on the hand's bus:
+the paper's arm has its own controller) to ``height`` m above home over ``time_s``
+(HandWorld.move_arm, the lift's cosine profile), answered ``settle_s`` after the move ends
+with where the arm and the object (ground truth: held, it rose with the hand) are.
 """
 
 from __future__ import annotations
@@ -42,6 +49,10 @@ SETTLE_S = 0.02
 #: How long (wall) a reply may wait for that: a stalled physics thread is an error, not a hang.
 SETTLE_TIMEOUT_S = 10.0
 MAX_LINE = 64 * 1024
+#: The longest arm move, and the wall time allowed per simulated second of one (an emulator
+#: on a loaded machine runs slower than real time).
+MAX_ARM_MOVE_S = 20.0
+ARM_WALL_PER_SIM_S = 10.0
 
 
 class ControlError(Exception):
@@ -118,7 +129,24 @@ class ControlSocket:
             return self._set(request.get("node"), _wrench(request.get("wrench")))
         if op == "ft_unload":
             return self._set(request.get("node"), None)
-        raise ControlError(f"unknown op {op!r}: ops are ping, ft_load, ft_unload")
+        if op == "arm_move":
+            return self._move_arm(request.get("height"), request.get("time_s"))
+        raise ControlError(f"unknown op {op!r}: ops are ping, ft_load, ft_unload, arm_move")
+
+    def _move_arm(self, height, time_s) -> dict:
+        if not callable(getattr(self.world, "move_arm", None)):
+            raise ControlError("this rig's world has no manipulator arm to move (the three-finger hand's has)")
+        for name, value in (("height", height), ("time_s", time_s)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ControlError(f"{name} must be a finite number, got {value!r}")
+        if not 0.0 < time_s <= MAX_ARM_MOVE_S:
+            raise ControlError(f"time_s must be in (0, {MAX_ARM_MOVE_S:g}] s, got {time_s!r}")
+        with self._lock:
+            end = self.world.move_arm(float(height), float(time_s))
+            now = self._settle(end - self.settle_s, timeout_s=SETTLE_TIMEOUT_S + ARM_WALL_PER_SIM_S * time_s)
+        return {"arm_position": round(self.world.arm_position(), 6),
+                "object_position": [round(float(v), 6) for v in self.world.object_position()],
+                "sim_time": round(now, 6)}
 
     def _set(self, node, wrench: list[float] | None) -> dict:
         site = self._sites.get(node)
@@ -136,12 +164,12 @@ class ControlSocket:
             now = self._settle(before)
         return {"node": node, "wrench": [float(v) for v in load.wrench], "sim_time": round(now, 6)}
 
-    def _settle(self, since: float) -> float:
-        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+    def _settle(self, since: float, timeout_s: float = SETTLE_TIMEOUT_S) -> float:
+        deadline = time.monotonic() + timeout_s
         while (now := self.world.time) < since + self.settle_s:
             if time.monotonic() > deadline:
-                raise ControlError(f"the emulator's world did not step {self.settle_s:g} s within "
-                                   f"{SETTLE_TIMEOUT_S:g} s of wall time (is its clock running?)")
+                raise ControlError(f"the emulator's world did not reach sim time {since + self.settle_s:g} s within "
+                                   f"{timeout_s:g} s of wall time (is its clock running?)")
             time.sleep(0.001)
         return now
 

@@ -15,7 +15,7 @@ anything runs). The experiments and the daemon take their controllers from here.
 | pid_grasp         | paper4_pid_grasp        | fourth paper, eqs. 1, 9-11                         |
 | fuzzy_slip        | paper5_fuzzy_grasp      | fifth paper, FLC2 (Table II)                       |
 | tactile_slip      | tactile_slip            | third paper, eqs. 13-20 over Fig. 7                |
-| tactile_adaptive_hand | paper3_tactile_adaptive | third paper, eqs. 1-12 per finger, 13-22 (three fingers) |
+| tactile_adaptive_hand | paper3_hand_grasp (law: paper3_tactile_adaptive) | third paper, eqs. 1-12 per finger, 13-22 (three fingers) |
 | force_position_finger | paper3_force_position | third paper, eqs. 1-12 on one finger (Figs. 9-10) |
 | jog               | jog                     | the operator's dead-man jog                        |
 
@@ -29,13 +29,13 @@ Imports only handbus.controllers (laws, runtime), numpy and the standard library
 from __future__ import annotations
 
 from handbus.controllers.catalog import (close, jog, paper1_slip_grasp, paper2_handover, paper3_force_position,
-                                         paper3_tactile_adaptive, paper4_pid_grasp, paper5_fuzzy_grasp, tactile_slip)
+                                         paper3_hand_grasp, paper4_pid_grasp, paper5_fuzzy_grasp, tactile_slip)
 from handbus.controllers.catalog.roles import DeviceRoles, RoleError, TwoFingerGripper
 from handbus.controllers.catalog.spec import Entry, MissingRoleError, ParamSpec, RoleUse, UnstableError
 
 CATALOG: dict[str, Entry] = {e.name: e for e in (
     close.ENTRY, paper1_slip_grasp.FORCE_SERVO, paper1_slip_grasp.SLIP_GRASP, paper2_handover.ENTRY,
-    paper4_pid_grasp.ENTRY, paper5_fuzzy_grasp.ENTRY, tactile_slip.ENTRY, paper3_tactile_adaptive.ENTRY,
+    paper4_pid_grasp.ENTRY, paper5_fuzzy_grasp.ENTRY, tactile_slip.ENTRY, paper3_hand_grasp.ENTRY,
     paper3_force_position.ENTRY, jog.ENTRY,
 )}
 

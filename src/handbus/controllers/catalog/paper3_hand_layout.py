@@ -40,6 +40,7 @@ class FingerLayout:
     base_R_cnt: np.ndarray            # (3, 3) contact planning frame in palm coordinates
     tip_p_sensor: np.ndarray
     share: float                      # grasp force relative to the thumb's
+    pad_stiffness: float              # N/m of the fingertip's layer along the pad normal
 
 
 def force_shares(azimuths: dict[str, float]) -> dict[str, float]:
@@ -67,7 +68,8 @@ def hand_layout(geometry, palm_position: np.ndarray) -> dict[str, FingerLayout]:
         x = np.cross(y, z)
         kin = FingerKinematics(g.link_lengths, base_rotation=g.base_rotation,
                                base_position=g.base_position - palm_position)
-        out[f] = FingerLayout(f, a, kin, np.column_stack([x, y, z]), np.asarray(g.tip_p_sensor, float), shares[f])
+        out[f] = FingerLayout(f, a, kin, np.column_stack([x, y, z]), np.asarray(g.tip_p_sensor, float), shares[f],
+                             float(g.pad_stiffness))
     return out
 
 

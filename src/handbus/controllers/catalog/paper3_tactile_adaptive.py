@@ -21,9 +21,10 @@ in force mode (F_cmd), which is the same there (Sec. II-D). The thumb's is F_CNT
 other fingers take ``share`` of it (the paper's equilibrium of forces).
 
 No I/O: the controller reads the signals it declares and returns torques, so it runs on
-the emulated rig or a real one unchanged. Its catalog entry (``tactile_adaptive_hand``) binds
-the finger_joint, finger_ft and finger_tactile roles; each finger's kinematics and drive
-train (`FingerWiring`) is a property of the hand the binder gives as
+the emulated rig or a real one unchanged. Its catalog entry (``tactile_adaptive_hand``, in
+paper3_hand_grasp.py with the grasp procedure that moves it through approach, contact and
+hold) binds the finger_joint, finger_ft and finger_tactile roles; each finger's kinematics
+and drive train (`FingerWiring`) is a property of the hand the binder gives as
 ``DeviceRoles.properties["finger_wirings"]``, built by paper3_hand_layout.py from the rig
 file's ``[hand]`` table and the drives' gear ratios; the pads' taxels as "taxel_layout".
 """
@@ -41,8 +42,6 @@ from handbus.controllers.laws.paper3_disturbance_observer import RobustAccelerat
 from handbus.controllers.laws.paper3_kinematics import ContactSpace
 from handbus.controllers.laws.paper3_modes import ForcePositionModes, Mode
 from handbus.controllers.laws.paper3_slip_extractor import SlipExtractor
-from handbus.controllers.catalog.roles import FINGER_FT, FINGER_JOINT, FINGER_TACTILE, DeviceRoles
-from handbus.controllers.catalog.spec import Entry, ParamSpec, RoleUse
 from handbus.controllers.runtime import Controller
 
 #: The grasp-force laws the experiment compares.
@@ -169,6 +168,7 @@ class HandGraspController(Controller):
         self.name = name
         self.fingers = list(fingers)
         self.grasp = grasp
+        self.k_pp, self.k_vp = float(k_pp), tuple(float(k) for k in np.broadcast_to(np.asarray(k_vp, float), (4,)))
         if len(self.fingers) != grasp.fingers:
             raise ValueError(f"{len(self.fingers)} fingers but {grasp.fingers} slip extractors")
         self.reads: dict[str, tuple[str, ...] | str] = {}
@@ -219,6 +219,15 @@ class HandGraspController(Controller):
             new[f.grasp_component] = Mode.FORCE
             modes.set_modes(new)
 
+    def hold_position(self) -> None:
+        """Every component back into position mode (cross-faded from where it is; set
+        ``position_targets`` to the fingertips' present positions first), the grasp force no
+        longer adapting: letting go."""
+        self.adapting = False
+        for i, modes in enumerate(self._modes):
+            self.position_targets[i] = self.measured[i].copy()
+            modes.set_modes([Mode.POSITION] * 4)
+
     def start_adapting(self) -> None:
         """From the next period on, F_cmd follows the tactile slip; the images held now are
         each pad's reference (a contact already there reads no slip)."""
@@ -259,30 +268,3 @@ class HandGraspController(Controller):
             for joint, tau, red in zip(f.joints, torque, f.reduction):
                 out[joint] = float(tau) / red
         return out
-
-
-def _build(roles: DeviceRoles, params: dict, period_s: float) -> HandGraspController:
-    wirings = roles.properties["finger_wirings"]
-    layout = roles.properties["taxel_layout"]
-    extractors = [SlipExtractor(layout.row_col, layout.xy, layout.shape) for _ in wirings]
-    law = (ADAPTIVE, EQ21, CONSTANT)[int(params["law"])]
-    grasp = TactileGraspForce(law, extractors, initial_force=params["initial_force"],
-                              maximum_force=params["maximum_force"])
-    return HandGraspController(wirings, grasp, g_dis=params["g_dis"], name="tactile_adaptive_hand")
-
-
-ENTRY = Entry(
-    name="tactile_adaptive_hand",
-    paper="third paper, eqs. 1-12 per finger and eqs. 13-22 (Figs. 12-14)",
-    summary="three fingers in torque mode: the grasp axis presses with the force the tactile slip adapts "
-            "(eqs. 14-20), the tangential components hold their line",
-    params=(ParamSpec("law", 0.0, "", "grasp-force law: 0 adaptive (eqs. 14-20), 1 eqs. 21-22, 2 constant", 0.0, 2.0),
-            ParamSpec("initial_force", 0.3, "N", "thumb grasp force the law starts from (paper: 0.3 N)", 0.05, 4.0),
-            ParamSpec("maximum_force", 4.0, "N", "most the law asks for (Table I)", 0.5, 10.0),
-            ParamSpec("g_dis", 140.0, "rad/s", "disturbance observer cut-off (eqs. 1-4)", 10.0, 2000.0)),
-    roles=(RoleUse(FINGER_JOINT, 12, ("position", "velocity"), "torque"), RoleUse(FINGER_FT, 3, ("wrench",)),
-           RoleUse(FINGER_TACTILE, 3, ("pressure", "tactile_timestamp"))),
-    factory=_build,
-    needs=("finger_wirings", "taxel_layout"),
-)
-

@@ -100,8 +100,9 @@ class Entry:
     def missing(self, roles: DeviceRoles) -> list[str]:
         """Why ``roles``' rig cannot run this controller (empty: it can)."""
         problems = [p for p in (roles.missing(u.role, u.count) for u in self.roles) if p]
-        problems += [f"rig property '{n}' not given for rig '{roles.rig}' (DeviceRoles.properties; the rig file "
-                     f"does not carry it)" for n in self.needs if n not in roles.properties]
+        problems += [f"rig property '{n}' not given for rig '{roles.rig}' (DeviceRoles.properties, bound by "
+                     f"handbus.rig_binding: a hand's from its rig file's [hand] and its drives once they are up)"
+                     for n in self.needs if n not in roles.properties]
         return problems
 
     def build(self, roles: DeviceRoles, params: Mapping[str, Any] | None = None, period_s: float = 0.002,

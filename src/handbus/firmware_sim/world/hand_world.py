@@ -303,6 +303,7 @@ class HandWorld(_HandPads, World):
         with self._lock:
             super().reset()
             self._arm_plan = None                      # the arm holds its reset set-point (0)
+            self._arm_move = None
             friction = self.__dict__.get("_gear_friction")      # None while World.__init__ resets
             if friction is not None:
                 friction.reset()
@@ -325,8 +326,23 @@ class HandWorld(_HandPads, World):
         if not (math.isfinite(p) and math.isfinite(v) and math.isfinite(a)):
             raise ValueError(f"arm target must be finite, got {(position, velocity, acceleration)!r}")
         with self._lock:
+            self._arm_move = None
             self._arm_plan = (p, v, a, self.time)
             self._set_arm_ctrl(p, v, a)
+
+    def move_arm(self, height: float, duration: float) -> float:
+        """The manipulator's own move, for a host that does not drive the arm every period
+        (hand-daemon's ``sim_arm``): from its present set-point to ``height`` (m above home)
+        on a cosine velocity profile over ``duration`` (s), every physics substep. Returns the
+        simulated time the move ends."""
+        height, duration = float(height), float(duration)
+        if not (math.isfinite(height) and math.isfinite(duration) and duration > 0.0):
+            raise ValueError(f"arm move: height must be finite and duration > 0, got {height!r}, {duration!r}")
+        with self._lock:
+            start = float(self._ctrl[self._arm_ctrl])
+            self._arm_plan = None
+            self._arm_move = (start, height - start, self.time, duration)
+            return self.time + duration
 
     def _set_arm_ctrl(self, p: float, v: float, a: float) -> None:
         c = self._arm_ctrl
@@ -336,7 +352,13 @@ class HandWorld(_HandPads, World):
         self._fresh = False
 
     def _interpolate_arm(self, dt: float) -> None:
-        """Pre-step hook: the set-point of the last :meth:`set_arm_target` moved on to now."""
+        """Pre-step hook: the set-point of the last :meth:`set_arm_target` moved on to now, or
+        of :meth:`move_arm`."""
+        if self._arm_move is not None:
+            start, span, since, duration = self._arm_move
+            p, v, a = cosine_move(self.time - since, duration, span)
+            self._set_arm_ctrl(start + p, v, a)
+            return
         if self._arm_plan is None:
             return
         p, v, a, since = self._arm_plan
@@ -405,6 +427,19 @@ class HandWorld(_HandPads, World):
     def __repr__(self) -> str:
         return (f"HandWorld({self._path.name}, t={self.time:.4f} s, dt={self._dt}, "
                 f"object {self.object_mass:g} kg mu {self.object_friction:g})")
+def cosine_move(t: float, duration: float, distance: float) -> tuple[float, float, float]:
+    """A move of ``distance`` over ``duration`` with a cosine velocity profile (the third
+    paper's lift): (position, velocity, acceleration) ``t`` after its start."""
+    s = t / duration
+    if s <= 0.0:
+        return 0.0, 0.0, 0.0
+    if s >= 1.0:
+        return distance, 0.0, 0.0
+    w = math.pi / duration
+    return (0.5 * distance * (1.0 - math.cos(math.pi * s)), 0.5 * distance * w * math.sin(math.pi * s),
+            0.5 * distance * w * w * math.cos(math.pi * s))
+
+
 def world_class_for(path: str | Path) -> type[World]:
     """The World class of a model file, by its ``<mujoco model=...>`` name."""
     try:
