@@ -202,10 +202,10 @@ def broker(tmp_path_factory):
 
 
 @contextlib.contextmanager
-def running_daemon(broker, rig: str, workdir: Path, **kwargs):
+def running_daemon(broker, rig: str, workdir: Path, *extra: str, **kwargs):
     """A started, ready `hand-daemon --sim` for rig id ``rig``; on leaving, SIGTERM and the
     exit code checked (0: the axes stopped and the recordings flushed)."""
-    d = DaemonProcess(broker, rig, workdir, **kwargs)
+    d = DaemonProcess(broker, rig, workdir, *extra, **kwargs)
     try:
         d.wait_ready()
         yield d

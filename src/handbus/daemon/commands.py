@@ -53,6 +53,7 @@ from handbus.daemon.state_machine import RigState, StateError
 # their names stay importable from here.
 from handbus.daemon.command_replies import MAX_MESSAGE, CommandError, _shown, error, ok, parse_payload  # noqa: F401
 from handbus.daemon.calibration_commands import CalibrationCommands
+from handbus.daemon.hand_commands import HandCommands
 from handbus.daemon.request_check import check_request
 
 if TYPE_CHECKING:
@@ -63,7 +64,7 @@ log = logging.getLogger(__name__)
 TABLE_SPEED_M_S = 0.01        # default table jog speed
 TABLE_ACCEL_M_S2 = 0.5
 
-class CommandHandlers(CalibrationCommands):
+class CommandHandlers(CalibrationCommands, HandCommands):
     def __init__(self, daemon: "Daemon"):
         self.d = daemon
         self._long: str | None = None      # the long command in progress
@@ -267,7 +268,7 @@ class CommandHandlers(CalibrationCommands):
             entry = ctl.entry_of(name)
         except ValueError as exc:
             raise CommandError("bad_params", f"{command}: {exc}") from None
-        missing = entry.missing(self.d.roles)
+        missing = ctl.why_not(entry, self.d.roles, lock_step=self.d.rig.lock_step)
         if missing:
             raise CommandError("unknown_device", f"{command}: controller '{name}' cannot run on rig "
                                f"'{self.d.rig_id}': " + "; ".join(missing)
@@ -296,6 +297,8 @@ class CommandHandlers(CalibrationCommands):
                 params[key] = entry.param(key).check(value)
             except ValueError as exc:
                 raise CommandError("bad_params", f"grasp: {exc}; nothing moved") from None
+        if ctl.is_hand_controller(entry):
+            return await self.d.hand_grasp(name, params)
         gripper = self._gripper()
         if gripper.fault is None and (gripper.power_state != PowerState.OPERATION_ENABLED
                                       or gripper.mode not in VELOCITY_MODES):
@@ -309,8 +312,17 @@ class CommandHandlers(CalibrationCommands):
         """The catalog: every controller with its paper, parameters (unit, default, range, help)
         and device roles, and whether this rig serves it (else the missing roles)."""
         return {"rig": self.d.rig_id, "roles": self.d.roles.describe(), "selected": self.d.selected,
-                "grasp_controllers": [n for n in ctl.CONTROLLERS if not ctl.entry_of(n).missing(self.d.roles)],
-                "controllers": [self._with_values(e.describe(self.d.roles)) for e in CATALOG.values()]}
+                "grasp_controllers": [n for n in ctl.CONTROLLERS if not self._why_not(ctl.entry_of(n))],
+                "controllers": [self._with_values(self._described(e)) for e in CATALOG.values()]}
+
+    def _why_not(self, entry) -> list[str]:
+        return ctl.why_not(entry, self.d.roles, lock_step=self.d.rig.lock_step)
+
+    def _described(self, entry) -> dict:
+        described = entry.describe(self.d.roles)
+        described["missing"] = self._why_not(entry)
+        described["servable"] = not described["missing"]
+        return described
 
     def _with_values(self, described: dict) -> dict:
         """Each parameter's value in this daemon (set_params; what a grasp uses unless the
@@ -322,6 +334,8 @@ class CommandHandlers(CalibrationCommands):
 
     async def cmd_release(self, p: dict) -> dict:
         self._motion("release")
+        if self._is_hand():
+            return await self.d.hand_release()
         gripper = self._gripper()
         self._require_enabled_velocity(gripper)
         stopped = self.d.stop_controllers_on(gripper.name)

@@ -1,11 +1,13 @@
 """The controllers the daemon runs in its ControlLoop, all from the controller catalog
 (handbus.controllers.catalog): the jog, the closing phase of a grasp, and every catalog grasp
 controller whose device roles the rig has (force_servo, slip_grasp, handover_giver,
-pid_grasp, fuzzy_slip, tactile_slip on the reference rig).
+pid_grasp, fuzzy_slip, tactile_slip on the reference rig; tactile_adaptive_hand, with its own
+approach and contact, on the three-finger hand).
 
 The rig's device roles come from its rig file (``role = ...`` in each node); the tactile
-arrays' taxel layout from the device layer. A controller the rig cannot serve is refused
-naming the missing role (`RoleError`).
+arrays' taxel layout from the device layer; a hand's layout and finger wirings from its rig
+file's ``[hand]`` and its drives' gear ratios, bound once the rig is up (handbus.rig_binding).
+A controller the rig cannot serve is refused naming the missing role (`RoleError`).
 
 Parameters: ``PARAMS`` is everything set_params may set: the grasp procedure's own (closing,
 release) and every catalog grasp controller's. The first paper's controllers keep the daemon's
@@ -26,12 +28,11 @@ from handbus.controllers.catalog.close import ENTRY as CLOSE_ENTRY
 from handbus.controllers.catalog.close import CloseOnObject
 from handbus.controllers.catalog.jog import JogVelocity
 from handbus.controllers.catalog.paper1_slip_grasp import ForceHold, SlipGraspController
-from handbus.controllers.catalog.roles import RoleError
-from handbus.controllers.catalog.tactile_slip import TaxelLayout
-from handbus.protocol.tactile_layout import COLUMNS, ROWS, TAXEL_AREA_M2, TAXEL_ROW_COL, TAXEL_XY
+from handbus.controllers.catalog.roles import FINGER_JOINT, RoleError
+from handbus.rig_binding import bound_roles
 
-__all__ = ["CONTROLLERS", "PARAMS", "CloseOnObject", "ForceHold", "JogVelocity", "RoleError", "SlipGraspController",
-           "build", "closing", "entry_of", "rig_roles"]
+__all__ = ["CONTROLLERS", "FINGER_JOINT", "PARAMS", "CloseOnObject", "ForceHold", "JogVelocity", "RoleError", "SlipGraspController",
+           "build", "closing", "entry_of", "is_hand_controller", "rig_roles", "why_not"]
 
 #: The grasp procedure's own parameters (closing on the object, releasing it).
 _PROCEDURE = (
@@ -63,10 +64,30 @@ PARAMS: dict[str, ParamSpec] = _merged()
 CONTROLLERS = {name: f"{CATALOG[name].paper}: {CATALOG[name].summary}" for name in GRASP_CONTROLLERS}
 
 
-def rig_roles(spec: Any) -> DeviceRoles:
-    """The rig's device roles, with the device layer's properties the catalog needs."""
-    layout = TaxelLayout(TAXEL_ROW_COL, TAXEL_XY, (ROWS, COLUMNS), TAXEL_AREA_M2)
-    return DeviceRoles.from_rig(spec, properties={"taxel_layout": layout})
+def rig_roles(spec: Any, drivers: Mapping[str, Any] | None = None) -> DeviceRoles:
+    """The rig's device roles, with the properties the catalog needs (a hand's only once
+    ``drivers``, the brought-up rig's by name, are given)."""
+    return bound_roles(spec, drivers)
+
+
+#: Why a hand's controller is refused on a free-running clock (measured: test_daemon_hand.py).
+FREE_RUNNING_HAND = ("the hand's controllers run lock-step only so far: free-running over the bus the disturbance "
+                     "observers diverged (every joint at its torque limit within 0.3 s of the approach, with g_dis "
+                     "50-140 rad/s and a period of command delay); start the daemon with --sim --sim-clock lock-step")
+
+
+def why_not(entry: Entry, roles: DeviceRoles, *, lock_step: bool) -> list[str]:
+    """Why this daemon cannot run ``entry`` (empty: it can): the rig's missing roles and
+    properties, or a hand's controller on a free-running clock."""
+    problems = entry.missing(roles)
+    if not problems and is_hand_controller(entry) and not lock_step:
+        problems.append(FREE_RUNNING_HAND)
+    return problems
+
+
+def is_hand_controller(entry: Entry) -> bool:
+    """A controller of a multi-finger hand (torque-mode finger joints), not of the gripper."""
+    return any(use.role == FINGER_JOINT for use in entry.roles)
 
 
 def entry_of(name: str) -> Entry:

@@ -100,6 +100,7 @@ class DaemonOptions:
     pacing: str = "timerfd"             # how the loop is clocked (timer_ticker.PACING_MODES)
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
+    sim_clock: str = "free-running"    # --sim: the emulator's clock (sim_child.SIM_CLOCKS)
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
     recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
     rt_priority: int | None = field(default_factory=lambda: _env_priority())   # control thread SCHED_FIFO
@@ -193,6 +194,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self._info_snapshot: dict | None = None
         self._pending_faults: list[tuple[str, str]] = []
         self._jogs: dict[str, ctl.JogVelocity] = {}
+        self._release_task: asyncio.Task | None = None     # a hand letting go (motion.hand_release)
         self.untared: list[str] = []
         self._controllers: dict[str, object] = {}     # what runs in the loop, by name
         self._homed: set[str] = set()
@@ -286,7 +288,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             return self._info_static[1]
         static = {"api": topics.API_VERSION, "rig": self.rig_id, "rig_name": self.spec.name,
                   "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()
-                                  if not ctl.entry_of(n).missing(self.roles)],
+                                  if not ctl.why_not(ctl.entry_of(n), self.roles, lock_step=self.rig.lock_step)],
                   "roles": self.roles.describe(),
                   "param_specs": [p.describe() for p in ctl.PARAMS.values()],
                   "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,

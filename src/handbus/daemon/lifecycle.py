@@ -33,6 +33,7 @@ from handbus.devices.tactile import TactileArray
 from handbus.bus import BusConfig
 from handbus.bus.bus_lock import BusLock, bus_key
 from handbus.rig_budget import rig_bus_budget
+from handbus.daemon import controllers as ctl
 from handbus.daemon import systemd
 from handbus.daemon.broker_process import BrokerProcess
 from handbus.daemon.commands import error
@@ -186,9 +187,9 @@ class DaemonLifecycle:
         self._load_recorder()        # before the rig: importing it (pyarrow) takes a while
         spec = self.spec
         if self.opts.sim:
-            self._sim = SimChild(self.spec.source, port=self.opts.sim_port)
+            self._sim = SimChild(self.spec.source, port=self.opts.sim_port, clock=self.opts.sim_clock)
             await self._sim.start()
-            spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock("free-running"))
+            spec = relaxed_timers(spec.with_bus(**self._sim.bus_overrides).with_clock(self.opts.sim_clock))
             self._sim_watch = SimWatch(self._sim, on_exit=self._on_sim_exit, on_restarted=self._on_sim_restarted,
                                        on_give_up=self.give_up)
             self._sim_watch.start()
@@ -221,6 +222,12 @@ class DaemonLifecycle:
         self._lock.acquire()
         self.rig = await Rig.open(spec, bus_config=cfg)
         await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
+        # the drive trains are known now (0x6091): a hand's controllers can be bound
+        self.roles = ctl.rig_roles(spec, self.rig.drivers)
+        lock_step = self.rig.lock_step
+        if ctl.why_not(ctl.entry_of(self.selected), self.roles, lock_step=lock_step):   # a hand has no force_servo
+            self.selected = next((n for n in ctl.CONTROLLERS
+                                  if not ctl.why_not(ctl.entry_of(n), self.roles, lock_step=lock_step)), self.selected)
         self.reboots = RebootTracker(self.rig)
         self.reboots.mark_configured()
         self._watch_sensor_reboots()

@@ -31,6 +31,7 @@ from pathlib import Path
 from handbus.errors import ConfigError, HandbusError
 from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
 from handbus.daemon.broker_choice import refuse_two_brokers
+from handbus.daemon.sim_child import SIM_CLOCKS
 from handbus.controllers.runtime.timer_ticker import PACING_MODES
 
 
@@ -43,6 +44,10 @@ def _parser() -> argparse.ArgumentParser:
                    "(default $HANDBUS_MQTT_URL, else an embedded broker on 127.0.0.1)")
     p.add_argument("--sim", action="store_true", help="run the emulated rig (hand-sim child, private "
                    "udp_multicast port, free-running clock) behind the same drivers")
+    p.add_argument("--sim-clock", choices=SIM_CLOCKS, default="free-running",
+                   help="with --sim: free-running (default: the emulator keeps its own time, as hardware does) or "
+                        "lock-step (the daemon steps the emulator one period per tick, paced to wall time: what "
+                        "the three-finger hand's controller needs so far, see docs/design-decisions.md)")
     p.add_argument("--sim-port", type=int, metavar="PORT",
                    help="with --sim: the udp_multicast port of the hand-sim child (default: a free port, "
                         "private to this daemon); give one to attach a bus monitor or a test node "
@@ -123,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
             parse_broker_url(args.mqtt)
         except ValueError as exc:
             parser.error(str(exc))
+    if args.sim_clock != "free-running" and not args.sim:
+        parser.error(f"--sim-clock {args.sim_clock}: only with --sim (a real rig's clock is in its rig file)")
     if args.sim_port is not None:
         if not args.sim:
             parser.error(f"--sim-port {args.sim_port}: only with --sim (a real rig's port is in its rig file)")
@@ -160,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
                             broker_password_file=args.broker_password_file, broker_acl_file=args.broker_acl_file,
                             tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
                             spin_s=args.spin_s, pacing=args.pacing, max_backoff_s=args.max_backoff,
-                            sim_port=args.sim_port, foxglove=foxglove, recordings_dir=args.recordings_dir)
+                            sim_port=args.sim_port, sim_clock=args.sim_clock, foxglove=foxglove, recordings_dir=args.recordings_dir)
     try:
         daemon = Daemon(options)
         from handbus.daemon.telemetry import parse_rates

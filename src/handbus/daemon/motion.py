@@ -1,7 +1,8 @@
 """The daemon's motion (mixed into Daemon, daemon.py): what is running (activities, jogs and
 the loop's controllers by name), stopping it (per device, all of it, the e-stop), resetting
 faulted and rebooted devices, enabling the table, selecting a controller, live parameters
-and the grasp with its hand-over. Runs on the control thread (daemon.py's threading rules).
+and the grasp with its hand-over (a two-finger gripper's, or a hand's with the catalog's
+procedure). Runs on the control thread (daemon.py's threading rules).
 """
 
 from __future__ import annotations
@@ -10,11 +11,12 @@ import asyncio
 import contextlib
 import logging
 
+from handbus.controllers.catalog.paper3_hand_grasp import FAILED
 from handbus.controllers.runtime import declaration_of
 from handbus.devices.cia402.ball_screw_table import BallScrewTable
 from handbus.devices.cia402.servo_amp import ServoAmp
 from handbus.errors import HandbusError
-from handbus.protocol.cia402 import Mode
+from handbus.protocol.cia402 import Mode, PowerState
 from handbus.daemon import controllers as ctl
 from handbus.daemon.commands import CommandError
 
@@ -181,24 +183,88 @@ class DaemonMotion:
         for name in self.stop_controllers_on(gripper.name):
             log.info("grasp: stopped %s first", name)
         close = ctl.closing(self.roles, params, self.rig.period_s)
-        self._activate(close)
-        self._update_activity()
+
+        def failed() -> str | None:
+            if self.sampler.rig_time <= deadline:
+                return None
+            return (f"the fingers did not touch anything within {params['close_timeout']:g} s (touch = Fz > "
+                    f"{params['touch_force']:g} N on {', '.join(boards)}); gripper stopped. Nothing between the "
+                    f"fingers? Or a slow machine: handctl daemon set_params close_timeout=30")
         # In rig time: an emulator on a loaded machine runs slower than the wall clock.
         deadline = self.sampler.rig_time + params["close_timeout"]
-        while not close.touched:
-            if close.name not in self.loop.active:
-                raise CommandError("wrong_state", "grasp interrupted while closing (estop, fault or "
-                                   "another command stopped it); the gripper is stopped")
-            if self.sampler.rig_time > deadline:
-                self.loop.deactivate(close)
-                self._update_activity()
-                raise asyncio.TimeoutError(f"the fingers did not touch anything within "
-                                           f"{params['close_timeout']:g} s (touch = Fz > {params['touch_force']:g} N "
-                                           f"on {', '.join(boards)}); gripper stopped. Nothing between the fingers? "
-                                           f"Or a slow machine: handctl daemon set_params close_timeout=30")
-            await asyncio.sleep(0.005)
+        await self._until_touched(close, failed, "grasp interrupted while closing (estop, fault or another command "
+                                  "stopped it); the gripper is stopped")
         self._switch(close, controller)
         self._update_activity()
         self.status_changed()
         return {"controller": controller.name, "touched_at_position": round(gripper.position, 4),
                 "force_target": params["force"] if controller.name in ("force_servo", "pid_grasp") else None}
+
+    async def _until_touched(self, closing, failed, interrupted: str) -> None:
+        """Run ``closing`` in the loop until it says ``touched``; CommandError ``interrupted``
+        if something else stopped it, asyncio.TimeoutError with what ``failed()`` returns once
+        it returns a reason (``closing`` is stopped then)."""
+        self._activate(closing)
+        self._update_activity()
+        self.status_changed()
+        while not closing.touched:
+            if closing.name not in self.loop.active:
+                raise CommandError("wrong_state", interrupted)
+            why = failed()
+            if why:
+                self.loop.deactivate(closing)
+                self._update_activity()
+                raise asyncio.TimeoutError(why)
+            await asyncio.sleep(0.005)
+
+    # -- a multi-finger hand ----------------------------------------------------------------
+    async def hand_grasp(self, name: str, params: dict) -> dict:
+        """The hand's grasp (the catalog's procedure: approach, contact, hold, then the
+        tactile-adaptive force, paper3_hand_grasp.py): its finger joints enabled in cyclic
+        synchronous torque, the procedure run in the loop, answered once it adapts."""
+        # the controller first: a rig without the roles, bad parameters, an object out of
+        # the fingers' reach or unstable gains are refused before anything moves
+        procedure = ctl.build(name, self.roles, params, self.rig.period_s)
+        joints = self.roles.of(ctl.FINGER_JOINT)
+        for joint in joints:
+            for running in self.stop_controllers_on(joint):
+                log.info("grasp: stopped %s first", running)
+        for joint in joints:
+            drv = self.rig.drivers[joint]
+            if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.CYCLIC_SYNC_TORQUE:
+                await self.rig.enable(drv, Mode.CYCLIC_SYNC_TORQUE)
+        def failed() -> str | None:
+            if procedure.phase != FAILED and self.sampler.rig_time <= deadline:
+                return None
+            why = (procedure.failure() if procedure.phase == FAILED else
+                   f"the hand was still in its {procedure.phase} phase after {params['close_timeout']:g} s")
+            return (f"{why}; the hand stopped (zero torque). Nothing between the fingers, or object_radius wrong? "
+                    f"Or a slow machine: handctl daemon set_params close_timeout=30")
+        deadline = self.sampler.rig_time + params["close_timeout"]
+        await self._until_touched(procedure, failed, "grasp interrupted before the hand held the object (estop, "
+                                  "fault or another command stopped it); the finger joints are at zero torque")
+        self.status_changed()
+        hand = procedure.hand
+        return {"controller": procedure.name, "phase": procedure.phase,
+                "force_target": round(hand.grasp.force, 4),
+                "pad_forces": {f.name: round(felt, 4) for f, felt in zip(hand.fingers, procedure.felt)}}
+
+    async def hand_release(self) -> dict:
+        """Let go with the hand: the procedure's fingertips back in position mode to where they
+        hung before the grasp (paper3_hand_grasp's release); its controller stops once they
+        are there. Answered at once, as the gripper's release is."""
+        running = [c for n, c in self._controllers.items() if n in self.loop.active and hasattr(c, "release")]
+        if not running:
+            return {"stopped": [], "opening_s": 0.0}
+        procedure = running[0]
+        opening_s = procedure.release()
+        self._release_task = asyncio.create_task(self._stop_when_open(procedure, opening_s), name="hand-release")
+        return {"stopped": [], "releasing": procedure.name, "opening_s": opening_s}
+
+    async def _stop_when_open(self, procedure, opening_s: float) -> None:
+        deadline = self.sampler.rig_time + opening_s + 5.0
+        while not procedure.released and procedure.name in self.loop.active and self.sampler.rig_time < deadline:
+            await asyncio.sleep(0.01)
+        if procedure.name in self.loop.active and self._controllers.get(procedure.name) is procedure:
+            self.loop.deactivate(procedure)
+            self._update_activity()

@@ -80,9 +80,17 @@ class SimChildExited(RuntimeError):
                          + (f": {stderr}" if stderr else " without a message on stderr"))
 
 
+#: The clocks the child can run (hand-daemon --sim-clock): its own time, or stepped by the daemon.
+SIM_CLOCKS = ("free-running", "lock-step")
+
+
 class SimChild:
-    def __init__(self, rig_path: Path, *, port: int | None = None, ready_timeout_s: float = 60.0):
+    def __init__(self, rig_path: Path, *, port: int | None = None, ready_timeout_s: float = 60.0,
+                 clock: str = "free-running"):
+        if clock not in SIM_CLOCKS:
+            raise ValueError(f"clock must be one of {', '.join(SIM_CLOCKS)}, got {clock!r}")
         self.rig_path = Path(rig_path)
+        self.clock = clock
         self.port = port or free_udp_port()
         self.ready_timeout_s = ready_timeout_s
         self._control_dir = Path(tempfile.mkdtemp(prefix="hand-sim-"))   # 0700: only this user
@@ -105,7 +113,7 @@ class SimChild:
         self._stderr_tail.clear()
         self.proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(self.rig_path),
-            "--interface", "udp_multicast", "--port", str(self.port), "--clock", "free-running",
+            "--interface", "udp_multicast", "--port", str(self.port), "--clock", self.clock,
             "--control-socket", str(self.control_socket),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, preexec_fn=_die_with_parent,
             start_new_session=True)   # a Ctrl-C to the terminal reaches the daemon only; it stops the child

@@ -81,6 +81,9 @@ COMMAND_PARAMS: dict[str, dict] = {
     "controllers": _object(),
     "sim_load": _object({"device": _NAME, "wrench": {**_six(_LOAD), "type": ["array", "null"]}},
                         ("device", "wrench")),
+    # --sim only: the emulated arm the hand hangs on (not on the hand's bus), m above home.
+    "sim_arm": _object({"height": {"type": "number", "minimum": -0.05, "maximum": 0.1},
+                        "time_s": {"type": "number", "exclusiveMinimum": 0, "maximum": 20}}, ("height",)),
 }
 assert set(COMMAND_PARAMS) == set(COMMANDS), "every command of api/topics.py needs a schema"
 
