@@ -149,7 +149,7 @@ def test_the_three_finger_hand_is_refused_the_gripper_controllers_naming_the_mis
             return listed, refused, selected
     with running_daemon(broker, "t3", tmp_path, rig_path=ROOT / "rigs" / "three_finger.toml"):
         listed, refused, selected = asyncio.run(go())
-    assert listed["grasp_controllers"] == []
+    assert listed["grasp_controllers"] == ["tactile_adaptive_hand"]      # its own: tests/daemon/test_daemon_hand.py
     slip = next(c for c in listed["controllers"] if c["name"] == "slip_grasp")
     assert not slip["servable"] and "role 'gripper'" in slip["missing"][0]
     for reply in (refused, selected):

@@ -5,10 +5,11 @@ contact, hold, adapt) with the finger joints in torque mode, and the object rise
 hand when the emulated arm lifts it (`sim_arm`, whose reply gives the emulator's ground
 truth); `release` lets go and the object stays on the table when the hand lifts again.
 
-That works lock-step (``--sim-clock lock-step``: the daemon steps the emulator a period per
-tick, as the experiment does). Free-running, the disturbance observers diverged, so a
-free-running daemon lists the controller as not served, saying why, and refuses it before
-anything moves."""
+It works free-running, each period's cycle reading the state its own SYNC sampled
+(``--cycle-inputs this-sync``, the default), and lock-step (``--sim-clock lock-step``: the
+daemon steps the emulator a period per tick, as the experiment does). With the last SYNC's
+state (``--cycle-inputs latest``) the disturbance observers diverged, so such a daemon lists
+the controller as not served, saying why, and refuses it before anything moves."""
 
 from __future__ import annotations
 
@@ -28,14 +29,17 @@ HELD_TOLERANCE_M = 0.004
 THREE_FINGER = ROOT / "rigs" / "three_finger.toml"
 
 
-@pytest.fixture(scope="module")
-def hand_daemon(broker, tmp_path_factory):  # noqa: F811
-    with running_daemon(broker, "t3h", tmp_path_factory.mktemp("hand"), "--sim-clock", "lock-step",
+CLOCKS = {"free-running": (), "lock-step": ("--sim-clock", "lock-step")}
+
+
+@pytest.fixture(scope="module", params=list(CLOCKS))
+def hand_daemon(request, broker, tmp_path_factory):  # noqa: F811
+    with running_daemon(broker, "t3h", tmp_path_factory.mktemp("hand"), *CLOCKS[request.param],
                         rig_path=THREE_FINGER) as d:
         yield d
 
 
-def test_a_free_running_daemon_refuses_the_hand_controller_saying_why_and_moves_nothing(broker, tmp_path):  # noqa: F811
+def test_a_daemon_on_the_last_syncs_state_refuses_the_hand_controller_saying_why(broker, tmp_path):  # noqa: F811
     async def go():
         async with Api(broker, "t3f") as api:
             listed = await api.ok("controllers")
@@ -44,13 +48,13 @@ def test_a_free_running_daemon_refuses_the_hand_controller_saying_why_and_moves_
             info = await api.ok("info")
             await api.ok("disarm")
             return listed, refused, info
-    with running_daemon(broker, "t3f", tmp_path, rig_path=THREE_FINGER):
+    with running_daemon(broker, "t3f", tmp_path, "--cycle-inputs", "latest", rig_path=THREE_FINGER):
         listed, refused, info = asyncio.run(go())
     assert listed["grasp_controllers"] == []
     entry = next(c for c in listed["controllers"] if c["name"] == "tactile_adaptive_hand")
-    assert not entry["servable"] and "--sim-clock lock-step" in entry["missing"][0], entry
-    assert refused["error"]["code"] == "unknown_device" and "lock-step only" in refused["error"]["message"], refused
-    assert info["active"] == [] and info["clock"] == "free-running"
+    assert not entry["servable"] and "--cycle-inputs this-sync" in entry["missing"][0], entry
+    assert refused["error"]["code"] == "unknown_device" and "last SYNC's" in refused["error"]["message"], refused
+    assert info["active"] == [] and info["clock"] == "free-running" and info["sync"]["inputs_wait_s"] is None
 
 
 async def test_the_hand_lists_its_controller_and_selects_it_by_default(broker, hand_daemon):  # noqa: F811

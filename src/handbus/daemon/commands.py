@@ -268,7 +268,7 @@ class CommandHandlers(CalibrationCommands, HandCommands):
             entry = ctl.entry_of(name)
         except ValueError as exc:
             raise CommandError("bad_params", f"{command}: {exc}") from None
-        missing = ctl.why_not(entry, self.d.roles, lock_step=self.d.rig.lock_step)
+        missing = ctl.why_not(entry, self.d.roles, inputs_fresh=self.d.inputs_fresh)
         if missing:
             raise CommandError("unknown_device", f"{command}: controller '{name}' cannot run on rig "
                                f"'{self.d.rig_id}': " + "; ".join(missing)
@@ -316,7 +316,7 @@ class CommandHandlers(CalibrationCommands, HandCommands):
                 "controllers": [self._with_values(self._described(e)) for e in CATALOG.values()]}
 
     def _why_not(self, entry) -> list[str]:
-        return ctl.why_not(entry, self.d.roles, lock_step=self.d.rig.lock_step)
+        return ctl.why_not(entry, self.d.roles, inputs_fresh=self.d.inputs_fresh)
 
     def _described(self, entry) -> dict:
         described = entry.describe(self.d.roles)

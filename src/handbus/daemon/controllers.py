@@ -41,8 +41,11 @@ _PROCEDURE = (
     ParamSpec("open_speed", 20.0, "rad/s", "release: motor speed opening the fingers", 0.5, 60.0),
     ParamSpec("open_time", 0.5, "s", "release: how long the fingers open", 0.0, 5.0),
 )
-#: API version 1's defaults where the daemon differs from the catalog's.
-_DAEMON_DEFAULTS = {"delay_periods": 5.0}
+#: API version 1's defaults where the daemon differs from the catalog's. g_dis (the hand's
+#: disturbance observer): free-running over the bus the torque lands 0.3-0.8 of a period after
+#: the state it answers; the paper's 140 rad/s at 9 ms (g_dis T = 1.26, lock-step's) has no
+#: margin for that and diverged, 30 rad/s grasps and holds (tests/daemon/test_daemon_hand.py).
+_DAEMON_DEFAULTS = {"delay_periods": 5.0, "g_dis": 30.0}
 
 
 def _merged() -> dict[str, ParamSpec]:
@@ -70,18 +73,21 @@ def rig_roles(spec: Any, drivers: Mapping[str, Any] | None = None) -> DeviceRole
     return bound_roles(spec, drivers)
 
 
-#: Why a hand's controller is refused on a free-running clock (measured: test_daemon_hand.py).
-FREE_RUNNING_HAND = ("the hand's controllers run lock-step only so far: free-running over the bus the disturbance "
-                     "observers diverged (every joint at its torque limit within 0.3 s of the approach, with g_dis "
-                     "50-140 rad/s and a period of command delay); start the daemon with --sim --sim-clock lock-step")
+#: Why a hand's controller is refused on a loop that reads the last SYNC's state (measured:
+#: docs/design-decisions.md, "The hand through the daemon").
+STALE_INPUTS_HAND = ("the hand's controllers need each period's own state: with --cycle-inputs latest the cycle "
+                     "reads the last SYNC's, and the disturbance observers diverged on that period of delay "
+                     "(every joint at its torque limit within 0.3 s); run the daemon with --cycle-inputs this-sync "
+                     "(the default) or lock-step")
 
 
-def why_not(entry: Entry, roles: DeviceRoles, *, lock_step: bool) -> list[str]:
+def why_not(entry: Entry, roles: DeviceRoles, *, inputs_fresh: bool) -> list[str]:
     """Why this daemon cannot run ``entry`` (empty: it can): the rig's missing roles and
-    properties, or a hand's controller on a free-running clock."""
+    properties, or a hand's controller on a loop that reads the last SYNC's state
+    (``inputs_fresh`` False: free-running without waiting for each SYNC's answers)."""
     problems = entry.missing(roles)
-    if not problems and is_hand_controller(entry) and not lock_step:
-        problems.append(FREE_RUNNING_HAND)
+    if not problems and is_hand_controller(entry) and not inputs_fresh:
+        problems.append(STALE_INPUTS_HAND)
     return problems
 
 

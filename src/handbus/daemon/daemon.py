@@ -101,6 +101,9 @@ class DaemonOptions:
     max_backoff_s: float = 5.0
     sim_port: int | None = None        # --sim: the hand-sim child's udp_multicast port (None: a free one)
     sim_clock: str = "free-running"    # --sim: the emulator's clock (sim_child.SIM_CLOCKS)
+    #: --cycle-inputs: free-running, a period's cycle reads the state its own SYNC sampled
+    #: ("this-sync": it waits for the answers) or the latest there is ("latest": the last SYNC's)
+    cycle_inputs: str = "this-sync"
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
     recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
     rt_priority: int | None = field(default_factory=lambda: _env_priority())   # control thread SCHED_FIFO
@@ -110,9 +113,13 @@ class DaemonTicker:
     """The loop's tick: paced to wall time at the rig period; free-running sends SYNC at
     each deadline, lock-step steps the rig after it. Then telemetry samples (on_period)."""
 
-    def __init__(self, rig: Rig, spin_s: float, before_sync=None, pacing: str = "timerfd"):
+    def __init__(self, rig: Rig, spin_s: float, before_sync=None, pacing: str = "timerfd",
+                 inputs_wait_s: float | None = None):
         self.rig = rig
         self.period_s = rig.period_s
+        #: Free-running: how long a tick waits for its SYNC's answers before the cycle reads
+        #: its inputs (None: it reads the latest, the last SYNC's: one period of delay).
+        self.inputs_wait_s = None if rig.lock_step else inputs_wait_s
         #: Called at each deadline before the SYNC goes out (the daemon's pending e-stop:
         #: its quick stop frames then precede the SYNC that applies the period's RPDOs).
         self.before_sync = before_sync
@@ -130,10 +137,15 @@ class DaemonTicker:
     def _sync(self) -> None:
         if self.before_sync is not None:
             self.before_sync()
-        self.rig.send_sync()
+        if self.inputs_wait_s is not None:
+            self.rig.send_sync_collecting()
+        else:
+            self.rig.send_sync()
 
     async def tick(self) -> int:
         periods = await self._paced.tick()
+        if self.inputs_wait_s is not None:
+            await self.rig.collect_cycle(self.inputs_wait_s)
         if self.rig.lock_step:
             if self.before_sync is not None:
                 self.before_sync()
@@ -233,6 +245,12 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         return {**snapshot, "time": round(time.time(), 3)}
 
     @property
+    def inputs_fresh(self) -> bool:
+        """The loop's cycle reads the state its own SYNC sampled: lock-step, or free-running
+        waiting for each SYNC's answers (DaemonTicker.inputs_wait_s)."""
+        return self.rig is not None and (self.rig.lock_step or self.ticker.inputs_wait_s is not None)
+
+    @property
     def sim_child(self) -> SimChild | None:
         """The hand-sim child under --sim (its control socket loads the emulated sensors), else None."""
         return self._sim
@@ -260,6 +278,9 @@ class Daemon(DaemonLifecycle, DaemonMotion):
                 "selected_controller": self.selected, "active": list(self.loop.active),
                 "params": dict(self.params),
                 "pacing": self.ticker.pacing if self.ticker is not None else None,
+                "sync": {"syncs": self.rig.sync_stats.syncs, "late_cycles": self.rig.sync_stats.late_cycles,
+                         "step_timeouts": self.rig.sync_stats.step_timeouts,
+                         "inputs_wait_s": self.ticker.inputs_wait_s if self.ticker is not None else None},
                 "telemetry_rates": self.sampler.effective_rates(),
                 "recording": self.recording_dir is not None and self.recorder is not None,
                 "untared": list(self.untared), **self._link_info()}
@@ -288,7 +309,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
             return self._info_static[1]
         static = {"api": topics.API_VERSION, "rig": self.rig_id, "rig_name": self.spec.name,
                   "controllers": [{"name": n, "description": d} for n, d in ctl.CONTROLLERS.items()
-                                  if not ctl.why_not(ctl.entry_of(n), self.roles, lock_step=self.rig.lock_step)],
+                                  if not ctl.why_not(ctl.entry_of(n), self.roles, inputs_fresh=self.inputs_fresh)],
                   "roles": self.roles.describe(),
                   "param_specs": [p.describe() for p in ctl.PARAMS.values()],
                   "period_s": self.rig.period_s, "clock": self.rig.spec.clock.mode, "sim": self.opts.sim,

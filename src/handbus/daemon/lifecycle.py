@@ -47,6 +47,11 @@ from handbus.daemon.sim_recovery import SimWatch
 from handbus.daemon.state_machine import RigState
 from handbus.daemon.telemetry import TelemetrySampler, parse_rates
 
+#: Free-running (--cycle-inputs this-sync): the longest a period waits for its SYNC's answers,
+#: as a share of the period. They come within a few ms on the emulated bus; the rest of the
+#: period is the cycle's. Late answers: the cycle runs on the latest values (info.sync.late_cycles).
+INPUTS_WAIT_SHARE = 0.6
+
 log = logging.getLogger(__name__)
 
 TARE_SAMPLES = 100
@@ -224,16 +229,17 @@ class DaemonLifecycle:
         await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
         # the drive trains are known now (0x6091): a hand's controllers can be bound
         self.roles = ctl.rig_roles(spec, self.rig.drivers)
-        lock_step = self.rig.lock_step
-        if ctl.why_not(ctl.entry_of(self.selected), self.roles, lock_step=lock_step):   # a hand has no force_servo
-            self.selected = next((n for n in ctl.CONTROLLERS
-                                  if not ctl.why_not(ctl.entry_of(n), self.roles, lock_step=lock_step)), self.selected)
         self.reboots = RebootTracker(self.rig)
         self.reboots.mark_configured()
         self._watch_sensor_reboots()
         from handbus.daemon.daemon import DaemonTicker
+        wait = INPUTS_WAIT_SHARE * self.rig.period_s if self.opts.cycle_inputs == "this-sync" else None
         self.ticker = DaemonTicker(self.rig, self.opts.spin_s, before_sync=self._take_stop,
-                                   pacing=self.opts.pacing)
+                                   pacing=self.opts.pacing, inputs_wait_s=wait)
+        fresh = self.inputs_fresh
+        if ctl.why_not(ctl.entry_of(self.selected), self.roles, inputs_fresh=fresh):   # a hand has no force_servo
+            self.selected = next((n for n in ctl.CONTROLLERS
+                                  if not ctl.why_not(ctl.entry_of(n), self.roles, inputs_fresh=fresh)), self.selected)
         # Finger joints (role finger_joint: the three-finger hand) are torque-commanded, one RPDO2
         # each: the budget counts that, not the gripper's velocity RPDO1.
         budget = rig_bus_budget(spec, torque_commands=bool(self.roles.of("finger_joint")))

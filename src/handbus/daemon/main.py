@@ -48,6 +48,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --sim: free-running (default: the emulator keeps its own time, as hardware does) or "
                         "lock-step (the daemon steps the emulator one period per tick, paced to wall time: what "
                         "the three-finger hand's controller needs so far, see docs/design-decisions.md)")
+    p.add_argument("--cycle-inputs", choices=("this-sync", "latest"), default="this-sync",
+                   help="free-running: each period's cycle reads the state its own SYNC sampled, waiting for "
+                        "the drives' and F/T boards' answers (this-sync, default: a period less delay; the "
+                        "three-finger hand needs it) or whatever arrived last (latest: the last SYNC's)")
     p.add_argument("--sim-port", type=int, metavar="PORT",
                    help="with --sim: the udp_multicast port of the hand-sim child (default: a free port, "
                         "private to this daemon); give one to attach a bus monitor or a test node "
@@ -167,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
                             broker_password_file=args.broker_password_file, broker_acl_file=args.broker_acl_file,
                             tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
                             spin_s=args.spin_s, pacing=args.pacing, max_backoff_s=args.max_backoff,
-                            sim_port=args.sim_port, sim_clock=args.sim_clock, foxglove=foxglove, recordings_dir=args.recordings_dir)
+                            sim_port=args.sim_port, sim_clock=args.sim_clock, cycle_inputs=args.cycle_inputs,
+                            foxglove=foxglove, recordings_dir=args.recordings_dir)
     try:
         daemon = Daemon(options)
         from handbus.daemon.telemetry import parse_rates

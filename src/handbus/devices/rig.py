@@ -62,6 +62,7 @@ class SyncStats:
     step_timeouts: int = 0
     late_syncs: int = 0           # free-running: SYNCs sent more than one period late
     late_samples: int = 0         # lock-step: steps whose F/T samples were not in within the grace
+    late_cycles: int = 0          # free-running, clocked by the bus: cycles run before every answer was in
     period_errors_s: list[float] = field(default_factory=list)
 
 
@@ -110,6 +111,7 @@ class Rig:
         self._sync_counter = 1
         self._cycle_waiters: dict[str, asyncio.Future] = {}
         self._sample_waiters: dict[str, asyncio.Future] = {}
+        self._collecting: list[asyncio.Future] = []      # send_sync_collecting -> collect_cycle
         #: Lock-step: SDO transfers in flight finish before a step's SYNC (`_settle_requests`).
         self.settle_sdo_in_step = True
         self._sync_task: asyncio.Task | None = None
@@ -290,6 +292,32 @@ class Rig:
         self.pump.send(can.Message(arbitration_id=SYNC_ID, data=encode_sync(self._sync_counter), is_extended_id=False))
         self._sync_counter = next_sync_counter(self._sync_counter)
         self.sync_stats.syncs += 1
+
+    def send_sync_collecting(self) -> None:
+        """Free-running, clocked by the bus: send SYNC and wait for its answers in
+        `collect_cycle` (the TPDO2 of every live drive, the sample of every F/T board
+        streaming on SYNC), so the period's cycle reads this SYNC's state, not the last one's."""
+        loop = asyncio.get_running_loop()
+        self._cycle_waiters = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
+        self._sample_waiters = {b.name: loop.create_future() for b in self.ft_boards
+                                if b.sync_stream and not b.faulted}
+        self._collecting = list(self._cycle_waiters.values()) + list(self._sample_waiters.values())
+        self.send_sync()
+
+    async def collect_cycle(self, timeout_s: float) -> bool:
+        """After `send_sync_collecting`: True once every answer is in, False after ``timeout_s``
+        with what came (counted in ``sync_stats.late_cycles``; the cycle goes on with the
+        latest values, as a free-running master does: a late frame is not a stalled rig)."""
+        pending = [f for f in self._collecting if not f.done()]
+        self._collecting = []
+        if not pending:
+            return True
+        _, late = await asyncio.wait(pending, timeout=timeout_s)
+        if late:
+            self.sync_stats.late_cycles += 1
+            self._cycle_waiters.clear()
+            self._sample_waiters.clear()
+        return not late
 
     async def step(self, timeout_s: float = 1.0) -> None:
         """Lock-step: one SYNC; returns when every live drive has answered it with TPDO2 and
