@@ -10,10 +10,12 @@ kinematics and drive trains from either; the catalog reads no rig file and no dr
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 from handbus.controllers.catalog import DeviceRoles
-from handbus.controllers.catalog.paper3_hand_layout import finger_wirings, hand_layout
+from handbus.controllers.catalog.paper3_force_position import FingerSetup
+from handbus.controllers.catalog.paper3_hand_layout import JOINTS, finger_wirings, hand_layout
 from handbus.controllers.catalog.roles import FINGER_JOINT
 from handbus.controllers.catalog.tactile_slip import TaxelLayout
 from handbus.protocol.tactile_layout import COLUMNS, ROWS, TAXEL_AREA_M2, TAXEL_ROW_COL, TAXEL_XY
@@ -54,6 +56,28 @@ def hand_properties(spec: RigSpec, drives: Mapping[str, Any]) -> dict[str, Any]:
     inertia = {name: spec.hand.joint_inertia[name] for name in joints}
     limits = None if any(v is None for v in torque_limit.values()) else torque_limit
     return {"hand_layout": layout, "finger_wirings": finger_wirings(layout, inertia, reduction, limits)}
+
+
+def finger_setup(spec: RigSpec, finger: str, drives: Mapping[str, Any] | None = None, *,
+                 pad_stiffness: float | None = None) -> FingerSetup:
+    """One finger of the rig's ``[hand]`` as the force/position controller takes it
+    (paper3_force_position.FingerSetup), its drive train from ``drives`` (the brought-up servo
+    amps by name). Without drives, before bring-up: gear ratios 1 and no torque limit, which
+    is all the loop's stability check needs (it works on the joint side). ``pad_stiffness``:
+    a fingertip layer other than the file's (N/m, damping ratio kept)."""
+    if spec.hand is None:
+        raise ValueError(f"rig '{spec.name}' ({spec.source}) has no [hand] table: no finger to set up")
+    if finger not in spec.hand.fingers:
+        raise ValueError(f"rig '{spec.name}' has no finger '{finger}' (fingers: {', '.join(spec.hand.fingers)})")
+    joints = [f"{finger}_{j}" for j in JOINTS]
+    if drives is None:
+        trains = [(1.0, math.inf)] * len(joints)
+    else:
+        trains = [drive_train(drives[j]) for j in joints]
+    setup = FingerSetup.of_hand(spec.hand.fingers[finger], joints, [spec.hand.joint_inertia[j] for j in joints],
+                                [gear for gear, _ in trains],
+                                [math.inf if limit is None else limit for _, limit in trains])
+    return setup if pad_stiffness is None else setup.with_pad_stiffness(pad_stiffness)
 
 
 def bound_roles(spec: RigSpec, drives: Mapping[str, Any] | None = None) -> DeviceRoles:

@@ -12,6 +12,7 @@ runs on and never from the emulator's model or an experiment module.
     link_lengths = [0.065, 0.055, 0.042]                     # m: proximal, middle, distal (to the pad)
     tip_p_sensor = [0.0, 0.0, 0.004]                         # m: F/T origin in the fingertip frame
     pad_stiffness = 2000.0                                   # N/m along the pad normal
+    pad_damping = 5.0                                        # N s/m along the pad normal
 
     [hand.joint_inertia]               # kg m^2, joint side, at the home pose (eq. 5's nominal M)
     thumb_abd = 0.0024646
@@ -33,7 +34,8 @@ from handbus.errors import ConfigError
 from handbus.rig_schema import check_keys
 
 HAND_KEYS = frozenset({"palm", "fingers", "joint_inertia"})
-FINGER_KEYS = frozenset({"base_position", "base_rotation", "link_lengths", "tip_p_sensor", "pad_stiffness"})
+FINGER_KEYS = frozenset({"base_position", "base_rotation", "link_lengths", "tip_p_sensor", "pad_stiffness",
+                         "pad_damping"})
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,7 @@ class HandFinger:
     link_lengths: tuple[float, float, float]
     tip_p_sensor: np.ndarray           # (3,) m
     pad_stiffness: float               # N/m
+    pad_damping: float                 # N s/m
 
 
 @dataclass(frozen=True)
@@ -78,12 +81,15 @@ def _finger(name: str, raw: Any, where: str) -> HandFinger:
     links = _array(raw["link_lengths"], (3,), f"{at} link_lengths")
     if np.any(links <= 0):
         raise ConfigError(f"{at} link_lengths must be positive (m), not {raw['link_lengths']!r}")
-    stiffness = raw["pad_stiffness"]
-    if isinstance(stiffness, bool) or not isinstance(stiffness, (int, float)) or not stiffness > 0:
-        raise ConfigError(f"{at} pad_stiffness must be a positive number (N/m), not {stiffness!r}")
+    pad = {}
+    for key, unit in (("pad_stiffness", "N/m"), ("pad_damping", "N s/m")):
+        value = raw[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise ConfigError(f"{at} {key} must be a positive number ({unit}), not {value!r}")
+        pad[key] = float(value)
     return HandFinger(name, _array(raw["base_position"], (3,), f"{at} base_position"), rotation,
                       tuple(float(x) for x in links), _array(raw["tip_p_sensor"], (3,), f"{at} tip_p_sensor"),
-                      float(stiffness))
+                      pad["pad_stiffness"], pad["pad_damping"])
 
 
 def parse_hand(raw: Any, source: Path, servo_names: set[str]) -> HandSpec | None:

@@ -43,6 +43,7 @@ def test_the_packaged_hand_reads_and_a_rig_without_one_has_none(data):
     (lambda d: d["hand"]["fingers"]["index"].update(base_rotation=[[1, 0, 0], [0, 1, 0], [0, 0, -1]]),
      "is not a rotation"),
     (lambda d: d["hand"]["fingers"]["index"].update(pad_stifness=1.0), "pad_stiffness"),
+    (lambda d: d["hand"]["fingers"]["index"].update(pad_damping=-5.0), r"pad_damping must be a positive number \(N s/m\)"),
     (lambda d: d["hand"].update(palm="here"), "palm: give 3 numbers"),
     (lambda d: d["hand"].update(fingerz={}), "fingers"),
 ])

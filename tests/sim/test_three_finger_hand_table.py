@@ -30,6 +30,7 @@ def test_the_rig_files_hand_is_the_models(spec_and_model):
         np.testing.assert_allclose(finger.link_lengths, m.link_lengths, atol=1e-9)
         np.testing.assert_allclose(finger.tip_p_sensor, m.tip_p_sensor, atol=1e-9)
         assert finger.pad_stiffness == pytest.approx(m.pad_stiffness)
+        assert finger.pad_damping == pytest.approx(m.pad_damping)
     assert set(hand.joint_inertia) == set(model.joints)
     for joint, inertia in hand.joint_inertia.items():
         assert inertia == pytest.approx(model.joints[joint].joint_inertia, rel=1e-9)

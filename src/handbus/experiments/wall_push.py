@@ -65,6 +65,7 @@ from handbus.controllers.runtime import BusBudgetError, ControlLoop, StepTicker 
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError,  # noqa: F401
                                       ExperimentResult, Param)
 from handbus.experiments.force_step import opened_rig
+from handbus.rig_binding import finger_setup
 from handbus.rig_budget import rig_bus_budget
 from handbus.firmware_sim.world.gear_friction import DEFAULT_DAMPING_RATIO
 from handbus.rig_catalog import packaged_rig
@@ -111,7 +112,8 @@ REFERENCE_BAND = (0.7, 1.3)
 MAX_LAYER_STEP_PHASE = 0.65
 
 
-# FingerSetup (the finger's constants, from the emulator's model), Gains, check_loop and the
+# FingerSetup (the finger's constants: the rig file's [hand] and the drives', bound by
+# handbus.rig_binding.finger_setup), Gains, check_loop and the
 # controllers JointPosture and FingerForcePosition (eqs. 1-12): handbus.controllers.catalog.paper3_force_position.
 
 def contact_check(contact: float, contact_cmp: float, params: dict) -> Check:
@@ -356,14 +358,15 @@ def validate(params: dict[str, float]) -> None:
     if abs(steps - round(steps)) > 1e-6:
         raise ValueError(f"--param period_ms {params['period_ms']:g} is not a whole number of the "
                          f"{spec.sim.physics_dt * 1e3:g} ms physics steps")
-    setup = FingerSetup.of(HandWorld.packaged())
+    # the finger from the rig file's [hand]; no drive train yet (the loop check needs none)
+    setup = finger_setup(spec, FINGER)
     if params.get("presliding_mrad", 0.0) > 0.0:
         try:            # the presliding model refuses a theta_p its explicit update cannot take
             HandWorld.packaged(physics_dt=spec.sim.physics_dt, **world_options(params))
         except ConfigError as exc:
             raise ValueError(f"--param presliding_mrad {params['presliding_mrad']:g}, presliding_damping_ratio "
                              f"{params['presliding_damping_ratio']:g}: {exc}") from None
-    reference = FingerSetup.of(HandWorld.packaged(pad_stiffness=params["reference_pad_stiffness"]))
+    reference = finger_setup(spec, FINGER, pad_stiffness=params["reference_pad_stiffness"])
     for where, finger, ms in (("", setup, params["period_ms"]),
                               (f" (reference run, {params['reference_pad_stiffness']:g} N/m fingertip)", reference,
                                params["reference_period_ms"])):
@@ -392,7 +395,10 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
         ctx.progress(f"{label}: bringing the rig up", start)
         async with opened_rig(ctx, rig_path=RIG_PATH, period_s=trial_period, world_options=options) as opened:
             rig, world = opened.rig, opened.world
-            trial_setup = FingerSetup.of(world)
+            # the finger from the rig file's [hand] and the drives' gear ratios and torque limits;
+            # the reference run's fingertip layer is its world option's
+            servos = {n.name: rig.servo(n.name) for n in rig.spec.nodes_of("servo_amp")}
+            trial_setup = finger_setup(rig.spec, FINGER, servos, pad_stiffness=options.get("pad_stiffness"))
             if on_can:
                 setup, friction, can_spec = trial_setup, gear_friction_metrics(world, params), rig.spec
             else:

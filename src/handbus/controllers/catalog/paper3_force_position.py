@@ -9,13 +9,16 @@ Its stability check is paper3_stability's cases on the pad normal (`check_loop`)
 The finger's constants (`FingerSetup`: gear ratios, nominal inertias, torque limits, link
 lengths, the fingertip layer) are the hand's: from the emulator's model (its data sheet) via
 ``FingerSetup.of(world)``; the rig file does not carry a finger's geometry yet, so the catalog
-entry (``force_position_finger``) needs them as ``DeviceRoles.properties["finger_setup"]``,
+entry (``force_position_finger``) needs them as ``DeviceRoles.properties["finger_setup"]``
+(bound from the rig file's ``[hand]`` and the drives by handbus.rig_binding.finger_setup),
 with the contact frame the scenario sets (``"contact_frame"``: q, base_R_cnt, base_p_cnt and
 the finger's F/T board ft).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,18 +68,36 @@ class FingerSetup:
     pad_damping: float
 
     @classmethod
+    def of_hand(cls, geometry, joints, nominal_inertia, gear_ratios, torque_limit) -> "FingerSetup":
+        """From one finger of a hand's geometry (the rig file's ``[hand.fingers.<name>]``,
+        rig_hand.HandFinger, or the emulator's FingerGeometry: link lengths, base, F/T origin,
+        pad layer) and its drive train per joint, base to tip (gear ratio, nominal inertia
+        J_n and torque limit at the joint)."""
+        return cls(tuple(joints), np.asarray(gear_ratios, dtype=float), np.asarray(nominal_inertia, dtype=float),
+                   np.asarray(torque_limit, dtype=float), tuple(geometry.link_lengths),
+                   np.asarray(geometry.base_rotation, dtype=float), np.asarray(geometry.base_position, dtype=float),
+                   np.asarray(geometry.tip_p_sensor, dtype=float), float(geometry.pad_stiffness),
+                   float(geometry.pad_damping))
+
+    @classmethod
     def of(cls, world, finger: str = "thumb") -> "FingerSetup":
-        """From the emulator's model of the three-finger hand (its data sheet; the rig file does
-        not carry a finger's geometry yet)."""
+        """From the emulator's model of the three-finger hand (its data sheet; a rig's own is
+        bound from its rig file's ``[hand]`` by handbus.rig_binding.finger_setup)."""
         if world is None or not callable(getattr(world, "hand_geometry", None)):
             raise ValueError("the finger's constants come from the emulated three-finger hand (its model is the "
                              "finger's data sheet): run it with `handctl run wall-push`")
         g = world.hand_geometry()
         fg = g.fingers[finger]
         drives = [g.joints[j] for j in fg.joints]
-        return cls(fg.joints, np.array([d.gear_ratio for d in drives]), np.array([d.joint_inertia for d in drives]),
-                   np.array([d.joint_torque_limit for d in drives]), fg.link_lengths, fg.base_rotation,
-                   fg.base_position, fg.tip_p_sensor, fg.pad_stiffness, fg.pad_damping)
+        return cls.of_hand(fg, fg.joints, [d.joint_inertia for d in drives], [d.gear_ratio for d in drives],
+                           [d.joint_torque_limit for d in drives])
+
+    def with_pad_stiffness(self, stiffness: float) -> "FingerSetup":
+        """The same finger on a fingertip layer of ``stiffness`` N/m, its damping scaled by
+        sqrt(k / k_0): the same tip mass, so the same damping ratio (as the emulator's world
+        option pad_stiffness does)."""
+        scale = math.sqrt(float(stiffness) / self.pad_stiffness)
+        return dataclasses.replace(self, pad_stiffness=float(stiffness), pad_damping=self.pad_damping * scale)
 
     def kinematics(self) -> FingerKinematics:
         return FingerKinematics(self.link_lengths, self.base_rotation, self.base_position)
