@@ -233,6 +233,7 @@ class DaemonMotion:
             drv = self.rig.drivers[joint]
             if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.CYCLIC_SYNC_TORQUE:
                 await self.rig.enable(drv, Mode.CYCLIC_SYNC_TORQUE)
+
         def failed() -> str | None:
             if procedure.phase != FAILED and self.sampler.rig_time <= deadline:
                 return None
