@@ -40,7 +40,8 @@ def drive_train(drive: Any) -> tuple[float, float | None]:
 
 
 def hand_properties(spec: RigSpec, drives: Mapping[str, Any]) -> dict[str, Any]:
-    """``hand_layout`` and ``finger_wirings`` for a rig whose file has a ``[hand]`` table, from
+    """``hand_layout``, ``finger_wirings`` and ``finger_setups`` (FingerSetup by finger) for a
+    rig whose file has a ``[hand]`` table, from
     its geometry and ``drives`` (name -> the brought-up servo amp of each finger joint); empty
     for a rig without a hand."""
     if spec.hand is None:
@@ -55,7 +56,8 @@ def hand_properties(spec: RigSpec, drives: Mapping[str, Any]) -> dict[str, Any]:
     layout = hand_layout(spec.hand, spec.hand.palm)
     inertia = {name: spec.hand.joint_inertia[name] for name in joints}
     limits = None if any(v is None for v in torque_limit.values()) else torque_limit
-    return {"hand_layout": layout, "finger_wirings": finger_wirings(layout, inertia, reduction, limits)}
+    return {"hand_layout": layout, "finger_wirings": finger_wirings(layout, inertia, reduction, limits),
+            "finger_setups": {f: finger_setup(spec, f, drives) for f in spec.hand.fingers}}
 
 
 def finger_setup(spec: RigSpec, finger: str, drives: Mapping[str, Any] | None = None, *,

@@ -30,13 +30,13 @@ def test_the_reference_rig_file_names_the_gripper_and_the_fingertips_by_role():
     assert roles.of("finger_ft") == ("ft_left", "ft_right")
     assert roles.of("finger_tactile") == ("tactile_left", "tactile_right")
     # all but the three-finger hand's
-    assert set(servable(roles)) == set(CATALOG) - {"tactile_adaptive_hand", "force_position_finger"}
+    assert set(servable(roles)) == set(CATALOG) - {"tactile_adaptive_hand", "force_position_finger", "finger_press"}
 
 
 def test_every_entry_builds_on_the_reference_rig_declaring_only_its_roles_devices():
     roles = reference_roles()
     for name, entry in CATALOG.items():
-        if name in ("tactile_adaptive_hand", "force_position_finger"):     # the three-finger hand's
+        if name in ("tactile_adaptive_hand", "force_position_finger", "finger_press"):     # the three-finger hand's
             continue
         controller = entry.build(roles, {}, 0.002)
         decl = declaration_of(controller)
@@ -154,3 +154,17 @@ def test_the_force_position_finger_binds_to_the_three_finger_hand_with_its_data_
     stiff_roles = DeviceRoles.from_rig(THREE_FINGER, properties={"finger_setup": stiff, "contact_frame": frame})
     with pytest.raises(UnstableError, match="force_position_finger"):
         entry.build(stiff_roles, {}, THREE_FINGER.clock.period_s)
+
+
+def test_the_finger_press_binds_one_finger_of_the_hand_from_the_rig_file_and_its_drives():
+    from handbus.rig_binding import bound_roles
+
+    assert "finger_setups" in CATALOG["finger_press"].missing(bound_roles(THREE_FINGER))[0]
+    roles = bound_roles(THREE_FINGER, {name: _Drive(name) for name in DeviceRoles.from_rig(THREE_FINGER).of("finger_joint")})
+    press = CATALOG["finger_press"].build(roles, {"finger": 1.0, "g_dis": 30.0}, THREE_FINGER.clock.period_s)
+    decl = declaration_of(press)
+    assert set(decl.writes) == {"index_abd", "index_flex1", "index_flex2", "index_flex3"}
+    assert "ft_index" in decl.reads and press.phase == "posture"
+    assert press.setup.gear_ratios.tolist() == [100.0] * 4
+    with pytest.raises(ValueError, match=r"finger must be 0 \(thumb\), 1 \(index\) or 2 \(middle\)"):
+        CATALOG["finger_press"].build(roles, {"finger": 0.5}, THREE_FINGER.clock.period_s)

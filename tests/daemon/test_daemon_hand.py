@@ -5,15 +5,20 @@ contact, hold, adapt) with the finger joints in torque mode, and the object rise
 hand when the emulated arm lifts it (`sim_arm`, whose reply gives the emulator's ground
 truth); `release` lets go and the object stays on the table when the hand lifts again.
 
-It works free-running, each period's cycle reading the state its own SYNC sampled
-(``--cycle-inputs this-sync``, the default), and lock-step (``--sim-clock lock-step``: the
-daemon steps the emulator a period per tick, as the experiment does). With the last SYNC's
+The tests run it lock-step (``--sim-clock lock-step``: the daemon steps the emulator a period
+per tick, as the experiment does). Free-running, each period's cycle reading the state its own
+SYNC sampled (``--cycle-inputs this-sync``, the default), it held as well on a quiet machine
+but not with the emulator below real time (docs/design-decisions.md). With the last SYNC's
 state (``--cycle-inputs latest``) the disturbance observers diverged, so such a daemon lists
-the controller as not served, saying why, and refuses it before anything moves."""
+the controller as not served, saying why, and refuses it before anything moves.
+
+Last, `press` runs the catalog's finger_press: the thumb to its start posture, then against
+the emulated wall (`sim_wall`) in the force-constrained position mode, holding F_max."""
 
 from __future__ import annotations
 
 import asyncio
+import statistics
 
 import pytest
 
@@ -29,12 +34,12 @@ HELD_TOLERANCE_M = 0.004
 THREE_FINGER = ROOT / "rigs" / "three_finger.toml"
 
 
-CLOCKS = {"free-running": (), "lock-step": ("--sim-clock", "lock-step")}
-
-
-@pytest.fixture(scope="module", params=list(CLOCKS))
-def hand_daemon(request, broker, tmp_path_factory):  # noqa: F811
-    with running_daemon(broker, "t3h", tmp_path_factory.mktemp("hand"), *CLOCKS[request.param],
+@pytest.fixture(scope="module")
+def hand_daemon(broker, tmp_path_factory):  # noqa: F811
+    # Lock-step: the emulator advances a period per tick whatever else the machine does. Free-
+    # running it must keep real time, which this two-core machine does not promise under a test
+    # suite's load (docs/design-decisions.md, "The hand through the daemon").
+    with running_daemon(broker, "t3h", tmp_path_factory.mktemp("hand"), "--sim-clock", "lock-step",
                         rig_path=THREE_FINGER) as d:
         yield d
 
@@ -118,5 +123,38 @@ async def test_the_tactile_adaptive_hand_grasps_and_holds_the_cylinder_as_the_ar
             # let go: the hand rose without it
             assert again["object_position"][2] - start["object_position"][2] == pytest.approx(0.0, abs=0.002)
             assert left["arm_height"] == pytest.approx(0.0, abs=1e-3)
+        finally:
+            await api.ok("disarm")
+
+
+async def test_a_finger_presses_the_wall_with_f_max_in_the_force_constrained_mode(broker, hand_daemon):  # noqa: F811
+    # Last in the module: the wall takes the object out of the fingers' way.
+    f_max = 0.5
+    async with Api(broker, "t3h") as api:
+        await api.ok("arm")
+        try:
+            await api.ok("sim_wall", {"finger": "thumb", "gap": 0.005}, timeout_s=60)
+            result = await api.ok("press", {"finger": "thumb", "f_max": f_max, "travel": 0.012}, timeout_s=120)
+            assert result["controller"] == "finger_press" and result["phase"] == "pressing", result
+            # the commanded travel goes 7 mm through the wall; the mode holds the force at F_max
+            # (on the mean: the 0.08 N m gear friction makes it hunt, as in wall-push)
+            await api.subscribe("telemetry/ft_thumb")
+            start = (await api.ok("sim_arm", {"height": 0.0, "time_s": 0.1}, timeout_s=120))["sim_time"]
+            truth = []
+            while (reply := await api.ok("sim_arm", {"height": 0.0, "time_s": 0.1}, timeout_s=120))["sim_time"] < start + 2.0:
+                truth.append(reply["contact_forces"]["thumb"])
+            measured = [m["fz"] for m in api.telemetry("ft_thumb")[-50:]]
+            assert statistics.fmean(truth) == pytest.approx(f_max, rel=0.15), truth
+            assert statistics.fmean(measured) == pytest.approx(f_max, rel=0.15), measured
+            assert "finger_press" in (await api.ok("info"))["active"]
+            released = await api.ok("release")
+            assert released["releasing"] == "finger_press"
+            for _ in range(200):
+                if not (await api.ok("info"))["active"]:
+                    break
+                await asyncio.sleep(0.1)
+            assert (await api.ok("info"))["active"] == []
+            truth = await api.ok("sim_arm", {"height": 0.0, "time_s": 0.1}, timeout_s=120)
+            assert truth["contact_forces"]["thumb"] < 0.05, truth                      # off the wall
         finally:
             await api.ok("disarm")

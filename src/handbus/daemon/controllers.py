@@ -32,7 +32,7 @@ from handbus.controllers.catalog.roles import FINGER_JOINT, RoleError
 from handbus.rig_binding import bound_roles
 
 __all__ = ["CONTROLLERS", "FINGER_JOINT", "PARAMS", "CloseOnObject", "ForceHold", "JogVelocity", "RoleError", "SlipGraspController",
-           "build", "closing", "entry_of", "is_hand_controller", "rig_roles", "why_not"]
+           "build", "build_entry", "closing", "entry_of", "is_hand_controller", "rig_roles", "why_not"]
 
 #: The grasp procedure's own parameters (closing on the object, releasing it).
 _PROCEDURE = (
@@ -114,6 +114,11 @@ def build(name: str, roles: DeviceRoles, params: Mapping[str, Any], period_s: fl
     (MissingRoleError naming the role; ValueError for a parameter or unstable gains)."""
     entry = entry_of(name)
     return entry.build(roles, controller_params(entry, params), period_s)
+
+
+def build_entry(name: str, roles: DeviceRoles, params: Mapping[str, Any], period_s: float):
+    """Catalog entry ``name`` (any kind) bound to the rig's roles with ``params`` (its own)."""
+    return CATALOG[name].build(roles, params, period_s)
 
 
 def closing(roles: DeviceRoles, params: Mapping[str, Any], period_s: float) -> CloseOnObject:

@@ -153,6 +153,10 @@ class DaemonTicker:
                 await self.rig.step()
             except DeviceTimeout as exc:
                 log.warning("%s", exc)
+            # The rig advanced one period, however many wall-clock slots this tick missed: the
+            # controllers' dt is that period (a missed slot once gave the hand's observer
+            # dt = 18 ms, g_dis dt = 2.52, and stopped it).
+            periods = 1
         if self.on_period is not None:
             try:
                 self.on_period(periods)

@@ -225,14 +225,7 @@ class DaemonMotion:
         # the controller first: a rig without the roles, bad parameters, an object out of
         # the fingers' reach or unstable gains are refused before anything moves
         procedure = ctl.build(name, self.roles, params, self.rig.period_s)
-        joints = self.roles.of(ctl.FINGER_JOINT)
-        for joint in joints:
-            for running in self.stop_controllers_on(joint):
-                log.info("grasp: stopped %s first", running)
-        for joint in joints:
-            drv = self.rig.drivers[joint]
-            if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.CYCLIC_SYNC_TORQUE:
-                await self.rig.enable(drv, Mode.CYCLIC_SYNC_TORQUE)
+        await self._torque_mode(self.roles.of(ctl.FINGER_JOINT))
 
         def failed() -> str | None:
             if procedure.phase != FAILED and self.sampler.rig_time <= deadline:
@@ -249,6 +242,36 @@ class DaemonMotion:
         return {"controller": procedure.name, "phase": procedure.phase,
                 "force_target": round(hand.grasp.force, 4),
                 "pad_forces": {f.name: round(felt, 4) for f, felt in zip(hand.fingers, procedure.felt)}}
+
+    async def finger_press(self, params: dict, finger: str, timeout_s: float) -> dict:
+        """One finger's press (the catalog's finger_press: posture, then the force-constrained
+        position mode along the pad normal), its joints in cyclic synchronous torque; answered
+        once it presses."""
+        procedure = ctl.build_entry("finger_press", self.roles, params, self.rig.period_s)
+        joints = procedure.setup.joints
+        await self._torque_mode(joints)
+
+        def failed() -> str | None:
+            if procedure.phase != "failed" and self.sampler.rig_time <= deadline:
+                return None
+            why = (procedure.failure() if procedure.phase == "failed" else
+                   f"the finger was still in its {procedure.phase} phase after {timeout_s:g} s")
+            return f"{why}; the finger stopped (zero torque)"
+        deadline = self.sampler.rig_time + timeout_s
+        await self._until_touched(procedure, failed, "press interrupted (estop, fault or another command stopped it); "
+                                  "the finger joints are at zero torque")
+        return {"controller": procedure.name, "finger": finger, "phase": procedure.phase,
+                "force": round(procedure.force, 4), "f_max": procedure.f_max}
+
+    async def _torque_mode(self, joints) -> None:
+        """Stop what runs on ``joints`` and enable them in cyclic synchronous torque."""
+        for joint in joints:
+            for running in self.stop_controllers_on(joint):
+                log.info("stopped %s first", running)
+        for joint in joints:
+            drv = self.rig.drivers[joint]
+            if drv.power_state != PowerState.OPERATION_ENABLED or drv.mode != Mode.CYCLIC_SYNC_TORQUE:
+                await self.rig.enable(drv, Mode.CYCLIC_SYNC_TORQUE)
 
     async def hand_release(self) -> dict:
         """Let go with the hand: the procedure's fingertips back in position mode to where they

@@ -13,6 +13,8 @@ A Unix stream socket, one JSON object per line each way (request, then its reply
     {"op": "ft_unload", "node": "ft_left"}  -> {"ok": true, "node": "ft_left", "wrench": [0,...], "sim_time": ...}
     {"op": "arm_move", "height": 0.02, "time_s": 1.5}
         -> {"ok": true, "arm_position": 0.02, "object_position": [x, y, z], "sim_time": ...}
+    {"op": "wall", "face": [x, y, z], "normal": [nx, ny, nz], "clear_object": true}
+        -> {"ok": true, "face": [...], "sim_time": ...}
     {"op": "ping"}                           -> {"ok": true, "sim_time": ...}
     anything wrong                           -> {"ok": false, "error": "<what and what to do>"}
 
@@ -26,7 +28,10 @@ few milliseconds) and the frames sampled before it are already on the bus.
 ``arm_move`` moves the manipulator the three-finger hand hangs on (not on the hand's bus:
 the paper's arm has its own controller) to ``height`` m above home over ``time_s``
 (HandWorld.move_arm, the lift's cosine profile), answered ``settle_s`` after the move ends
-with where the arm and the object (ground truth: held, it rose with the hand) are.
+with where the arm and the object (ground truth: held, it rose with the hand) are, and each
+pad's contact force. ``wall`` puts the hand's wall plate with its face at ``face``, facing
+against ``normal`` (a fingertip pushing along ``normal`` meets it), and with
+``clear_object`` moves the grasp object out of the fingers' way.
 """
 
 from __future__ import annotations
@@ -53,6 +58,9 @@ MAX_LINE = 64 * 1024
 #: on a loaded machine runs slower than real time).
 MAX_ARM_MOVE_S = 20.0
 ARM_WALL_PER_SIM_S = 10.0
+#: The hand's pads (contact forces in arm_move's reply) and where ``wall`` puts the object.
+PADS = ("thumb", "index", "middle")
+OUT_OF_THE_WAY = (0.12, 0.12, 0.05)
 
 
 class ControlError(Exception):
@@ -131,7 +139,22 @@ class ControlSocket:
             return self._set(request.get("node"), None)
         if op == "arm_move":
             return self._move_arm(request.get("height"), request.get("time_s"))
-        raise ControlError(f"unknown op {op!r}: ops are ping, ft_load, ft_unload, arm_move")
+        if op == "wall":
+            return self._wall(_vector(request.get("face"), "face"), _vector(request.get("normal"), "normal"),
+                              bool(request.get("clear_object", False)))
+        raise ControlError(f"unknown op {op!r}: ops are ping, ft_load, ft_unload, arm_move, wall")
+
+    def _wall(self, face: list[float], normal: list[float], clear_object: bool) -> dict:
+        if not callable(getattr(self.world, "place_wall", None)):
+            raise ControlError("this rig's world has no wall to place (the three-finger hand's has)")
+        n = [v / math.sqrt(sum(c * c for c in normal) or 1.0) for v in normal]
+        with self._lock:
+            half = self.world.wall_half_thickness()
+            self.world.place_wall([f + half * c for f, c in zip(face, n)], normal=[-c for c in n])
+            if clear_object:
+                self.world.place_object(OUT_OF_THE_WAY)
+            now = self._settle(self.world.time)
+        return {"face": [round(v, 6) for v in face], "sim_time": round(now, 6)}
 
     def _move_arm(self, height, time_s) -> dict:
         if not callable(getattr(self.world, "move_arm", None)):
@@ -144,9 +167,10 @@ class ControlSocket:
         with self._lock:
             end = self.world.move_arm(float(height), float(time_s))
             now = self._settle(end - self.settle_s, timeout_s=SETTLE_TIMEOUT_S + ARM_WALL_PER_SIM_S * time_s)
+        pads = {f: round(float(self.world.contact_normal_force(f)), 4) for f in PADS}
         return {"arm_position": round(self.world.arm_position(), 6),
                 "object_position": [round(float(v), 6) for v in self.world.object_position()],
-                "sim_time": round(now, 6)}
+                "contact_forces": pads, "sim_time": round(now, 6)}
 
     def _set(self, node, wrench: list[float] | None) -> dict:
         site = self._sites.get(node)
@@ -172,6 +196,15 @@ class ControlSocket:
                                    f"{timeout_s:g} s of wall time (is its clock running?)")
             time.sleep(0.001)
         return now
+
+
+def _vector(value, name: str) -> list[float]:
+    if (not isinstance(value, list) or len(value) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise ControlError(f"{name} must be 3 finite numbers (m, the world frame), got {value!r}")
+    if name == "normal" and not any(value):
+        raise ControlError("normal must not be zero")
+    return [float(v) for v in value]
 
 
 def _wrench(value) -> list[float]:

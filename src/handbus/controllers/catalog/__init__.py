@@ -17,6 +17,7 @@ anything runs). The experiments and the daemon take their controllers from here.
 | tactile_slip      | tactile_slip            | third paper, eqs. 13-20 over Fig. 7                |
 | tactile_adaptive_hand | paper3_hand_grasp (law: paper3_tactile_adaptive) | third paper, eqs. 1-12 per finger, 13-22 (three fingers) |
 | force_position_finger | paper3_force_position | third paper, eqs. 1-12 on one finger (Figs. 9-10) |
+| finger_press      | paper3_finger_press     | the same finger to its posture, then pressing with F_max (hand-daemon press) |
 | jog               | jog                     | the operator's dead-man jog                        |
 
 Rig properties come from the rig: which nodes are the gripper and the fingertips from its
@@ -29,14 +30,14 @@ Imports only handbus.controllers (laws, runtime), numpy and the standard library
 from __future__ import annotations
 
 from handbus.controllers.catalog import (close, jog, paper1_slip_grasp, paper2_handover, paper3_force_position,
-                                         paper3_hand_grasp, paper4_pid_grasp, paper5_fuzzy_grasp, tactile_slip)
+                                         paper3_finger_press, paper3_hand_grasp, paper4_pid_grasp, paper5_fuzzy_grasp, tactile_slip)
 from handbus.controllers.catalog.roles import DeviceRoles, RoleError, TwoFingerGripper
 from handbus.controllers.catalog.spec import Entry, MissingRoleError, ParamSpec, RoleUse, UnstableError
 
 CATALOG: dict[str, Entry] = {e.name: e for e in (
     close.ENTRY, paper1_slip_grasp.FORCE_SERVO, paper1_slip_grasp.SLIP_GRASP, paper2_handover.ENTRY,
     paper4_pid_grasp.ENTRY, paper5_fuzzy_grasp.ENTRY, tactile_slip.ENTRY, paper3_hand_grasp.ENTRY,
-    paper3_force_position.ENTRY, jog.ENTRY,
+    paper3_force_position.ENTRY, paper3_finger_press.ENTRY, jog.ENTRY,
 )}
 
 #: The entries that hold an object once the fingers have closed on it (what grasp runs).

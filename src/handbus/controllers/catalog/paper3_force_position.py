@@ -298,6 +298,15 @@ def _build(roles: DeviceRoles, params: dict, period_s: float) -> FingerForcePosi
     return ctl
 
 
+#: The force/position loop's parameters (`Gains`), for every entry built on it.
+GAIN_PARAMS = (
+    ParamSpec("g_dis", 140.0, "rad/s", "disturbance observer cut-off (paper: 120-160 rad/s)", 10.0, 2000.0),
+    ParamSpec("k_pp", PAPER_K_PP, "1/s", "eq. 9 position gain K_PP", 0.0, 1e4),
+    ParamSpec("k_vp", PAPER_K_VP, "N s/m", "eq. 9 velocity gain K_VP on the normal", 0.0, 1e4),
+    ParamSpec("k_pf", PAPER_K_PF, "", "eq. 8 force gain K_PF", 0.0, 1e4),
+    ParamSpec("crossfade_s", 0.1, "s", "mode switch cross-fade (no jumps)", 0.0, 2.0),
+)
+
 ENTRY = Entry(
     name="force_position_finger",
     paper="third paper, eqs. 1-12 (Fig. 1; Figs. 9-10)",
@@ -305,11 +314,7 @@ ENTRY = Entry(
             "through eq. 5 and the disturbance observer, torque-mode joints",
     params=(ParamSpec("f_max", 2.0, "N", "force-constrained position mode: the force limit F_max on the normal",
                       0.1, 20.0),
-            ParamSpec("g_dis", 140.0, "rad/s", "disturbance observer cut-off (paper: 120-160 rad/s)", 10.0, 2000.0),
-            ParamSpec("k_pp", PAPER_K_PP, "1/s", "eq. 9 position gain K_PP", 0.0, 1e4),
-            ParamSpec("k_vp", PAPER_K_VP, "N s/m", "eq. 9 velocity gain K_VP on the normal", 0.0, 1e4),
-            ParamSpec("k_pf", PAPER_K_PF, "", "eq. 8 force gain K_PF", 0.0, 1e4),
-            ParamSpec("crossfade_s", 0.1, "s", "mode switch cross-fade (no jumps)", 0.0, 2.0)),
+            *GAIN_PARAMS),
     roles=(RoleUse(FINGER_JOINT, 0, ("position", "velocity"), "torque"), RoleUse(FINGER_FT, 0, ("wrench",))),
     factory=_build,
     kind="finger",

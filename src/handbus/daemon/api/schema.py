@@ -84,6 +84,14 @@ COMMAND_PARAMS: dict[str, dict] = {
     # --sim only: the emulated arm the hand hangs on (not on the hand's bus), m above home.
     "sim_arm": _object({"height": {"type": "number", "minimum": -0.05, "maximum": 0.1},
                         "time_s": {"type": "number", "exclusiveMinimum": 0, "maximum": 20}}, ("height",)),
+    # One finger of a hand pressing in the force-constrained position mode (catalog finger_press);
+    # the other parameters are the entry's own, checked against its specs.
+    "press": _object({"finger": {"enum": ["thumb", "index", "middle"]}, "f_max": _NUMBER, "travel": _NUMBER,
+                      "press_s": _NUMBER, "g_dis": _NUMBER, "k_pp": _NUMBER, "k_vp": _NUMBER, "k_pf": _NUMBER,
+                      "crossfade_s": _NUMBER}),
+    # --sim only: the emulated wall plate gap m ahead of a finger's pad at its start posture.
+    "sim_wall": _object({"finger": {"enum": ["thumb", "index", "middle"]},
+                         "gap": {"type": "number", "minimum": 0.0, "maximum": 0.05}}),
 }
 assert set(COMMAND_PARAMS) == set(COMMANDS), "every command of api/topics.py needs a schema"
 

@@ -25,11 +25,11 @@ COMMANDS = (
     "info", "arm", "disarm", "enable", "disable", "select_controller", "grasp", "release",
     "set_params", "tare", "jog", "record_start", "record_stop", "estop", "reset",
     "tactile_capture", "ft_info", "ft_capture", "ft_gains", "ft_calibration", "sim_load", "controllers",
-    "sim_arm",
+    "sim_arm", "press", "sim_wall",
 )
 #: Commands that can move an axis: refused unless the rig is armed, and only accepted from
 #: accounts the broker's ACL lets publish them (the viewer account cannot).
-MOTION_COMMANDS = frozenset({"enable", "grasp", "release", "jog", "sim_arm"})
+MOTION_COMMANDS = frozenset({"enable", "grasp", "release", "jog", "sim_arm", "press", "sim_wall"})
 
 EVENT_KINDS = ("fault", "emcy", "bus_error", "overrun", "state", "recorder", "refused")
 #: Commands answered when the work is done, not when it starts (a grasp settles on the
@@ -37,7 +37,7 @@ EVENT_KINDS = ("fault", "emcy", "bus_error", "overrun", "state", "recorder", "re
 #: client waits up to LONG_COMMAND_TIMEOUT_S for their answer, not the few seconds that show
 #: whether a daemon is there at all. A table jog (to/by) is long too.
 LONG_COMMANDS = frozenset({"enable", "disable", "grasp", "tare", "ft_gains", "record_start", "record_stop",
-                           "sim_arm"})
+                           "sim_arm", "press", "sim_wall"})
 LONG_COMMAND_TIMEOUT_S = 60.0
 
 _RIG_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
