@@ -29,10 +29,9 @@ from handbus.controllers.catalog.close import CloseOnObject
 from handbus.controllers.catalog.jog import JogVelocity
 from handbus.controllers.catalog.paper1_slip_grasp import ForceHold, SlipGraspController
 from handbus.controllers.catalog.roles import FINGER_JOINT, RoleError
-from handbus.rig_binding import bound_roles
 
-__all__ = ["CONTROLLERS", "FINGER_JOINT", "PARAMS", "CloseOnObject", "ForceHold", "JogVelocity", "RoleError", "SlipGraspController",
-           "build", "build_entry", "closing", "entry_of", "is_hand_controller", "rig_roles", "why_not"]
+__all__ = ["CONTROLLERS", "FINGER_JOINT", "PARAMS", "CloseOnObject", "ForceHold", "JogVelocity", "RoleError",
+           "SlipGraspController", "build", "closing", "entry_of", "is_hand_controller", "why_not"]
 
 #: The grasp procedure's own parameters (closing on the object, releasing it).
 _PROCEDURE = (
@@ -65,12 +64,6 @@ PARAMS: dict[str, ParamSpec] = _merged()
 
 #: The grasp controllers, name -> what it does (info.controllers).
 CONTROLLERS = {name: f"{CATALOG[name].paper}: {CATALOG[name].summary}" for name in GRASP_CONTROLLERS}
-
-
-def rig_roles(spec: Any, drivers: Mapping[str, Any] | None = None) -> DeviceRoles:
-    """The rig's device roles, with the properties the catalog needs (a hand's only once
-    ``drivers``, the brought-up rig's by name, are given)."""
-    return bound_roles(spec, drivers)
 
 
 #: Why a hand's controller is refused on a loop that reads the last SYNC's state (measured:
@@ -114,11 +107,6 @@ def build(name: str, roles: DeviceRoles, params: Mapping[str, Any], period_s: fl
     (MissingRoleError naming the role; ValueError for a parameter or unstable gains)."""
     entry = entry_of(name)
     return entry.build(roles, controller_params(entry, params), period_s)
-
-
-def build_entry(name: str, roles: DeviceRoles, params: Mapping[str, Any], period_s: float):
-    """Catalog entry ``name`` (any kind) bound to the rig's roles with ``params`` (its own)."""
-    return CATALOG[name].build(roles, params, period_s)
 
 
 def closing(roles: DeviceRoles, params: Mapping[str, Any], period_s: float) -> CloseOnObject:

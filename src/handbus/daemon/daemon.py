@@ -41,6 +41,7 @@ from handbus.controllers.runtime.timer_ticker import TimerFdTicker, make_free_ru
 from handbus.devices.network.errors import DeviceTimeout
 from handbus.devices.rig import Rig
 from handbus.bus.bus_lock import BusLock
+from handbus.rig_binding import bound_roles
 from handbus.rig_file import load_rig
 from handbus.daemon.api import topics
 from handbus.daemon import controllers as ctl
@@ -172,7 +173,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self.rig_id = topics.check_rig_id(options.rig_id or self.spec.name)
         self.state = StateMachine()
         self.params = {name: p.default for name, p in ctl.PARAMS.items()}
-        self.roles = ctl.rig_roles(self.spec)     # which nodes are the gripper, the fingertips...
+        self.roles = bound_roles(self.spec)     # which nodes are the gripper, the fingertips...
         self.selected = "force_servo"
         self.commands = CommandHandlers(self)
         self.rig: Rig | None = None

@@ -50,7 +50,7 @@ class HandCommands:
                 params[key] = entry.param(key).check(value)
             except ValueError as exc:
                 raise CommandError("bad_params", f"press: {exc}; nothing moved") from None
-        return await self.d.finger_press(params, p.get("finger", FINGERS[0]), self.d.params["close_timeout"])
+        return await self.d.finger_press(entry, params, p.get("finger", FINGERS[0]), self.d.params["close_timeout"])
 
     async def cmd_sim_wall(self, p: dict) -> dict:
         """The emulated wall plate ``gap`` m ahead of ``finger``'s pad at its start posture

@@ -32,6 +32,7 @@ from handbus.devices.rig import Rig
 from handbus.devices.tactile import TactileArray
 from handbus.bus import BusConfig
 from handbus.bus.bus_lock import BusLock, bus_key
+from handbus.rig_binding import bound_roles
 from handbus.rig_budget import rig_bus_budget
 from handbus.daemon import controllers as ctl
 from handbus.daemon import systemd
@@ -228,7 +229,7 @@ class DaemonLifecycle:
         self.rig = await Rig.open(spec, bus_config=cfg)
         await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
         # the drive trains are known now (0x6091): a hand's controllers can be bound
-        self.roles = ctl.rig_roles(spec, self.rig.drivers)
+        self.roles = bound_roles(spec, self.rig.drivers)
         self.reboots = RebootTracker(self.rig)
         self.reboots.mark_configured()
         self._watch_sensor_reboots()

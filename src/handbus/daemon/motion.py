@@ -243,11 +243,11 @@ class DaemonMotion:
                 "force_target": round(hand.grasp.force, 4),
                 "pad_forces": {f.name: round(felt, 4) for f, felt in zip(hand.fingers, procedure.felt)}}
 
-    async def finger_press(self, params: dict, finger: str, timeout_s: float) -> dict:
+    async def finger_press(self, entry, params: dict, finger: str, timeout_s: float) -> dict:
         """One finger's press (the catalog's finger_press: posture, then the force-constrained
         position mode along the pad normal), its joints in cyclic synchronous torque; answered
         once it presses."""
-        procedure = ctl.build_entry("finger_press", self.roles, params, self.rig.period_s)
+        procedure = entry.build(self.roles, params, self.rig.period_s)
         joints = procedure.setup.joints
         await self._torque_mode(joints)
 

@@ -293,15 +293,21 @@ class Rig:
         self._sync_counter = next_sync_counter(self._sync_counter)
         self.sync_stats.syncs += 1
 
+    def _expect_answers(self) -> tuple[dict[str, asyncio.Future], dict[str, asyncio.Future]]:
+        """Futures for the next SYNC's answers, resolved by _on_cycle / _on_sample: the TPDO2 of
+        every live drive, the sample of every F/T board streaming on SYNC (by name)."""
+        loop = asyncio.get_running_loop()
+        waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
+        samples = {b.name: loop.create_future() for b in self.ft_boards if b.sync_stream and not b.faulted}
+        self._cycle_waiters = dict(waiting)
+        self._sample_waiters = dict(samples)
+        return waiting, samples
+
     def send_sync_collecting(self) -> None:
         """Free-running, clocked by the bus: send SYNC and wait for its answers in
-        `collect_cycle` (the TPDO2 of every live drive, the sample of every F/T board
-        streaming on SYNC), so the period's cycle reads this SYNC's state, not the last one's."""
-        loop = asyncio.get_running_loop()
-        self._cycle_waiters = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
-        self._sample_waiters = {b.name: loop.create_future() for b in self.ft_boards
-                                if b.sync_stream and not b.faulted}
-        self._collecting = list(self._cycle_waiters.values()) + list(self._sample_waiters.values())
+        `collect_cycle`, so the period's cycle reads this SYNC's state, not the last one's."""
+        waiting, samples = self._expect_answers()
+        self._collecting = [*waiting.values(), *samples.values()]
         self.send_sync()
 
     async def collect_cycle(self, timeout_s: float) -> bool:
@@ -331,10 +337,7 @@ class Rig:
             loop = asyncio.get_running_loop()
             if self.settle_sdo_in_step:
                 await self._settle_requests(loop)
-            waiting = {d.name: loop.create_future() for d in self.drives if self._answers_sync(d)}
-            samples = {b.name: loop.create_future() for b in self.ft_boards if b.sync_stream and not b.faulted}
-            self._cycle_waiters = dict(waiting)
-            self._sample_waiters = dict(samples)
+            waiting, samples = self._expect_answers()
             self.send_sync()
             if not waiting:
                 # Nothing closes the cycle: pace SYNC at the period rather than flood the

@@ -4,7 +4,7 @@ The sequence (the third paper's Secs. III-A and IV-C):
 1. bring-up: 19 nodes, F/T boards tared and tactile arrays baselined with the fingers
    hanging free, the twelve amps enabled in cyclic synchronous torque;
 2. approach (position mode on every component, eqs. 9-10): each pad moves on a
-   minimum-jerk path from where it hangs to ``APPROACH_GAP`` outside the object, the pad
+   minimum-jerk path from where it hangs to 2 mm outside the object, the pad
    vertical (the grasp posture is planned from the object's size and place, which the
    paper's vision would give; here the emulator's world);
 3. contact: still in position mode, each pad's command goes through the surface by its
@@ -18,6 +18,9 @@ The sequence (the third paper's Secs. III-A and IV-C):
    ``lift_start`` the manipulator lifts the hand ``lift_height`` in ``lift_time`` (a
    cosine velocity profile) and holds it until the run's end.
 
+Steps 2-3 and the start of 4 are the catalog's procedure (controllers/catalog/
+paper3_hand_grasp.py, its constants there); this module scripts the world and records.
+
 The manipulator is not on the hand's bus (the paper's MOTOMAN has its own position
 controller): the experiment gives the emulated arm its set-points directly. Everything the
 hand controller sees crossed the bus as CAN frames; the world gives the ground truth of the
@@ -27,7 +30,6 @@ evaluation (object height against the hand's, the pads' contact forces).
 from __future__ import annotations
 
 import functools
-
 
 from handbus.controllers.catalog.paper3_hand_grasp import APPROACH, ENTRY as HAND_GRASP, FAILED, FORCE, PRESS, SHAPES
 from handbus.controllers.catalog.paper3_tactile_adaptive import LAW_LABELS, LAWS
