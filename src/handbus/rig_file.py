@@ -54,7 +54,7 @@ class NodeSpec:
     #: host. The parser fills in CONSUMER_HEARTBEAT_PERIODS x [master] heartbeat_ms.
     consumer_heartbeat_ms: int = 0
     rate_hz: int = 1000
-    sync: bool = True           # F/T: sample on SYNC (lock-step) rather than free-running
+    sync: bool = True           # F/T: sample on SYNC when the host produces it (Rig.produces_sync), else stream at rate_hz
     limits: dict[str, float] = field(default_factory=dict)
     sim: dict[str, Any] = field(default_factory=dict)
     eds: str | None = None

@@ -36,7 +36,7 @@ def _policy_in(control: ControlThread) -> int:
 
 def test_rt_priority_puts_the_control_thread_alone_under_sched_fifo_or_warns(caplog):
     before = os.sched_getscheduler(0)
-    with caplog.at_level(logging.INFO, logger="handbus.daemon.control_thread"):
+    with caplog.at_level(logging.INFO, logger="handbus.realtime"):
         control = ControlThread("test-rt", switch_interval_s=None, rt_priority=5).start()
     try:
         policy = _policy_in(control)

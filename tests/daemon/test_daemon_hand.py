@@ -5,12 +5,12 @@ contact, hold, adapt) with the finger joints in torque mode, and the object rise
 hand when the emulated arm lifts it (`sim_arm`, whose reply gives the emulator's ground
 truth); `release` lets go and the object stays on the table when the hand lifts again.
 
-The tests run it lock-step (``--sim-clock lock-step``: the daemon steps the emulator a period
-per tick, as the experiment does). Free-running, each period's cycle reading the state its own
-SYNC sampled (``--cycle-inputs this-sync``, the default), it held as well on a quiet machine
-but not with the emulator below real time (docs/design-decisions.md). With the last SYNC's
-state (``--cycle-inputs latest``) the disturbance observers diverged, so such a daemon lists
-the controller as not served, saying why, and refuses it before anything moves.
+The tests run it both free-running (each period's cycle reading the state its own SYNC
+sampled, ``--cycle-inputs this-sync``, the default) and lock-step (``--sim-clock lock-step``:
+the daemon steps the emulator a period per tick, as the experiment does), scheduled as
+deployed (DEPLOYED). With the last SYNC's state (``--cycle-inputs latest``) the disturbance
+observers diverged, so such a daemon lists the controller as not served, saying why, and
+refuses it before anything moves.
 
 Last, `press` runs the catalog's finger_press: the thumb to its start posture, then against
 the emulated wall (`sim_wall`) in the force-constrained position mode, holding F_max."""
@@ -34,13 +34,21 @@ HELD_TOLERANCE_M = 0.004
 THREE_FINGER = ROOT / "rigs" / "three_finger.toml"
 
 
-@pytest.fixture(scope="module")
-def hand_daemon(broker, tmp_path_factory):  # noqa: F811
-    # Lock-step: the emulator advances a period per tick whatever else the machine does. Free-
-    # running it must keep real time, which this two-core machine does not promise under a test
-    # suite's load (docs/design-decisions.md, "The hand through the daemon").
-    with running_daemon(broker, "t3h", tmp_path_factory.mktemp("hand"), "--sim-clock", "lock-step",
-                        rig_path=THREE_FINGER) as d:
+#: Scheduled as deployed (deploy/systemd): the control thread and hand-sim's simulation
+#: thread under SCHED_FIFO (handbus.realtime). Free-running, the emulator stands in for
+#: drives that answer every SYNC on time; at normal priority on two shared cores it answered
+#: late whenever another process ran, and the grasp failed (docs/design-decisions.md, "The
+#: hand through a free-running daemon"). Without root or CAP_SYS_NICE it runs at normal
+#: priority, with a warning.
+DEPLOYED = {"HANDBUS_RT_PRIORITY": "20"}
+
+
+@pytest.fixture(scope="module", params=["free-running", "lock-step"])
+def hand_daemon(broker, tmp_path_factory, request):  # noqa: F811
+    # Free-running: the paced loop, each cycle on its own SYNC's answers (the default). Lock-
+    # step: the daemon steps the emulator a period per tick, as the experiment does.
+    with running_daemon(broker, "t3h", tmp_path_factory.mktemp("hand"), "--sim-clock", request.param,
+                        rig_path=THREE_FINGER, env=DEPLOYED) as d:
         yield d
 
 

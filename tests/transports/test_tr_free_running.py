@@ -5,6 +5,7 @@ the same as in lock-step; only the clock differs."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 
 import pytest
 
@@ -14,12 +15,13 @@ from handbus.rig_file import load_rig
 from rig_fixtures import REFERENCE_RIG, free_udp_port, start_hand_sim, stop_process
 
 
-@pytest.fixture
-async def free_rig():
+@contextlib.asynccontextmanager
+async def free_running_rig(*, produces_sync: bool):
     port = free_udp_port()
     proc = start_hand_sim(REFERENCE_RIG, "--interface", "udp_multicast", "--port", str(port), "--clock", "free-running")
     spec = load_rig(REFERENCE_RIG).with_bus(interface="udp_multicast", options={"port": port}).with_clock("free-running")
     rig = await Rig.open(spec)
+    rig.produces_sync = produces_sync
     try:
         await rig.bring_up(presence_timeout_s=10.0)
         rig.start_sync()
@@ -27,6 +29,13 @@ async def free_rig():
     finally:
         await rig.close()
         stop_process(proc)
+
+
+@pytest.fixture
+async def free_rig():
+    # produces_sync left False (its default free-running): the F/T boards stream at rate_hz
+    async with free_running_rig(produces_sync=False) as rig:
+        yield rig
 
 
 async def until(condition, limit_s: float = 10.0) -> None:
@@ -63,3 +72,17 @@ async def test_free_running_streams_and_velocity_control(free_rig):
     assert left.counters.torn_samples == 0
     tactile = rig.tactile("tactile_left")
     await until(lambda: tactile.counters.images >= 3)      # 38.8 Hz of simulated time
+
+
+async def test_a_host_that_produces_sync_gets_one_f_t_sample_per_sync():
+    # hand-daemon, handctl's direct rig and recording say so before bring_up: a board with
+    # sync = true then samples on each SYNC, as the rig's bus budget counts it, instead of
+    # streaming at its 1 kHz beside a 500 Hz loop
+    async with free_running_rig(produces_sync=True) as rig:
+        left = rig.ft("ft_left")
+        await until(lambda: left.counters.samples > 100)
+        assert left.latest_valid.sync_mode and rig.ft_samples_on_sync(rig.spec.node("ft_left"))
+        samples, syncs = left.counters.samples, rig.sync_stats.syncs
+        await asyncio.sleep(1.0)
+        per_sync = (left.counters.samples - samples) / (rig.sync_stats.syncs - syncs)
+        assert 0.9 <= per_sync <= 1.0, per_sync

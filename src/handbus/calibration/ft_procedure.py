@@ -141,7 +141,7 @@ class LocalBoard:
         return await collect(self._board, n, discard=discard)
 
     async def write_gains(self, registers: tuple[int, ...]) -> None:
-        await self._board.write_gains(registers, sync=self._rig.lock_step and self._node.sync)
+        await self._board.write_gains(registers, sync=self._rig.ft_samples_on_sync(self._node))
 
     async def tare(self, n: int, *, progress: bool = True) -> np.ndarray:
         return await self._board.tare(n, progress=progress)

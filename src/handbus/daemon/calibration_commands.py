@@ -95,7 +95,7 @@ class CalibrationCommands:
         self._sensing("ft_gains", drv)
         self._not_read_by_controllers("ft_gains", drv)
         node = self.d.rig.spec.node(drv.name)
-        sync = self.d.rig.lock_step and node.sync
+        sync = self.d.rig.ft_samples_on_sync(node)
         previous = list(drv.gain_registers)
         await drv.write_gains([int(r) for r in p["registers"]], sync=sync, rate_hz=None if sync else node.rate_hz)
         return {"device": drv.name, "gain_registers": list(drv.gain_registers), "previous": previous}

@@ -30,11 +30,12 @@ import asyncio
 import collections
 import concurrent.futures
 import logging
-import os
 import sys
 import threading
 import time
 from typing import Any, Callable, Coroutine
+
+from handbus.realtime import enter_fifo
 
 log = logging.getLogger(__name__)
 
@@ -103,15 +104,7 @@ class ControlThread:
         loaded machine the kernel then runs the loop's tick as soon as it is due instead of
         after a time slice of every other runnable process. Refused: logged, and the loop
         runs at normal priority."""
-        if self.rt_priority is None:
-            return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
-        except (OSError, AttributeError) as exc:
-            log.warning("the control thread stays at normal priority: SCHED_FIFO %d refused (%s); "
-                        "run with CAP_SYS_NICE for it", self.rt_priority, exc)
-        else:
-            log.info("the control thread runs under SCHED_FIFO priority %d", self.rt_priority)
+        enter_fifo(self.rt_priority, "the control thread")
 
     def beat(self) -> None:
         """Called by the control thread's supervisor: it is alive and its loop turns."""

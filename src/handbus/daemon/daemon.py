@@ -42,6 +42,7 @@ from handbus.devices.network.errors import DeviceTimeout
 from handbus.devices.rig import Rig
 from handbus.bus.bus_lock import BusLock
 from handbus.rig_binding import bound_roles
+from handbus.realtime import env_priority
 from handbus.rig_file import load_rig
 from handbus.daemon.api import topics
 from handbus.daemon import controllers as ctl
@@ -68,21 +69,6 @@ log = logging.getLogger(__name__)
 MAX_REQUESTS_IN_FLIGHT = 256
 
 
-def _env_priority() -> int | None:
-    """HANDBUS_RT_PRIORITY=N: the control thread under SCHED_FIFO priority N (control_thread.py)."""
-    value = os.environ.get("HANDBUS_RT_PRIORITY", "").strip()
-    if not value:
-        return None
-    try:
-        priority = int(value)
-    except ValueError:
-        priority = 0
-    if not 1 <= priority <= 99:     # a warning, not a refusal to start: the loop runs, only less on time
-        log.warning("HANDBUS_RT_PRIORITY=%r ignored: give a SCHED_FIFO priority 1..99", value)
-        return None
-    return priority
-
-
 @dataclass
 class DaemonOptions:
     rig_path: Path
@@ -107,7 +93,7 @@ class DaemonOptions:
     cycle_inputs: str = "this-sync"
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
     recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
-    rt_priority: int | None = field(default_factory=lambda: _env_priority())   # control thread SCHED_FIFO
+    rt_priority: int | None = field(default_factory=env_priority)   # control thread SCHED_FIFO
 
 
 class DaemonTicker:

@@ -227,6 +227,7 @@ class DaemonLifecycle:
         self._lock = BusLock(bus_key(cfg.interface, cfg.channel, cfg.options), f"hand-daemon --rig {self.rig_id}")
         self._lock.acquire()
         self.rig = await Rig.open(spec, bus_config=cfg)
+        self.rig.produces_sync = True           # the ticker sends SYNC every period, either clock
         await self.rig.bring_up(presence_timeout_s=self.opts.presence_timeout_s)
         # the drive trains are known now (0x6091): a hand's controllers can be bound
         self.roles = bound_roles(spec, self.rig.drivers)

@@ -67,9 +67,6 @@ class RebootTracker:
         rig.nmt.start(node.node_id)
         await hb.wait_for_state(NmtState.OPERATIONAL, state_timeout_s)
         if isinstance(drv, FtBoard):
-            sync = rig.lock_step and node.sync
-            if not sync:
-                await drv.set_rate(node.rate_hz)
-            await drv.start(sync=sync)
+            await rig.start_ft_stream(node)
         elif isinstance(drv, TactileArray):
             await drv.start()

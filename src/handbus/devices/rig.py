@@ -100,6 +100,12 @@ class Rig:
         self.pump = pump
         self._owns_pump = owns_pump
         self.lock_step = spec.clock.mode == "lock-step"
+        #: Whoever holds this rig sends a SYNC every period: always in lock-step (step() is
+        #: the tick); free-running when the holder says so before bring_up (hand-daemon's
+        #: loop, handctl's direct rig, recording). Then a board with `sync = true` samples on
+        #: SYNC (ft_samples_on_sync) instead of streaming at its own rate_hz: one sample per
+        #: cycle, as the bus budget (rig_budget) counts it.
+        self.produces_sync = self.lock_step
         self.period_s = spec.clock.period_s
         self.nmt = NmtMaster(pump)
         master = spec.master
@@ -261,13 +267,22 @@ class Rig:
                 raise RigError(f"bringing up {_describe(node)}: "
                                f"{DuplicateNodeId(node.name, node.node_id, 'its configuration requests')}")
 
+    def ft_samples_on_sync(self, node: NodeSpec) -> bool:
+        """Whether the F/T board ``node`` samples on SYNC (else it streams at its rate_hz)."""
+        return self.produces_sync and node.sync
+
+    async def start_ft_stream(self, node: NodeSpec) -> None:
+        drv = self.drivers[node.name]
+        sync = self.ft_samples_on_sync(node)
+        if not sync:
+            await drv.set_rate(node.rate_hz)
+        await drv.start(sync=sync)
+
     async def start_streams(self) -> None:
         for node in self.spec.nodes:
             drv = self.drivers[node.name]
             if isinstance(drv, FtBoard):
-                if not (self.lock_step and node.sync):
-                    await drv.set_rate(node.rate_hz)
-                await drv.start(sync=self.lock_step and node.sync)
+                await self.start_ft_stream(node)
             elif isinstance(drv, TactileArray):
                 await drv.start()
 

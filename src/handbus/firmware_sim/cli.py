@@ -25,6 +25,7 @@ import time
 
 from handbus.bus import BusConfig, open_bus
 from handbus.errors import HandbusError
+from handbus.realtime import enter_fifo, env_priority
 from handbus.rig_file import CLOCK_MODES, load_rig
 from handbus.firmware_sim.assembly import build_emulated_rig, build_world
 from handbus.firmware_sim.bus_probe import taken_message, taken_node_ids
@@ -48,6 +49,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="serve test loads on the F/T sensors on this Unix socket (JSON lines; "
                         "handbus.firmware_sim.control_socket): how hand-daemon --sim calibrates")
     p.add_argument("--status-every", type=float, default=0.0, help="print a JSON status line every N wall seconds")
+    p.add_argument("--rt-priority", type=_fifo_priority, metavar="N",
+                   help="run the simulation thread under SCHED_FIFO priority N (1..99; needs root or CAP_SYS_NICE), "
+                        "as the hardware it stands in for keeps real time (default: $HANDBUS_RT_PRIORITY, "
+                        "which hand-daemon --sim passes on)")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -111,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(status(host)), flush=True)
 
     threading.Thread(target=watchdog, daemon=True).start()
+    # After the watchdog and control-socket threads started: they stay at normal priority.
+    enter_fifo(args.rt_priority if args.rt_priority is not None else env_priority(), "hand-sim's simulation thread")
     try:
         host.run_forever()
     finally:
@@ -119,6 +126,16 @@ def main(argv: list[str] | None = None) -> int:
         bus.shutdown()
     print(json.dumps(status(host)), flush=True)
     return 0
+
+
+def _fifo_priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a SCHED_FIFO priority: give a whole number 1..99")
+    return value
 
 
 def status(host) -> dict:

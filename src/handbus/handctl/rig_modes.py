@@ -112,6 +112,7 @@ async def local_rig(args, holder: str):
         raise BadInput("--direct needs --rig RIG.toml: the tool brings the rig's nodes up from it")
     async with open_direct(target, holder) as direct:
         rig = Rig(target.spec, direct.pump, owns_pump=False)
+        rig.produces_sync = True                # start_sync below, or step() in lock-step
         try:
             await rig.bring_up()
             if not rig.lock_step:

@@ -176,6 +176,7 @@ async def _host(direct, bring_up: bool):
     if direct.spec is None:
         raise BadInput("--bring-up needs --rig RIG.toml: the recording brings the rig's nodes up from it")
     rig = Rig(direct.spec, direct.pump, owns_pump=False)
+    rig.produces_sync = True                    # ticking() or start_sync below
     try:
         print("bringing the rig up (--bring-up)", file=sys.stderr)
         await rig.bring_up()
