@@ -1,4 +1,4 @@
-"""hand-daemon's tick (daemon.DaemonTicker): what the controllers are told a period was.
+"""hand-daemon's tick (daemon/ticker.py): what the controllers are told a period was.
 Lock-step, the rig stepped once whatever the wall clock missed; free-running, clocked by the
 bus, the tick waits for its own SYNC's answers and counts the ones that came late."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import asyncio
 from types import SimpleNamespace
 
-from handbus.daemon.daemon import DaemonTicker
+from handbus.daemon.ticker import DaemonTicker
 from handbus.devices.rig import SyncStats
 
 

@@ -47,6 +47,7 @@ from handbus.daemon.sim_child import SimChild, relaxed_timers
 from handbus.daemon.sim_recovery import SimWatch
 from handbus.daemon.state_machine import RigState
 from handbus.daemon.telemetry import TelemetrySampler, parse_rates
+from handbus.daemon.ticker import DaemonTicker
 
 #: Free-running (--cycle-inputs this-sync): the longest a period waits for its SYNC's answers,
 #: as a share of the period. They come within a few ms on the emulated bus; the rest of the
@@ -234,7 +235,6 @@ class DaemonLifecycle:
         self.reboots = RebootTracker(self.rig)
         self.reboots.mark_configured()
         self._watch_sensor_reboots()
-        from handbus.daemon.daemon import DaemonTicker
         wait = INPUTS_WAIT_SHARE * self.rig.period_s if self.opts.cycle_inputs == "this-sync" else None
         self.ticker = DaemonTicker(self.rig, self.opts.spin_s, before_sync=self._take_stop,
                                    pacing=self.opts.pacing, inputs_wait_s=wait)
