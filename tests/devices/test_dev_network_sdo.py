@@ -191,3 +191,16 @@ async def test_late_reply_after_timeout_is_counted_not_taken():
         with pytest.raises(SdoTimeout):
             await sdo.read(odi.RATED_CURRENT)
         await until(lambda: sdo.unexpected_responses == 1)
+
+
+async def test_an_answer_to_a_transfer_two_back_is_a_second_node_with_this_id():
+    # A second emulator on the bus, slower than the first, answered 0x1000 again while the
+    # client was two transfers on (seen on a loaded machine): a duplicate id, not a garbled reply.
+    from handbus.devices.network.errors import DuplicateNodeId
+    async with bus_with_peer(NODE) as (pump, peer):
+        sdo = client(pump)
+        await sdo.read(odi.RATED_CURRENT)
+        await sdo.read(odi.RATED_TORQUE)
+        peer.sdo_reply_override = lambda msg: encode_read_response(odi.RATED_CURRENT, 0, b"\x01\x00\x00\x00")
+        with pytest.raises(DuplicateNodeId, match="two nodes with id 3"):
+            await sdo.read(odi.MODES_DISPLAY)

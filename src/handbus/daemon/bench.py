@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import itertools
 import json
 import os
@@ -277,6 +278,32 @@ def stop(proc: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+@contextlib.contextmanager
+def daemon_on_broker(tmp: Path, rig: str, broker: str, *extra: str, scheduling=None):
+    """hand-daemon --sim (rig id ``rig``) on a broker of its own for a bench that drives it from outside
+    (estop_bench, flood_bench): Mosquitto on a free port (``broker`` "mosquitto"), else the
+    daemon's embedded broker there. Yields (port, daemon, mosquitto or None); if the body
+    raises, the daemon log's tail goes to stderr first; both processes are stopped on leaving."""
+    port = free_port()
+    mosquitto = None
+    if broker == "mosquitto":
+        mosquitto = start_mosquitto(tmp, port)
+        where = ["--mqtt", f"mqtt://127.0.0.1:{port}"]
+    else:
+        where = ["--broker-port", str(port)]
+    daemon = spawn_daemon(rig, *extra, *where, log=tmp / "daemon.log", scheduling=scheduling)
+    try:
+        wait_port(port)
+        yield port, daemon, mosquitto
+    except Exception:
+        print((tmp / "daemon.log").read_text(errors="replace")[-3000:], file=sys.stderr)
+        raise
+    finally:
+        stop(daemon)
+        if mosquitto is not None:
+            stop(mosquitto)
 
 
 async def run(args) -> list[dict]:

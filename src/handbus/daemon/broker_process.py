@@ -23,10 +23,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from handbus.daemon.child_stop import terminate_child
 
 if TYPE_CHECKING:
     from handbus.daemon.credentials import Credential
@@ -112,13 +113,6 @@ class BrokerProcess:
         proc = self.proc
         if proc is None:
             return
-        if proc.returncode is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(proc.wait(), timeout_s)
-            except asyncio.TimeoutError:
-                log.warning("embedded broker pid %d ignored SIGTERM for %g s: killing it", proc.pid, timeout_s)
-                proc.kill()
-                await proc.wait()
+        await terminate_child(proc, "embedded broker", timeout_s)
         if self._stderr is not None:
             await asyncio.wait({self._stderr}, timeout=2.0)

@@ -33,7 +33,7 @@ from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
 from handbus.bus.config import free_udp_port
-from handbus.daemon.bench import REFERENCE_RIG, add_scheduling_argument, chosen_scheduling, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import REFERENCE_RIG, add_scheduling_argument, chosen_scheduling, daemon_on_broker, operator_login
 from handbus.protocol.cia402 import PowerState, decode_state
 from handbus.protocol.pdo import decode_tpdo1
 from handbus.rig_file import load_rig
@@ -187,42 +187,27 @@ def run(args) -> dict:
     sim_port = free_udp_port()
     with tempfile.TemporaryDirectory(prefix="estop-bench-") as tmp:
         tmp = Path(tmp)
-        port = free_port()
-        broker = None
-        if args.broker == "mosquitto":
-            broker = start_mosquitto(tmp, port)
-            extra = ["--mqtt", f"mqtt://127.0.0.1:{port}"]
-        else:
-            extra = ["--broker-port", str(port)]
-        daemon = spawn_daemon(RIG, "--sim-port", str(sim_port), *extra, log=tmp / "daemon.log",
-                              scheduling=args.scheduling)
-        bus = api = None
-        try:
-            wait_port(port)
+        with daemon_on_broker(tmp, RIG, args.broker, "--sim-port", str(sim_port),
+                              scheduling=args.scheduling) as (port, _, broker):
             bus = BusWatch(spec.bus["channel"], sim_port, [n.node_id for n in drives])
-            api = Requests(port, RIG, None if broker is not None else operator_login(tmp))
-            api.wait_state("ready")
-            stopping, disabled = [], []
-            for i in range(args.rounds):
-                s, d = one_round(api, bus, gripper, [n.node_id for n in drives], first=i == 0)
-                stopping.append(s)
-                disabled.append(d)
-                if (i + 1) % 10 == 0:
-                    print(f"  {i + 1} estops: stopping p50 {np.median(stopping) * 1e3:.1f} ms, "
-                          f"disabled p50 {np.median(disabled) * 1e3:.1f} ms", file=sys.stderr, flush=True)
-            return {"broker": args.broker, "rounds": args.rounds, "drives": [n.name for n in drives],
-                    "stopping": figures(stopping), "disabled": figures(disabled)}
-        except Exception:
-            print((tmp / "daemon.log").read_text(errors="replace")[-3000:], file=sys.stderr)
-            raise
-        finally:
-            if api is not None:
-                api.close()
-            if bus is not None:
+            api = None
+            try:
+                api = Requests(port, RIG, None if broker is not None else operator_login(tmp))
+                api.wait_state("ready")
+                stopping, disabled = [], []
+                for i in range(args.rounds):
+                    s, d = one_round(api, bus, gripper, [n.node_id for n in drives], first=i == 0)
+                    stopping.append(s)
+                    disabled.append(d)
+                    if (i + 1) % 10 == 0:
+                        print(f"  {i + 1} estops: stopping p50 {np.median(stopping) * 1e3:.1f} ms, "
+                              f"disabled p50 {np.median(disabled) * 1e3:.1f} ms", file=sys.stderr, flush=True)
+                return {"broker": args.broker, "rounds": args.rounds, "drives": [n.name for n in drives],
+                        "stopping": figures(stopping), "disabled": figures(disabled)}
+            finally:
+                if api is not None:
+                    api.close()
                 bus.close()
-            stop(daemon)
-            if broker is not None:
-                stop(broker)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,7 +36,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
-from handbus.daemon.bench import add_scheduling_argument, chosen_scheduling, free_port, operator_login, spawn_daemon, start_mosquitto, stop, wait_port
+from handbus.daemon.bench import add_scheduling_argument, chosen_scheduling, daemon_on_broker, operator_login
 from handbus.daemon.estop_bench import Requests
 
 RIG = "flood-bench"
@@ -147,81 +147,65 @@ def summary(messages: list[dict]) -> dict:
 def run(args) -> dict:
     with tempfile.TemporaryDirectory(prefix="flood-bench-") as tmp:
         tmp = Path(tmp)
-        port = free_port()
-        broker = None
-        if args.broker == "mosquitto":
-            broker = start_mosquitto(tmp, port)
-            extra = ["--mqtt", f"mqtt://127.0.0.1:{port}"]
-        else:
-            extra = ["--broker-port", str(port)]
-        daemon = spawn_daemon(RIG, *extra, log=tmp / "daemon.log", scheduling=args.scheduling)
-        watch = None
-        try:
-            wait_port(port)
+        with daemon_on_broker(tmp, RIG, args.broker, scheduling=args.scheduling) as (port, daemon, broker):
             watch = Watch(port)
-            deadline = time.monotonic() + 120
-            while "ready" not in watch.states:
-                if time.monotonic() > deadline or daemon.poll() is not None:
-                    raise RuntimeError("hand-daemon did not get ready")
-                time.sleep(0.2)
-            time.sleep(2.0)                               # past the start-up's tare
-            idle_start = time.monotonic()
-            time.sleep(args.window)
-            idle_end = time.monotonic()
-            out = mp.Queue()
-            procs = [mp.Process(target=flood_proc, args=(port, args.flood_rate / args.flood_procs, args.window, i, out))
-                     for i in range(args.flood_procs)]
-            # The flood is anonymous (read-only on the embedded broker: it may connect, and its
-            # publishes cost the broker parsing before the ACL drops them); the commands come
-            # from the operator, as a real one's would.
-            login = None if broker is not None else operator_login(tmp)
-            procs.append(mp.Process(target=command_proc, args=(port, args.command_rate, args.window, out, login)))
-            faults_before, states_before = len(watch.faults), len(watch.states)
-            flood_start = time.monotonic()
-            for p in procs:
-                p.start()
-            results = [out.get(timeout=args.window + 60) for _ in procs]
-            flood_end = flood_start + args.window
-            for p in procs:
-                p.join(10)
-            flooded = sum(r[1] for r in results if r[0] == "flood")
-            commands = next(r for r in results if r[0] == "commands")
-            idle, busy = summary(watch.window(idle_start, idle_end)), summary(watch.window(flood_start + 1, flood_end))
-            ratio = (busy["p99_ms_median"] / idle["p99_ms_median"]
-                     if idle.get("p99_ms_median") and busy.get("p99_ms_median") else None)
-            log_lines = (tmp / "daemon.log").read_text(errors="replace").splitlines()
-            notable = [line for line in log_lines if " ERROR " in line or " CRITICAL " in line or "-> fault" in line]
-            time.sleep(2.0)
-            api = Requests(port, RIG, login)
             try:
-                # the flood's commands may still be queued at the daemon: "busy" until they drain
-                for _ in range(30):
-                    reply = api.request("info")
-                    if reply["ok"] or reply["error"]["code"] != "busy":
-                        break
-                    time.sleep(1.0)
-                link = reply["result"]["mqtt"] if reply["ok"] else {"error": reply["error"]}
+                deadline = time.monotonic() + 120
+                while "ready" not in watch.states:
+                    if time.monotonic() > deadline or daemon.poll() is not None:
+                        raise RuntimeError("hand-daemon did not get ready")
+                    time.sleep(0.2)
+                time.sleep(2.0)                               # past the start-up's tare
+                idle_start = time.monotonic()
+                time.sleep(args.window)
+                idle_end = time.monotonic()
+                out = mp.Queue()
+                procs = [mp.Process(target=flood_proc, args=(port, args.flood_rate / args.flood_procs, args.window, i, out))
+                         for i in range(args.flood_procs)]
+                # The flood is anonymous (read-only on the embedded broker: it may connect, and its
+                # publishes cost the broker parsing before the ACL drops them); the commands come
+                # from the operator, as a real one's would.
+                login = None if broker is not None else operator_login(tmp)
+                procs.append(mp.Process(target=command_proc, args=(port, args.command_rate, args.window, out, login)))
+                faults_before, states_before = len(watch.faults), len(watch.states)
+                flood_start = time.monotonic()
+                for p in procs:
+                    p.start()
+                results = [out.get(timeout=args.window + 60) for _ in procs]
+                flood_end = flood_start + args.window
+                for p in procs:
+                    p.join(10)
+                flooded = sum(r[1] for r in results if r[0] == "flood")
+                commands = next(r for r in results if r[0] == "commands")
+                idle, busy = summary(watch.window(idle_start, idle_end)), summary(watch.window(flood_start + 1, flood_end))
+                ratio = (busy["p99_ms_median"] / idle["p99_ms_median"]
+                         if idle.get("p99_ms_median") and busy.get("p99_ms_median") else None)
+                log_lines = (tmp / "daemon.log").read_text(errors="replace").splitlines()
+                notable = [line for line in log_lines if " ERROR " in line or " CRITICAL " in line or "-> fault" in line]
+                time.sleep(2.0)
+                api = Requests(port, RIG, login)
+                try:
+                    # the flood's commands may still be queued at the daemon: "busy" until they drain
+                    for _ in range(30):
+                        reply = api.request("info")
+                        if reply["ok"] or reply["error"]["code"] != "busy":
+                            break
+                        time.sleep(1.0)
+                    link = reply["result"]["mqtt"] if reply["ok"] else {"error": reply["error"]}
+                finally:
+                    api.close()
+                if args.verbose:
+                    print("loop telemetry at (s from the flood's start):",
+                          [round(t - flood_start, 1) for t, _ in watch.loop], file=sys.stderr)
+                return {"broker": args.broker, "scheduling": args.scheduling.name, "window_s": args.window, "daemon_log_errors": notable[:10],
+                        "flood_msgs_per_s": round(flooded / args.window), "commands_per_s": round(commands[1] / args.window),
+                        "replies": commands[2], "daemon_link": link, "idle": idle, "flooded": busy,
+                        "p99_ratio_flooded_to_idle": None if ratio is None else round(ratio, 2),
+                        "states_during": sorted(set(watch.states[states_before:])) or ["ready"],
+                        "fault_events": len(watch.faults) - faults_before,
+                        "faults": [f"{f.get('device')}: {f.get('reason')}" for f in watch.faults[faults_before:]][:5], "daemon_alive": daemon.poll() is None}
             finally:
-                api.close()
-            if args.verbose:
-                print("loop telemetry at (s from the flood's start):",
-                      [round(t - flood_start, 1) for t, _ in watch.loop], file=sys.stderr)
-            return {"broker": args.broker, "scheduling": args.scheduling.name, "window_s": args.window, "daemon_log_errors": notable[:10],
-                    "flood_msgs_per_s": round(flooded / args.window), "commands_per_s": round(commands[1] / args.window),
-                    "replies": commands[2], "daemon_link": link, "idle": idle, "flooded": busy,
-                    "p99_ratio_flooded_to_idle": None if ratio is None else round(ratio, 2),
-                    "states_during": sorted(set(watch.states[states_before:])) or ["ready"],
-                    "fault_events": len(watch.faults) - faults_before,
-                    "faults": [f"{f.get('device')}: {f.get('reason')}" for f in watch.faults[faults_before:]][:5], "daemon_alive": daemon.poll() is None}
-        except Exception:
-            print((tmp / "daemon.log").read_text(errors="replace")[-3000:], file=sys.stderr)
-            raise
-        finally:
-            if watch is not None:
                 watch.close()
-            stop(daemon)
-            if broker is not None:
-                stop(broker)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -146,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=20.0, help="--foxglove-rate of the live run (default 20 Hz)")
     p.add_argument("--repeat", type=int, default=1, help="off/foxglove pairs (default 1)")
     args = p.parse_args(argv)
+    # (the same start as daemon/bench.py's main: parse, run, then a table of its own columns)
     results = asyncio.run(run(args))
     print()
     print(f"{'run':9} {'p99 err median':>15} {'p99 err worst':>14} {'overruns':>9} {'late':>6} {'loop Hz':>8} "

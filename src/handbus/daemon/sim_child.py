@@ -31,6 +31,7 @@ from collections import deque
 from pathlib import Path
 
 from handbus.bus.config import free_udp_port
+from handbus.daemon.child_stop import terminate_child
 
 log = logging.getLogger(__name__)
 
@@ -201,14 +202,7 @@ class SimChild:
         proc = self.proc
         if proc is None:
             return None
-        if proc.returncode is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(proc.wait(), timeout_s)
-            except asyncio.TimeoutError:
-                log.warning("hand-sim pid %d ignored SIGTERM for %g s: killing it", proc.pid, timeout_s)
-                proc.kill()
-                await proc.wait()
+        await terminate_child(proc, "hand-sim", timeout_s)
         for task in self._drain:
             task.cancel()
         await asyncio.gather(*self._drain, return_exceptions=True)

@@ -10,6 +10,7 @@ the figure it wrote (PNG laid out like the paper's figure).
 
 from __future__ import annotations
 
+import asyncio
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,3 +127,15 @@ class Experiment:
         if self.validate is not None:
             self.validate(values)
         return values
+
+
+async def cycle_while(task: asyncio.Task, cycle: Callable[[], Awaitable[Any]]) -> None:
+    """Run the scenario's loop cycles while ``task`` (a table move) runs, then await it (its
+    error goes on); cancelled if a cycle raises first."""
+    try:
+        while not task.done():
+            await cycle()
+        await task
+    finally:
+        if not task.done():
+            task.cancel()

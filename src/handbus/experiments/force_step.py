@@ -48,9 +48,9 @@ import numpy as np
 
 from handbus.controllers.catalog.paper4_pid_grasp import (DESIGN_SETTLING_S, GraspForceStep,  # noqa: F401
                                                           GripperConstants, TransformerDesign, design_transformer,
-                                                          grasp_axis_plant)
+                                                          grasp_axis_plant, predicted_loop)
 from handbus.controllers.catalog.roles import TwoFingerGripper
-from handbus.controllers.laws.stability import check_grasp_force_pid, grasp_pid_poles
+from handbus.controllers.laws.stability import check_grasp_force_pid
 from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.protocol.cia402 import Mode
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
@@ -204,20 +204,7 @@ def gripper_devices(rig) -> dict[str, Any]:
 
 # -- the controller -------------------------------------------------------------------------
 
-# TransformerDesign, grasp_axis_plant, design_transformer: handbus.controllers.catalog.paper4_pid_grasp.
-
-def predicted_loop(c: GripperConstants, j_eff: float, b_eff: float, *, k_gp: float, k_gi: float, k_gd: float,
-                   period_s: float) -> dict:
-    """The sampled loop's least damping ratio and its slowest time constant (integral pole
-    left out), from `stability.grasp_pid_poles` with no command delay (lock-step: the command
-    goes out before the SYNC that starts the period it acts in)."""
-    poles = grasp_pid_poles(k_gp, 0.0, k_gd, period_s, j_eff, b_eff, grasp_axis_plant(c), delay_samples=0)
-    slowest = max(abs(z) for z in poles.poles)
-    with_integral = grasp_pid_poles(k_gp, k_gi, k_gd, period_s, j_eff, b_eff, grasp_axis_plant(c), delay_samples=0)
-    return {"least_damping_ratio": round(float(np.min(poles.damping_ratios)), 3),
-            "slowest_time_constant_s": round(-period_s / math.log(slowest), 4) if 0 < slowest < 1 else math.inf,
-            "stable_with_k_gi": bool(with_integral.stable)}
-
+# TransformerDesign, grasp_axis_plant, design_transformer, predicted_loop: handbus.controllers.catalog.paper4_pid_grasp.
 
 # GraspForceStep (eqs. 10, 9, 1): handbus.controllers.catalog.paper4_pid_grasp.
 

@@ -35,7 +35,7 @@ from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServo
 from handbus.controllers.laws.grasp_force_law import ROBOT_CONTACT_FORCE, SLIP_GAIN, GraspForceLaw
 from handbus.controllers.laws.stability import check_force_servo
 from handbus.controllers.runtime import ControlLoop, StepTicker
-from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
+from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult, cycle_while,
                                           Param)
 from handbus.experiments.runner import RIG_PERIOD_S
 
@@ -204,14 +204,7 @@ async def run_one(ctx: ExperimentContext, params: dict, acceleration: float, *,
         world.mark_slip_reference()
         t_move[0] = world.time
         phase[0] = f"table down at {acceleration:g} m/s^2"
-        move = asyncio.create_task(rig.table().move_down(acceleration, params["distance"]))
-        try:
-            while not move.done():
-                await cycle()
-            await move
-        finally:
-            if not move.done():
-                move.cancel()
+        await cycle_while(asyncio.create_task(rig.table().move_down(acceleration, params["distance"])), cycle)
         trace.move_end = world.time - t_move[0]
         phase[0] = "holding after the move"
         for _ in range(round(params["hold_after"] / period)):

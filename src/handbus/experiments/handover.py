@@ -49,7 +49,7 @@ from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.firmware_sim.world.receiver_hand import (GRIP_MARGIN, HUMAN_FINGERTIP_MU, LIFT_SHARE, ReceiverHand,
                                               ReceiverPhase, ReceiverProfile)
-from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
+from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult, cycle_while,
                                           Param)
 from handbus.experiments.grasp_under_slip import (CLOSE_TIMEOUT_S, MAX_STEADY_FORCE_N, CloseOnObject,
                                                       SlipGraspController, _ft_devices, servo_for)
@@ -255,15 +255,8 @@ async def run_handover(ctx: ExperimentContext, params: dict, *, rig_path: Path |
         await run_for(SETTLE_ON_TABLE_S, 0.15)
         step_name[0] = "table moving away"
         report(step_name[0], 0.2)
-        move = asyncio.create_task(rig.table().move_down(TABLE_ACCELERATION, TABLE_DISTANCE,
-                                                            timeout_s=TABLE_MOVE_TIMEOUT_S))
-        try:
-            while not move.done():
-                await cycle()
-            await move
-        finally:
-            if not move.done():
-                move.cancel()
+        await cycle_while(asyncio.create_task(rig.table().move_down(TABLE_ACCELERATION, TABLE_DISTANCE,
+                                                                    timeout_s=TABLE_MOVE_TIMEOUT_S)), cycle)
         step_name[0] = "holding (eq. 12)"
         await run_for(SETTLE_HANGING_S, 0.3)
 

@@ -306,12 +306,7 @@ def decode(first_byte: int, body: bytes, version: int = MQTT_5) -> Packet:
         return decode_connect(body)
     if kind in _ACK_KINDS:
         packet_id = cur.u16()
-        reason, props = 0, []
-        if v5 and cur.remaining():
-            reason = cur.u8()
-            if cur.remaining():
-                props = _decode_properties(cur)
-        _no_stray(cur, kind)
+        reason, props = _optional_reason(cur, kind, v5)
         return Ack(kind, packet_id, reason, props)
     if kind == PacketType.CONNACK:
         ack_flags, reason = cur.u8(), cur.u8()
@@ -359,13 +354,20 @@ def decode(first_byte: int, body: bytes, version: int = MQTT_5) -> Packet:
     # DISCONNECT or AUTH: an empty body means reason 0 without properties.
     if not v5 and kind == PacketType.AUTH:
         raise protocol_error("AUTH exists only in MQTT 5")
+    reason, props = _optional_reason(cur, kind, v5)
+    return Disconnect(reason, props) if kind == PacketType.DISCONNECT else Auth(reason, props)
+
+
+def _optional_reason(cur: _Cursor, kind: PacketType, v5: bool) -> tuple[int, list]:
+    """The rest of an ack, DISCONNECT or AUTH body: MQTT 5 lets the reason code and then the
+    properties be left out (reason 0, none); 3.1.1 has neither. Nothing may follow."""
     reason, props = 0, []
     if v5 and cur.remaining():
         reason = cur.u8()
         if cur.remaining():
             props = _decode_properties(cur)
     _no_stray(cur, kind)
-    return Disconnect(reason, props) if kind == PacketType.DISCONNECT else Auth(reason, props)
+    return reason, props
 
 
 def _decode_publish(flags: int, body: bytes, v5: bool) -> Publish:

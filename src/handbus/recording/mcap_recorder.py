@@ -22,9 +22,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Callable
 
-from .manifest import write_manifest
 from .mcap_file import MCAP_FILE, McapFile, rig_attachments, rig_metadata
-from .recorder import _IDLE_WAIT_S, _WRITE_BATCH, Recorder, RecordingSummary
+from .recorder import _IDLE_WAIT_S, _WRITE_BATCH, Recorder
 
 __all__ = ["McapRecorder"]
 
@@ -58,8 +57,6 @@ class McapRecorder(Recorder):
     def start(self, pump) -> None:
         if self._thread is not None:
             raise RuntimeError("this recorder was already started; make a new one per recording")
-        import threading
-
         self.directory.mkdir(parents=True, exist_ok=True)
         self._out = McapFile(self.path, node_names=self._node_names)
         self._started_unix = time.time()
@@ -68,27 +65,10 @@ class McapRecorder(Recorder):
             self._out.metadata("rig", rig_metadata(self.spec))
             for name, data, media in rig_attachments(self.spec):
                 self._out.attach(name, data, media)
-        write_manifest(self.directory, self._manifest(complete=False))
-        self._thread = threading.Thread(target=self._writer_main, name=f"mcap-recorder-{self.rig_name}", daemon=True)
-        self._thread.start()
-        if pump is not None:
-            self._pump = pump
-            self._pump_start = (pump.counters.frames_in, pump.counters.frames_out)
-            self._untaps.append(pump.subscribe_all(self.frame))
-            if hasattr(pump, "subscribe_sent"):
-                self._untaps.append(pump.subscribe_sent(self._sent))
+        self._run_writer(pump, f"mcap-recorder-{self.rig_name}")
 
-    def telemetry(self, device: str, seq: int, t: float, values: dict) -> None:
-        self._rows_seen += 1
-        rows = self._rows
-        if len(rows) >= self.queue_limit:
-            self._dropped_rows += 1
-            self._fell_behind(dropping=True)
-            return
-        rows.append((device, seq, t, values, time.time_ns()))
-        if len(rows) + len(self._frames) >= self.behind_at and not self._over:
-            self._over = True
-            self._fell_behind(dropping=False)
+    def _telemetry_row(self, device: str, seq: int, t: float, values: dict) -> tuple:
+        return device, seq, t, values, time.time_ns()       # MCAP's log time: when it was queued
 
     # -- writer thread ------------------------------------------------------------------
     def _writer_main(self) -> None:
@@ -139,17 +119,11 @@ class McapRecorder(Recorder):
             self._wake.clear()
 
     # -- results ------------------------------------------------------------------------
-    def _finish(self) -> RecordingSummary:
-        if not self._stopped:
-            self._stopped = True
-            write_manifest(self.directory, self._manifest(complete=self._writer_error is None))
-        if self._writer_error is not None:
-            raise RuntimeError(f"the recorder's writer failed: {self._writer_error}") from self._writer_error
-        s = self.stats()
-        return RecordingSummary(files=[self.path, self.directory / "manifest.json"], frames=s.frames,
-                                telemetry_rows=s.telemetry_rows, dropped=s.dropped, directory=self.directory,
-                                dropped_frames=s.dropped_frames, dropped_rows=s.dropped_rows,
-                                behind_events=s.behind_events, telemetry=dict(self._row_counts))
+    def _data_files(self) -> list[Path]:
+        return [self.path]
+
+    def _rows_written(self) -> dict[str, int]:
+        return dict(self._row_counts)
 
     def _manifest(self, *, complete: bool) -> dict:
         s = self.stats()

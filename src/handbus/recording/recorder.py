@@ -150,8 +150,13 @@ class Recorder:
         self.directory.mkdir(parents=True, exist_ok=True)
         self._raw = open_raw_log(self.directory / RAW_FILE)
         self._started_unix = time.time()
+        self._run_writer(pump, f"recorder-{self.rig_name}")
+
+    def _run_writer(self, pump, thread_name: str) -> None:
+        """The incomplete manifest first, then the writer thread, then the taps on ``pump``
+        (every frame received and sent). Both recorders' start ends here."""
         write_manifest(self.directory, self._manifest(complete=False))
-        self._thread = threading.Thread(target=self._writer_main, name=f"recorder-{self.rig_name}", daemon=True)
+        self._thread = threading.Thread(target=self._writer_main, name=thread_name, daemon=True)
         self._thread.start()
         if pump is not None:
             self._pump = pump
@@ -200,10 +205,14 @@ class Recorder:
             self._dropped_rows += 1
             self._fell_behind(dropping=True)
             return
-        rows.append((device, seq, t, values))
+        rows.append(self._telemetry_row(device, seq, t, values))
         if len(rows) + len(self._frames) >= self.behind_at and not self._over:
             self._over = True
             self._fell_behind(dropping=False)
+
+    def _telemetry_row(self, device: str, seq: int, t: float, values: dict) -> tuple:
+        """What the writer thread gets for one telemetry row (the MCAP recorder adds its log time)."""
+        return device, seq, t, values
 
     def _fell_behind(self, *, dropping: bool) -> None:
         now = time.monotonic()
@@ -261,14 +270,21 @@ class Recorder:
         if self._writer_error is not None:
             raise RuntimeError(f"the recorder's writer failed: {self._writer_error}") from self._writer_error
         s = self.stats()
+        return RecordingSummary(files=[*self._data_files(), self.directory / "manifest.json"], frames=s.frames,
+                                telemetry_rows=s.telemetry_rows, dropped=s.dropped, directory=self.directory,
+                                dropped_frames=s.dropped_frames, dropped_rows=s.dropped_rows,
+                                behind_events=s.behind_events, telemetry=self._rows_written())
+
+    def _data_files(self) -> list[Path]:
+        """The files this recording wrote, manifest aside (the MCAP recorder: its one file)."""
         files = [self.directory / RAW_FILE]
         for table in self._tables.values():
             files += sorted(table.directory.glob("part-*.parquet"))
-        files.append(self.directory / "manifest.json")
-        return RecordingSummary(files=files, frames=s.frames, telemetry_rows=s.telemetry_rows, dropped=s.dropped,
-                                directory=self.directory, dropped_frames=s.dropped_frames,
-                                dropped_rows=s.dropped_rows, behind_events=s.behind_events,
-                                telemetry={d: t.rows_written for d, t in self._tables.items()})
+        return files
+
+    def _rows_written(self) -> dict[str, int]:
+        """Telemetry rows written, per device."""
+        return {d: t.rows_written for d, t in self._tables.items()}
 
     def _manifest(self, *, complete: bool) -> dict:
         s = self.stats()

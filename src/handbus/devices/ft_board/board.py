@@ -22,7 +22,7 @@ import can
 import numpy as np
 
 from handbus.devices.ft_board.assembly import FtCounters, SampleAssembler
-from handbus.devices.ft_board.command_channel import CommandChannel
+from handbus.devices.ft_board.command_channel import subscribe_command_node
 from handbus.devices.ft_board.conversion import WrenchConverter
 from handbus.devices.ft_board.errors import CalibrationMismatch, InvalidArgument, NotConfigured, StreamError
 from handbus.devices.ft_board.listeners import Collector, ListenerSet, iterate, progress_bar
@@ -63,17 +63,10 @@ class FtBoard:
         self.serial: int | None = None
         self.latest: FtSample | None = None
         self.latest_valid: FtSample | None = None
-        self._unsubscribers: list[Callable[[], None]] = []
-        try:  # one owner per id on the pump: undo our subscriptions if one is taken
-            self._commands = CommandChannel(
-                pump, node=name, command_id=cob_id(Function.FT_COMMAND, node_id),
-                response_id=cob_id(Function.FT_RESPONSE, node_id), timeout_s=response_timeout_s)
-            self._unsubscribers.append(self._commands.close)
-            self._unsubscribers.append(pump.subscribe(self._sample_a_id, self._on_sample_a, node=name))
-            self._unsubscribers.append(pump.subscribe(self._sample_b_id, self._on_sample_b, node=name))
-        except Exception:
-            self.close()
-            raise
+        self._commands, self._unsubscribers = subscribe_command_node(
+            pump, node=name, command_id=cob_id(Function.FT_COMMAND, node_id),
+            response_id=cob_id(Function.FT_RESPONSE, node_id), timeout_s=response_timeout_s,
+            streams={self._sample_a_id: self._on_sample_a, self._sample_b_id: self._on_sample_b})
 
     def close(self) -> None:
         """Stop listening on the bus (the board itself keeps whatever state it has)."""

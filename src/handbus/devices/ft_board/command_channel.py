@@ -39,6 +39,26 @@ def result_text(result: int) -> str:
         return f"unknown result code {result}"
 
 
+def subscribe_command_node(pump, *, node: str, command_id: int, response_id: int, timeout_s: float,
+                           streams: dict) -> tuple["CommandChannel", list]:
+    """A custom node's subscriptions on the pump (the F/T board's and the tactile array's
+    drivers): its CommandChannel and ``streams`` ({arbitration id: callback}). Returns the
+    channel and the undo callables (call them last first to close). The pump has one owner per
+    id: if one is taken, what was subscribed here is undone before the error goes on."""
+    undo: list = []
+    try:
+        channel = CommandChannel(pump, node=node, command_id=command_id, response_id=response_id,
+                                 timeout_s=timeout_s)
+        undo.append(channel.close)
+        for arbitration_id, callback in streams.items():
+            undo.append(pump.subscribe(arbitration_id, callback, node=node))
+    except Exception:
+        while undo:
+            undo.pop()()
+        raise
+    return channel, undo
+
+
 class CommandChannel:
     """One node's command/response pair, subscribed on the frame pump."""
 

@@ -9,7 +9,9 @@ is one SdoClient per node per bus; share it (e.g. ``drive.sdo``) rather than mak
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
+
 import can
 
 from handbus.devices.network.errors import (
@@ -34,6 +36,9 @@ from handbus.protocol.sdo import (
 )
 
 log = logging.getLogger(__name__)
+
+#: How many completed transfers a late second answer is recognised by (DuplicateNodeId).
+COMPLETED_REMEMBERED = 8
 
 class SdoClient:
     """SDO client of node ``node_id``; ``od`` gives data types, ranges and names of objects.
@@ -72,7 +77,10 @@ class SdoClient:
         # node with this id answering too (DuplicateNodeId): counted, and the next transfer refuses.
         self.answered_twice = 0
         self._last_answer: tuple | None = None   # (index, sub, kind) of the last reply taken
-        self._previous: tuple | None = None      # ... of the transfer before the one in flight
+        #: (index, sub) of the transfers completed before the one in flight, newest last: a
+        #: second node with this id, slower than the first, answers them late (seen up to
+        #: two transfers behind on a loaded machine)
+        self._completed: collections.deque = collections.deque(maxlen=COMPLETED_REMEMBERED)
         self.timeouts = 0
         self._unsubscribe = pump.subscribe(self._rx_id, self._on_frame, node=self.name)
 
@@ -187,7 +195,8 @@ class SdoClient:
                     # Tell the server to drop the transfer, so a late reply to it is not
                     # taken as the answer to our next request.
                     self._pending = None
-                    self._last_answer = self._previous = None    # a late reply to this one is no duplicate
+                    self._last_answer = None                      # a late reply to this one is no duplicate
+                    self._completed.clear()
                     self._send(encode_abort(index, sub, AbortCode.TIMEOUT))
                     if attempt < self.retries:
                         log.info("%s: SDO %s of %s timed out, retrying", self.name, what,
@@ -203,7 +212,7 @@ class SdoClient:
                 finally:
                     self._pending = None
                 checked = self._check_reply(reply, index, sub, what, ok_kind)
-                self._previous = (checked.index, checked.subindex, checked.kind)
+                self._completed.append((checked.index, checked.subindex))
                 return checked
         raise AssertionError("unreachable")  # pragma: no cover
 
@@ -214,8 +223,8 @@ class SdoClient:
             raise SdoProtocolError(f"{where}: malformed response: {reply}",
                                    node=self.node_id, index=index, subindex=sub)
         if (reply.index, reply.subindex) != (index, sub):
-            if self._previous is not None and (reply.index, reply.subindex) == self._previous[:2]:
-                # the previous request's answer, again, while this one is in flight
+            if (reply.index, reply.subindex) in self._completed:
+                # an earlier request's answer, again, while this one is in flight
                 self.answered_twice += 1
                 self._refuse_if_answered_twice(f"the SDO {what} before this one")
             raise SdoProtocolError(

@@ -19,7 +19,7 @@ from typing import AsyncIterator, Callable, NamedTuple
 import can
 import numpy as np
 
-from handbus.devices.ft_board.command_channel import CommandChannel
+from handbus.devices.ft_board.command_channel import CommandChannel, subscribe_command_node
 from handbus.devices.ft_board.listeners import Collector, ListenerSet, iterate, progress_bar
 from handbus.devices.tactile.assembly import ImageAssembler, TactileCounters
 from handbus.devices.tactile.errors import CommandRejected, StreamError, TactileError
@@ -82,16 +82,10 @@ class TactileArray:
         self.pressure_lsb_pa = PRESSURE_LSB_PA
         self.serial: int | None = None
         self._segment_id = cob_id(Function.TACTILE_SEGMENT, node_id)
-        self._unsubscribers: list[Callable[[], None]] = []
-        try:  # one owner per id on the pump: undo our subscriptions if one is taken
-            self._commands = CommandChannel(
-                pump, node=name, command_id=cob_id(Function.TACTILE_COMMAND, node_id),
-                response_id=cob_id(Function.TACTILE_RESPONSE, node_id), timeout_s=response_timeout_s)
-            self._unsubscribers.append(self._commands.close)
-            self._unsubscribers.append(pump.subscribe(self._segment_id, self._on_segment, node=name))
-        except Exception:
-            self.close()
-            raise
+        self._commands, self._unsubscribers = subscribe_command_node(
+            pump, node=name, command_id=cob_id(Function.TACTILE_COMMAND, node_id),
+            response_id=cob_id(Function.TACTILE_RESPONSE, node_id), timeout_s=response_timeout_s,
+            streams={self._segment_id: self._on_segment})
 
     def close(self) -> None:
         """Stop listening on the bus."""
