@@ -37,7 +37,7 @@ def _key(msg):
 
 async def _record_both(blf_dir, mcap_dir, steps: int = 150):
     """One pump, two recorders: what the MCAP file holds can be compared with the BLF one."""
-    emu = await open_rig()
+    emu = await open_rig(link="virtual")      # the listener bus hears its virtual channel
     try:
         pump = FramePump(listener_bus(emu.spec.bus["channel"]), owns_bus=True)
         pump.start()

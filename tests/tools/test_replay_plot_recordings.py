@@ -24,7 +24,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 async def _record_rig(directory, steps: int = 150):
     """A recording as `handctl record --direct` makes it: a listening pump next to the rig."""
-    emu = await open_rig()
+    emu = await open_rig(link="virtual")      # the listener bus hears its virtual channel
     try:
         pump = FramePump(listener_bus(emu.spec.bus["channel"]), owns_bus=True)
         pump.start()

@@ -117,7 +117,7 @@ def test_bad_input_is_refused_with_exit_2(tmp_path, argv, message):
 
 async def test_monitor_rates_match_the_rig_streams(tmp_path, monkeypatch):
     monkeypatch.setenv("HANDBUS_LOCK_DIR", str(tmp_path))
-    emu = await open_rig()
+    emu = await open_rig(link="virtual")      # the listener bus hears its virtual channel
     try:
         channel = emu.spec.bus["channel"]
         target = resolve_bus(rig=REFERENCE_RIG, interface="virtual", channel=channel)

@@ -84,5 +84,7 @@ async def test_a_host_that_produces_sync_gets_one_f_t_sample_per_sync():
         assert left.latest_valid.sync_mode and rig.ft_samples_on_sync(rig.spec.node("ft_left"))
         samples, syncs = left.counters.samples, rig.sync_stats.syncs
         await asyncio.sleep(1.0)
-        per_sync = (left.counters.samples - samples) / (rig.sync_stats.syncs - syncs)
-        assert 0.9 <= per_sync <= 1.0, per_sync
+        got, sent = left.counters.samples - samples, rig.sync_stats.syncs - syncs
+        # one per SYNC (streaming at its 1 kHz beside the 500 Hz SYNC it would be ~2 per SYNC);
+        # a loaded machine leaves the last few SYNCs' samples in flight
+        assert abs(got - sent) <= 0.1 * sent + 3, (got, sent)

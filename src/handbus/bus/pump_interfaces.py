@@ -10,7 +10,7 @@ import errno
 import can
 
 _BUSY_ERRNOS = {errno.ENOBUFS, errno.EAGAIN, errno.EWOULDBLOCK}
-_FD_READER_BUSES = {"SocketcanBus", "UdpMulticastBus"}
+_FD_READER_BUSES = {"SocketcanBus", "UdpMulticastBus", "InProcessBus"}
 
 
 def _is_udp_multicast(bus: can.BusABC) -> bool:
@@ -49,13 +49,13 @@ def _busy_error(exc: BaseException) -> bool:
 def _send_timeout(bus: can.BusABC) -> float | None:
     """timeout for ``bus.send``: 0 (never wait) where a send is atomic, else python-can's default.
 
-    socketcan (one frame per write), udp_multicast (one datagram) and virtual (one queue
-    put) either take the whole frame or raise, so 0 is safe. Serial-line interfaces (slcan
+    socketcan (one frame per write), udp_multicast (one datagram), virtual and in-process
+    (one queue put) either take the whole frame or raise, so 0 is safe. Serial-line interfaces (slcan
     and friends) write a byte stream: pyserial with write_timeout=0 may write part of a
     command and drop the rest, corrupting the stream, so they keep the blocking default
     (a few bytes into the OS buffer: short unless the adapter stalls).
     """
     names = {c.__name__ for c in type(bus).__mro__}
-    if names & {"SocketcanBus", "UdpMulticastBus", "VirtualBus"}:
+    if names & {"SocketcanBus", "UdpMulticastBus", "VirtualBus", "InProcessBus"}:
         return 0
     return None

@@ -1,9 +1,10 @@
 """Running an experiment of `handctl run`: the emulated rig it runs on, and the run itself.
 
 `open_rig` builds the emulated reference rig (rigs/reference.toml: its nodes, model and
-calibration) in this process, on a python-can ``virtual`` channel of its own, lock-step at
-the rig period: the emulator's NodeHost runs its threads here, the host `handbus.devices.rig.Rig`
-opens the same channel and brings every node up through the drivers. Each ``await
+calibration) in this process, on an in-process link of its own (``handbus.bus.in_process``:
+python-can bus ends, no threads or syscalls per frame), lock-step at the rig period: the
+emulator's NodeHost answers each SYNC inside the host's send, the host
+`handbus.devices.rig.Rig` holds the other end and brings every node up through the drivers. Each ``await
 rig.step()`` is then one SYNC and one control period of simulated time, so a run gives the
 same numbers however loaded the machine is. Everything a controller sees still crosses the
 wire as CAN frames; the MuJoCo world is handed to the experiment as well, for ground truth no
@@ -26,14 +27,15 @@ from typing import Callable
 
 import can
 
+from handbus.bus.in_process import in_process_pair
 from handbus.controllers.runtime import BusBudget
 from handbus.rig_budget import rig_bus_budget
 from handbus.devices.rig import Rig
 from handbus.firmware_sim.assembly import build_emulated_rig, build_world
 from handbus.firmware_sim.runner import NodeHost
 from handbus.firmware_sim.world import World
-from handbus.errors import ConfigError
 from handbus.protocol.cia402 import Mode
+from handbus.errors import ConfigError
 from handbus.rig_file import RigSpec, load_rig
 from handbus.experiments.base import Experiment, ExperimentContext, ExperimentResult
 from handbus.rig_catalog import packaged_rig
@@ -46,6 +48,8 @@ RIG_PERIOD_S = 0.002
 #: The only clock an in-process run offers: free-running would pace physics to wall time,
 #: which two shared cores cannot promise for a 2 ms loop.
 CLOCKS = ("lock-step",)
+#: How open_rig's host and emulator talk (see open_rig).
+LINKS = ("in-process", "virtual")
 #: Samples averaged by each F/T board's tare (fingers open, nothing touching).
 TARE_SAMPLES = 100
 #: Images averaged for each tactile array's baseline.
@@ -141,7 +145,8 @@ IN_PROCESS_WATCHDOG_MS = 3000
 
 
 def lock_step_virtual(spec: RigSpec, channel: str, period_s: float, *, comms_timeout_s: float | None = None) -> RigSpec:
-    """The rig file's rig on a private virtual channel, lock-step at ``period_s``, with its
+    """The rig file's rig lock-step at ``period_s`` (its [bus] says ``virtual`` on a private
+    channel: what the in-process link stands in for, no frame leaves the process), with its
     communication timers relaxed for one process. The [bus] bit rate stays: the bus budget
     is checked against the real bus this rig would have. ``comms_timeout_s``: relax the
     heartbeats and drive watchdogs to at least this (s) instead (a long run of many nodes)."""
@@ -154,31 +159,33 @@ def lock_step_virtual(spec: RigSpec, channel: str, period_s: float, *, comms_tim
 async def open_rig(*, object_mass: float | None = None, object_friction: float | None = None,
                    rig_path: Path | str | None = None, period_s: float | None = RIG_PERIOD_S,
                    presence_timeout_s: float = 10.0, world_options: dict | None = None,
-                   comms_timeout_s: float | None = None) -> EmulatedRig:
+                   comms_timeout_s: float | None = None, link: str = "in-process") -> EmulatedRig:
     """The emulated reference rig (or ``rig_path``'s) with the object's mass (kg) and Coulomb
     friction overriding the rig file's [sim], brought up through the drivers. Close it with
     ``await emu.close()``. ``period_s`` None: the rig file's [clock] period (the three-finger
     rig's is 9 ms, what its bus carries). ``world_options``: the world's own construction
     options (three-finger hand: ``object_shape`` "cylinder"/"cube", ``added_mass`` kg).
-    ``comms_timeout_s``: heartbeats and drive watchdogs at least this (s; see lock_step_virtual)."""
-    path = Path(rig_path) if rig_path is not None else REFERENCE_RIG
-    if not path.is_file():
-        raise ConfigError(f"rig file not found: {path} (the experiments run on rigs/reference.toml "
-                          f"of the repository: install it editable with pip install -e .)")
+    ``comms_timeout_s``: heartbeats and drive watchdogs at least this (s; see lock_step_virtual).
+    ``link``: "in-process" (handbus.bus.in_process: no threads, the fastest), or "virtual"
+    (python-can's virtual channel ``emu.spec.bus["channel"]``, which other buses in this
+    process can listen to: a monitor, a recorder on a bus of its own)."""
+    if link not in LINKS:
+        raise ConfigError(f"open_rig: link {link!r} is not one of {', '.join(LINKS)}")
     channel = f"handctl-{uuid.uuid4()}"     # private: parallel runs never hear each other
-    loaded = load_rig(path)
+    loaded = load_rig(rig_path if rig_path is not None else REFERENCE_RIG)   # a path or a packaged rig's name
     spec = lock_step_virtual(loaded, channel, loaded.clock.period_s if period_s is None else period_s,
                              comms_timeout_s=comms_timeout_s)
     world = build_world(spec, object_mass=object_mass, object_friction=object_friction, **(world_options or {}))
-    host = build_emulated_rig(spec, bus=can.Bus(interface="virtual", channel=channel), world=world)
+    if link == "in-process":
+        host_bus, device_bus = in_process_pair(channel)
+    else:
+        host_bus, device_bus = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    host = build_emulated_rig(spec, bus=device_bus, world=world)
     host.start()
-    host_bus = None
     try:
-        host_bus = can.Bus(interface="virtual", channel=channel)
         rig = await Rig.open(spec, bus=host_bus)
     except BaseException:
-        if host_bus is not None:
-            host_bus.shutdown()
+        host_bus.shutdown()
         host.stop()
         host.bus.shutdown()
         raise

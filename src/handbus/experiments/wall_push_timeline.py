@@ -101,7 +101,7 @@ async def run_trial(rig, world, setup: FingerSetup, gains: Gains, params: dict, 
                     progress=lambda fraction: None, bus_budget: bool = True) -> Trace:
     """Posture, then the timeline (the proposed modes, or position only for the comparison).
     ``bus_budget`` False: the loop does not check the rig's [bus] bit rate (the reference run
-    on the paper's direct bus, which the virtual bus carries at any rate)."""
+    on the paper's direct bus, which the in-process link carries at any rate)."""
     period = rig.period_s
     travel, gap = params["travel_mm"] * 1e-3, params["wall_gap_mm"] * 1e-3
     world.place_object((0.12, 0.12, 0.05))        # the grasp object out of the way

@@ -56,19 +56,24 @@ class LockStepClock:
         self.substeps = substeps_per_period(period_s, physics_dt)
         self.stats = ClockStats()
 
+    def handle(self, host, msg) -> None:
+        """One frame from the host: delivered; a SYNC then steps the world a period and the
+        nodes answer it (also called inline by an in-process NodeHost)."""
+        host.deliver(msg)
+        if is_sync(msg):
+            for _ in range(self.substeps):
+                host.substep()
+            self.stats.syncs += 1
+            self.stats.substeps += self.substeps
+            host.answer_sync(msg)
+
     def run(self, host, stop) -> None:
         next_tick = time.monotonic()
         while not stop.is_set():
             timeout = max(0.0, next_tick - time.monotonic())
             msg = host.next_frame(timeout)
             if msg is not None:
-                host.deliver(msg)
-                if is_sync(msg):
-                    for _ in range(self.substeps):
-                        host.substep()
-                    self.stats.syncs += 1
-                    self.stats.substeps += self.substeps
-                    host.answer_sync(msg)
+                self.handle(host, msg)
             now = time.monotonic()
             if now >= next_tick:
                 host.wall_tick(now)

@@ -7,6 +7,12 @@ hand-off per frame, which is what bounds the lock-step cycle time. Elsewhere (vi
 slcan) a receiver thread moves frames into ``inbox``. Frames leave through the fault
 injector; on udp_multicast the bus hands our own frames back, and those echoes are dropped.
 
+In-process (``handbus.bus.in_process``, lock-step only): no thread owns the world. Each frame
+the host sends is handled on the host's thread as it is sent (`start` sees the bus and calls
+`_start_in_process`): delivered, and a SYNC steps the world a period and the nodes answer
+before the host's send returns; one small thread keeps the wall-clock timers (heartbeats,
+watchdogs, delayed faults) ticking, under the same lock.
+
 On udp_multicast the host reads and writes datagrams (``handbus.bus.udp_datagrams``): all
 but one of the ~12 frames that arrive per SYNC of the reference rig are our own echoes,
 and dropping those by their bytes, undecoded, cut the receive work per SYNC from ~200 to
@@ -26,13 +32,18 @@ from typing import Iterable
 
 import can
 
+from handbus.bus.in_process import InProcessBus
 from handbus.bus.udp_datagrams import UdpDatagrams
-from handbus.protocol.cob_id import SYNC_ID
+from handbus.firmware_sim.clock import WALL_TICK_S
 from handbus.protocol.nmt import decode_sync
 
 from handbus.firmware_sim.node import EmulatedNode
 
 log = logging.getLogger(__name__)
+
+#: In-process: the wall-clock timers' own tick when the host sends nothing (s); while it
+#: sends, every frame ticks them (at most every WALL_TICK_S, as the clocks do).
+IN_PROCESS_IDLE_TICK_S = 0.005
 
 
 def _pollable_fd(bus: can.BusABC) -> int | None:
@@ -330,6 +341,9 @@ class NodeHost:
         if self._threads:
             return
         self._stop.clear()
+        if isinstance(self.bus, InProcessBus):
+            self._start_in_process()
+            return
         sim = threading.Thread(target=self._sim_loop, name="hand-sim-physics", daemon=True)
         self._threads = [sim]
         if self._fd is None:
@@ -344,8 +358,42 @@ class NodeHost:
             log.exception("simulation thread died")
             raise
 
+    def _start_in_process(self) -> None:
+        handle = getattr(self.clock, "handle", None)
+        if handle is None:
+            raise ValueError(f"an in-process bus runs the lock-step clock only, not {self.clock.mode}")
+        lock = threading.Lock()
+        next_tick = [0.0]
+
+        def tick_if_due(now: float) -> None:
+            if now >= next_tick[0]:
+                next_tick[0] = now + WALL_TICK_S
+                self.wall_tick(now)
+
+        def on_frame(msg: can.Message) -> None:      # the host's thread, inside its send
+            with lock:
+                handle(self, msg)
+                tick_if_due(time.monotonic())
+
+        def idle_ticks() -> None:
+            while not self._stop.wait(IN_PROCESS_IDLE_TICK_S):
+                # never waits on the host: busy stepping, it ticks the timers itself
+                if lock.acquire(blocking=False):
+                    try:
+                        tick_if_due(time.monotonic())
+                    finally:
+                        lock.release()
+
+        if self.world is not None:
+            self.world.steps_in_event_loop = True     # the host's send runs the step, in its loop
+        self.bus.on_frame = on_frame
+        self._threads = [threading.Thread(target=idle_ticks, name="hand-sim-wall-ticks", daemon=True)]
+        self._threads[0].start()
+
     def stop(self) -> None:
         self._stop.set()
+        if isinstance(self.bus, InProcessBus):
+            self.bus.on_frame = None
         for t in self._threads:
             t.join(timeout=2.0)
         self._threads = []

@@ -1,8 +1,8 @@
 """Proof that the emulator is the rig of the papers.
 
-Three experiments run through the host drivers over CAN frames (handbus.devices.rig.Rig on a
-python-can ``virtual`` channel, the emulated rig's NodeHost in the same process, lock-step
-at the rig's period) and compare what the drivers report with the papers:
+Three experiments run through the host drivers over CAN frames (the experiments' emulated rig,
+handbus.experiments.runner.open_rig: handbus.devices.rig.Rig and the emulated rig's NodeHost
+in the same process on an in-process link, lock-step at the rig's period) and compare what the drivers report with the papers:
 
 - ``plant_response``: the servo amp + motor + harmonic drive velocity step against the
   second paper's eq. 7;

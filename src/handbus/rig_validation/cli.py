@@ -4,8 +4,8 @@
     hand-validate --out DIR --only plant_response
     hand-validate --rig rigs/reference.toml --period 0.001
 
-Each experiment brings up its own emulated rig on a private python-can virtual channel
-(lock-step, host drivers and emulator in this process), runs, and draws its figure. The
+Each experiment brings up its own emulated rig on a private in-process link (the
+experiments' runner: lock-step, host drivers and emulator in this process), runs, and draws its figure. The
 command writes the PNGs and validation.json (every check with its numbers) to --out and
 prints a table of the checks; the exit status is 0 only if every check passed (1 if one
 failed, 2 if the rig could not be run at all).

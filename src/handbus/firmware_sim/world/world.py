@@ -20,7 +20,8 @@ with the table keeps MuJoCo's elliptic-cone friction.
 
 Derived quantities (contacts, sensors, site poses) are recomputed lazily with ``mj_forward``
 when read after a step; that call does not change the trajectory (checked bit for bit).
-Calling ``step``/``advance`` from inside a running asyncio event loop raises RuntimeError.
+Calling ``step``/``advance`` from inside a running asyncio event loop raises RuntimeError
+(unless ``steps_in_event_loop``: the in-process lock-step link, on purpose).
 
 Where things are: this module has World's state, stepping, hooks, joints, the motor and the
 table; loading and binding the model and GraspGeometry are in world_model.py, the readings
@@ -105,6 +106,9 @@ class World(_WorldModel, _WorldSensing):
         self.data = mujoco.MjData(model)
         self._seed = seed
         self._lock = threading.RLock()
+        #: Steps may run inside a running asyncio loop: set by the in-process lock-step link
+        #: (firmware_sim/runner.py), where the host's loop has nothing else to do during a step.
+        self.steps_in_event_loop = False
         self._hooks: list[PreStepHook] = []
         # body id -> (6,) world-frame wrench added to xfrc_applied every substep (set_body_wrench)
         self._body_wrenches: dict[int, np.ndarray] = {}
@@ -248,11 +252,10 @@ class World(_WorldModel, _WorldSensing):
                 self._run(n)
             return max(n, 0)
 
-    @staticmethod
-    def _refuse_event_loop() -> None:
+    def _refuse_event_loop(self) -> None:
         # asyncio._get_running_loop() (what get_running_loop wraps) returns None instead of
         # raising: this runs at every substep and the raise/catch cost more than the check
-        if asyncio._get_running_loop() is None:
+        if self.steps_in_event_loop or asyncio._get_running_loop() is None:
             return
         raise RuntimeError(
             "World.step/advance called from inside a running asyncio event loop: physics must "
@@ -351,6 +354,8 @@ class World(_WorldModel, _WorldSensing):
             n = 7 if t == _FREE_JOINT else 4
             return self.data.qpos[a : a + n].copy()
 
+    # joint_position's twin on qvel (its own index and sizes: 6 and 3, not 7 and 4), kept
+    # apart: both run for every drive at every physics substep.
     def joint_velocity(self, name: str) -> float | np.ndarray:
         """Velocity of a joint (m/s or rad/s); (6,) for a free joint (linear world, angular local)."""
         info = self._joint_info.get(name)

@@ -124,7 +124,7 @@ async def _in_process_rtf(cycles: int) -> float:
 
 def in_process_rows(cycles: int) -> list[Row]:
     rtf = asyncio.run(_in_process_rtf(cycles))
-    return [Row("lock-step real-time factor, 2 ms, one process (virtual bus)", f"{rtf:.2f}", ">= 10", rtf >= 10.0)]
+    return [Row("lock-step real-time factor, 2 ms, one process (in-process link)", f"{rtf:.2f}", ">= 10", rtf >= 10.0)]
 
 
 def pump_rows(frames: int) -> list[Row]:
