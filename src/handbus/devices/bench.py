@@ -69,7 +69,8 @@ async def measure_over_udp(rig_path: str, n_sdo: int, n_cycles: int) -> dict:
         rig = await Rig.open(spec)
         try:
             await rig.bring_up(presence_timeout_s=10)
-            gripper = rig.servo()
+            # the SDO round trip to the rig's first servo amp (the gripper; on the hand, thumb_abd)
+            gripper = rig.servo(spec.nodes_of("servo_amp")[0].name)
             sdo = []
             for _ in range(n_sdo):
                 t = time.perf_counter()
