@@ -1,7 +1,9 @@
 """What the controller catalog needs from a rig beyond its device roles, bound once the rig is
 up: the tactile arrays' taxel layout (the device layer's) and a multi-finger hand's layout and
 finger wirings (the rig file's ``[hand]`` geometry with the gear ratio and torque limit each
-servo amp reported at bring-up, 0x6091 and 0x6072).
+servo amp reported at bring-up, 0x6091 and 0x6072), and a two-finger gripper's drive train
+(the rig file's ``[gripper]``: ``gripper_constants`` for the fourth paper's design,
+``force_servo_plant`` for the first paper's Fig. 7 servo).
 
 The daemon and the experiments bind their rigs here, so a hand controller gets the same
 kinematics and drive trains from either; the catalog reads no rig file and no drive itself
@@ -15,6 +17,8 @@ from typing import Any, Mapping
 
 from handbus.controllers.catalog import DeviceRoles
 from handbus.controllers.catalog.paper3_force_position import FingerSetup
+from handbus.controllers.catalog.paper4_pid_grasp import GripperConstants
+from handbus.controllers.laws.force_servo import ForceServoPlant
 from handbus.controllers.catalog.paper3_hand_layout import JOINTS, finger_wirings, hand_layout
 from handbus.controllers.catalog.roles import FINGER_JOINT
 from handbus.controllers.catalog.tactile_slip import TaxelLayout
@@ -82,10 +86,23 @@ def finger_setup(spec: RigSpec, finger: str, drives: Mapping[str, Any] | None = 
     return setup if pad_stiffness is None else setup.with_pad_stiffness(pad_stiffness)
 
 
+def gripper_properties(spec: RigSpec) -> dict[str, Any]:
+    """``gripper_constants`` and ``force_servo_plant`` from the rig file's ``[gripper]`` (none
+    without one). Fig. 7's plant stiffness is Kx over k2 (N/m), its velocity gain 1 (the
+    amp's loop follows its command at DC)."""
+    g = spec.gripper
+    if g is None:
+        return {}
+    return {"gripper_constants": GripperConstants(k2=g.finger_travel, kx=g.grasp_stiffness,
+                                                  motor_inertia=g.motor_inertia, motor_damping=g.motor_damping),
+            "force_servo_plant": ForceServoPlant(tau=g.velocity_lag, k1=1.0, k2=g.finger_travel,
+                                                 kx=g.grasp_stiffness / g.finger_travel)}
+
+
 def bound_roles(spec: RigSpec, drives: Mapping[str, Any] | None = None) -> DeviceRoles:
     """The rig's device roles with the properties above (the hand's only once ``drives``, the
     brought-up servo amps by name, are given)."""
-    properties: dict[str, Any] = {"taxel_layout": taxel_layout()}
+    properties: dict[str, Any] = {"taxel_layout": taxel_layout(), **gripper_properties(spec)}
     if drives is not None:
         properties.update(hand_properties(spec, drives))
     return DeviceRoles.from_rig(spec, properties=properties)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from handbus.errors import ConfigError
+from handbus.rig_gripper import GripperSpec, parse_gripper
 from handbus.rig_hand import HandSpec, parse_hand
 from handbus.protocol.cob_id import MAX_CANOPEN_NODE_ID, MAX_CUSTOM_NODE_ID
 from handbus.rig_schema import (CLOCK_KEYS, LIMIT_KEYS, MASTER_KEYS, NODE_KEYS, NODE_SIM_KEYS, REQUIRED_LIMITS,
@@ -104,6 +105,7 @@ class RigSpec:
     description: str = ""
     master: MasterSpec = MasterSpec()
     hand: HandSpec | None = None          # [hand]: a multi-finger hand's geometry (rig_hand.py)
+    gripper: GripperSpec | None = None    # [gripper]: a two-finger gripper's drive train (rig_gripper.py)
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -303,6 +305,7 @@ def parse_rig(data: dict[str, Any], source: Path) -> RigSpec:
         name=str(rig.get("name", source.stem)), source=source, bus=dict(bus), clock=clock, sim=sim, nodes=nodes,
         calibration_dir=(source.parent / str(rig.get("calibration_dir", "calibration"))).resolve(),
         description=str(rig.get("description", "")), master=master, hand=hand,
+        gripper=parse_gripper(data.get("gripper"), source),
     )
 
 

@@ -13,7 +13,7 @@ from typing import Iterable
 
 from handbus.errors import ConfigError
 
-TOP_KEYS = frozenset({"rig", "bus", "clock", "sim", "master", "nodes", "hand"})
+TOP_KEYS = frozenset({"rig", "bus", "clock", "sim", "master", "nodes", "hand", "gripper"})
 RIG_KEYS = frozenset({"name", "description", "calibration_dir"})
 CLOCK_KEYS = frozenset({"mode", "period_s"})
 SIM_KEYS = frozenset({"model", "physics_dt", "seed", "object_mass", "object_friction"})

@@ -11,6 +11,7 @@ from handbus.controllers.catalog import CATALOG, GRASP_CONTROLLERS, DeviceRoles,
 from handbus.controllers.catalog.roles import RoleError
 from handbus.controllers.catalog.tactile_slip import TaxelLayout
 from handbus.controllers.runtime import declaration_of
+from handbus.rig_binding import gripper_properties
 from handbus.rig_catalog import packaged_rig
 from handbus.rig_file import load_rig
 
@@ -21,7 +22,7 @@ LAYOUT = TaxelLayout(np.array([[0, 0], [0, 1], [1, 0], [1, 1]]), np.array([[0.0,
 
 
 def reference_roles() -> DeviceRoles:
-    return DeviceRoles.from_rig(REFERENCE, properties={"taxel_layout": LAYOUT})
+    return DeviceRoles.from_rig(REFERENCE, properties={"taxel_layout": LAYOUT, **gripper_properties(REFERENCE)})
 
 
 def test_the_reference_rig_file_names_the_gripper_and_the_fingertips_by_role():
@@ -77,6 +78,25 @@ def test_parameters_are_checked_against_their_specs():
 def test_unstable_gains_are_refused_before_anything_runs():
     with pytest.raises(UnstableError, match="slip_grasp.*not stable"):
         CATALOG["slip_grasp"].build(reference_roles(), {"kp": 90.0, "ki": 9e4}, 0.002)
+
+
+def test_the_gripper_controllers_need_the_rig_files_drive_train_and_use_it():
+    # without [gripper] in the rig file: refused, naming the property, before anything runs
+    import dataclasses
+    bare = DeviceRoles.from_rig(dataclasses.replace(REFERENCE, gripper=None), properties={"taxel_layout": LAYOUT})
+    for name in ("force_servo", "slip_grasp", "handover_giver", "tactile_slip"):
+        with pytest.raises(MissingRoleError, match="rig property 'force_servo_plant'"):
+            CATALOG[name].build(bare, {}, 0.002)
+    with pytest.raises(MissingRoleError, match="rig property 'gripper_constants'"):
+        CATALOG["pid_grasp"].build(bare, {}, 0.002)
+    # a stiffer gripper in the rig file: the servo's critically damped gains follow it
+    stiff = dataclasses.replace(REFERENCE, gripper=dataclasses.replace(REFERENCE.gripper, grasp_stiffness=160.0))
+    stiff_roles = DeviceRoles.from_rig(stiff, properties={"taxel_layout": LAYOUT, **gripper_properties(stiff)})
+    soft = CATALOG["force_servo"].build(reference_roles(), {}, 0.002)
+    hard = CATALOG["force_servo"].build(stiff_roles, {}, 0.002)
+    assert hard.plant.kx == pytest.approx(2 * soft.plant.kx)
+    assert hard.servo.kp == pytest.approx(soft.servo.kp / 2)
+    assert CATALOG["pid_grasp"].build(stiff_roles, {}, 0.002).constants.kx == 160.0
 
 
 def test_the_tactile_contender_needs_the_taxel_layout_from_whoever_binds_the_rig():

@@ -4,7 +4,7 @@ parameter specs, the device roles it reads and commands, and its stability check
 anything runs). The experiments and the daemon take their controllers from here.
 
     entry = CATALOG["slip_grasp"]
-    controller = entry.build(DeviceRoles.from_rig(spec), {"mu": 0.5}, period_s=0.002)
+    controller = entry.build(rig_binding.bound_roles(spec), {"mu": 0.5}, period_s=0.002)   # handbus.rig_binding
 
 | entry             | module                  | paper, equations                                   |
 |-------------------|-------------------------|----------------------------------------------------|

@@ -92,12 +92,14 @@ class SlipGraspController(_ServoGrasp):
 
 
 def _force_servo(roles: DeviceRoles, params: dict, period_s: float) -> ForceHold:
-    return ForceHold(TwoFingerGripper.of(roles), fig7_servo(params, period_s), params["force"])
+    plant = roles.properties["force_servo_plant"]       # the rig file's [gripper] (rig_binding)
+    return ForceHold(TwoFingerGripper.of(roles), fig7_servo(params, period_s, plant), params["force"], plant)
 
 
 def _slip_grasp(roles: DeviceRoles, params: dict, period_s: float) -> SlipGraspController:
     law = GraspForceLaw(params["mu"], params["contact_force"], params["slip_gain"])
-    grasp = SlipGraspController(law, fig7_servo(params, period_s), TwoFingerGripper.of(roles))
+    plant = roles.properties["force_servo_plant"]
+    grasp = SlipGraspController(law, fig7_servo(params, period_s, plant), TwoFingerGripper.of(roles), plant)
     grasp.name = "slip_grasp"
     return grasp
 
@@ -109,6 +111,7 @@ FORCE_SERVO = Entry(
     params=(ParamSpec("force", 2.0, "N", "grasp force per finger", 0.05, 10.0), *SERVO_PARAMS),
     roles=GRIPPER_ROLES,
     factory=_force_servo,
+    needs=("force_servo_plant",),
 )
 
 SLIP_GRASP = Entry(
@@ -122,4 +125,5 @@ SLIP_GRASP = Entry(
             *SERVO_PARAMS),
     roles=GRIPPER_ROLES,
     factory=_slip_grasp,
+    needs=("force_servo_plant",),
 )

@@ -62,7 +62,8 @@ class HandoverGiver(Controller):
 def _build(roles: DeviceRoles, params: dict, period_s: float) -> HandoverGiver:
     law = HandoverLaw(Role.GIVER, params["mu"], params["alpha"],
                       WeightChangeDetector(params["contact_threshold"], CONTACT_FILTER_TIME_CONSTANT))
-    giver = HandoverGiver(law, fig7_servo(params, period_s), TwoFingerGripper.of(roles))
+    plant = roles.properties["force_servo_plant"]       # the rig file's [gripper] (rig_binding)
+    giver = HandoverGiver(law, fig7_servo(params, period_s, plant), TwoFingerGripper.of(roles), plant)
     giver.name = "handover_giver"
     return giver
 
@@ -80,4 +81,5 @@ ENTRY = Entry(
             *SERVO_PARAMS),
     roles=GRIPPER_ROLES,
     factory=_build,
+    needs=("force_servo_plant",),
 )

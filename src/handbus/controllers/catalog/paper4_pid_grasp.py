@@ -175,9 +175,9 @@ class GraspForceStep(Controller):
 
 
 def _build(roles: DeviceRoles, params: dict, period_s: float) -> GraspForceStep:
-    # A rig without an emulator model in this process (the daemon, a real rig): the
-    # reference gripper's documented drive train.
-    constants = GripperConstants()
+    # the rig file's [gripper] (rig_binding); where the fingers touch is not known: the
+    # approach then goes slowly all the way
+    constants = roles.properties["gripper_constants"]
     design = design_transformer(constants, k_gp=PAPER_K_GP[0], period_s=period_s)
     return GraspForceStep(constants, design, k_gp=params["k_gp"], k_gi=params["k_gi"], k_gd=params["k_gd"],
                           desired=params["force"], hand=TwoFingerGripper.of(roles), name="pid_grasp")
@@ -194,4 +194,5 @@ ENTRY = Entry(
             ParamSpec("k_gd", PAPER_K_GD, "N s/m", "eq. 10 gain on the fingertip speed (paper: 0.25)", 0.0, 10.0)),
     roles=(RoleUse(GRIPPER, 1, ("velocity",), "velocity"), RoleUse(FINGER_FT, 2, ("wrench",))),
     factory=_build,
+    needs=("gripper_constants",),
 )

@@ -129,8 +129,9 @@ class TactileSlipGrasp(Controller):
 
 def _build(roles: DeviceRoles, params: dict, period_s: float) -> TactileSlipGrasp:
     layout = roles.properties["taxel_layout"]
-    ctl = TactileSlipGrasp(tracking_servo(params, period_s), TwoFingerGripper.of(roles, tactile=True), layout,
-                           initial_force=params["initial_force"], maximum_force=params["maximum_force"])
+    plant = roles.properties["force_servo_plant"]       # the rig file's [gripper] (rig_binding)
+    ctl = TactileSlipGrasp(tracking_servo(params, period_s, plant), TwoFingerGripper.of(roles, tactile=True), layout,
+                           initial_force=params["initial_force"], maximum_force=params["maximum_force"], plant=plant)
     ctl.name = "tactile_slip"
     return ctl
 
@@ -146,5 +147,5 @@ ENTRY = Entry(
     roles=(RoleUse(GRIPPER, 1, (), "velocity"), RoleUse(FINGER_FT, 2, ("wrench",)),
            RoleUse(FINGER_TACTILE, 2, ("pressure", "tactile_timestamp"))),
     factory=_build,
-    needs=("taxel_layout",),
+    needs=("taxel_layout", "force_servo_plant"),
 )
