@@ -39,6 +39,7 @@ class GripperSpec:
 def parse_gripper(raw: Any, source: Path) -> GripperSpec | None:
     """The ``[gripper]`` table of rig file ``source`` (None when there is none), every value
     given and positive."""
+    # (the optional-table preamble of rig_hand.parse_hand: each table checks its own keys)
     if raw is None:
         return None
     where = str(source)
