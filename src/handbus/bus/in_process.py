@@ -14,8 +14,9 @@ pump reads it in its loop like a socket (``add_reader``), one wake-up per burst.
     device_end.on_frame = handler            # called with every frame the host sends
     FramePump(host_end)                      # reads what the device end sends
 
-The frames are the same ``can.Message`` objects either way; a sender never hears itself
-(like ``virtual`` with receive_own_messages off). Thread-safe: either end may send from any
+Each frame arrives as a copy of the sender's ``can.Message``, stamped when sent, as python-can's
+``virtual`` delivers it; a sender never hears itself (like ``virtual`` with
+receive_own_messages off). Thread-safe: either end may send from any
 thread (the device end's wall-clock timers send from their own).
 """
 
