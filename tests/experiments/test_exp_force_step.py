@@ -18,7 +18,7 @@ from handbus.controllers.catalog.roles import TwoFingerGripper
 REFERENCE_HAND = TwoFingerGripper("gripper", ("ft_left", "ft_right"))
 
 PAPER = fs.EXPERIMENT.resolve({})
-REFERENCE = fs.GripperConstants()
+REFERENCE = fs.gripper_constants(fs.reference_spec())   # the reference rig file's [gripper]
 
 
 # -- the experiment, end to end -----------------------------------------------------------

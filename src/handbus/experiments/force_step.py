@@ -53,6 +53,7 @@ from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.controllers.laws.stability import check_grasp_force_pid
 from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.protocol.cia402 import Mode
+from handbus.experiments.rig_constants import gripper_constants, reference_spec
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
                                           Param)
 
@@ -371,7 +372,7 @@ def validate(params: dict[str, float]) -> None:
                          f"({params['force_high']:g} N)")
     if not slow < fast:
         raise ValueError(f"--param k_gp ({slow:g}) must be below k_gp_fast ({fast:g}): set 2 is the faster one")
-    constants = GripperConstants()
+    constants = gripper_constants(reference_spec())
     design = design_transformer(constants, k_gp=slow, period_s=CONTROL_PERIOD_S)
     for name, gain in (("k_gp", slow), ("k_gp_fast", fast)):
         try:
@@ -388,7 +389,7 @@ async def run(ctx: ExperimentContext, params: dict[str, float]) -> ExperimentRes
     traces: list[Trace] = []
     async with opened_rig(ctx) as opened:
         rig = opened.rig
-        constants = GripperConstants.of(opened.world)
+        constants = gripper_constants(rig.spec, opened.world)
         design = design_transformer(constants, k_gp=slow, period_s=CONTROL_PERIOD_S)
         ctx.progress("preparing the rig", 0.0)
         await prepare_gripper(rig)

@@ -53,9 +53,10 @@ from handbus.controllers.catalog.paper5_fuzzy_grasp import (PAD_SHEAR_STIFFNESS,
 from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.controllers.laws.fuzzy import FLC2
 from handbus.controllers.runtime import ControlLoop, StepTicker
+from handbus.experiments.rig_constants import gripper_constants
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult,
                                           Param)
-from handbus.experiments.force_step import (GripperConstants, gripper_devices, opened_rig, prepare_gripper,
+from handbus.experiments.force_step import (gripper_devices, opened_rig, prepare_gripper,
                                                 touch_object)
 
 NAME = "fuzzy-slip"
@@ -102,7 +103,7 @@ def _true_slip(world) -> float:
 
 async def record_run(opened, params: dict[str, float], progress=lambda f: None) -> tuple[Trace, FuzzySlipGrasp, dict]:
     rig, world = opened.rig, opened.world
-    constants = GripperConstants.of(world)
+    constants = gripper_constants(rig.spec, world)
     k_t = world.pad_friction_gains.k_t if world is not None else PAD_SHEAR_STIFFNESS
     await prepare_gripper(rig)
     await touch_object(rig, constants, params["touch_force"])

@@ -44,14 +44,15 @@ import math
 
 from handbus.controllers.catalog.roles import TwoFingerGripper
 from handbus.controllers.catalog.tactile_slip import (TACTILE_INITIAL_N, TACTILE_MAXIMUM_N,  # noqa: F401
-                                                      TWO_FINGER_TABLE_II, TactileSlipGrasp, TaxelLayout,
+                                                      TWO_FINGER_TABLE_II, TactileSlipGrasp,
                                                       tracking_servo)
 from handbus.controllers.laws.fuzzy import FLC1, FLC2
 from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.runtime import ControlLoop
-from handbus.protocol.tactile_layout import COLUMNS, ROWS, TAXEL_AREA_M2, TAXEL_ROW_COL, TAXEL_XY
+from handbus.rig_binding import taxel_layout
 from handbus.experiments import force_step, fuzzy_slip, grasp_under_slip
 from handbus.experiments.base import ExperimentError
+from handbus.experiments.rig_constants import force_servo_plant, gripper_constants
 from handbus.experiments.grasp_scenario import Contender, Engagement
 
 # -- eq12-pi: the first paper ------------------------------------------------------------
@@ -73,7 +74,7 @@ async def engage_eq12(arena, make_ticker) -> Engagement:
         raise ExperimentError(f"eq12-pi: the fingers did not touch the object within "
                               f"{grasp_under_slip.CLOSE_TIMEOUT_S:g} s")
     law = GraspForceLaw(world.object_friction, EQ12_PARAMS["contact_force"], EQ12_PARAMS["slip_gain"])
-    grasp = grasp_under_slip.SlipGraspController(law, grasp_under_slip.servo_for(EQ12_PARAMS, rig.period_s), hand)
+    grasp = grasp_under_slip.SlipGraspController(law, grasp_under_slip.servo_for(EQ12_PARAMS, rig.period_s, rig.spec), hand)
     loop.switch(close, grasp)
     return Engagement(loop, grasp, reference=lambda: grasp.reference)
 
@@ -86,7 +87,7 @@ PID_PARAMS = force_step.EXPERIMENT.resolve({})
 
 async def engage_pid(arena, make_ticker) -> Engagement:
     rig = arena.rig
-    constants = force_step.GripperConstants.of(arena.world)
+    constants = gripper_constants(rig.spec, arena.world)
     period = force_step.CONTROL_PERIOD_S
     design = force_step.design_transformer(constants, k_gp=PID_PARAMS["k_gp"], period_s=period)
     await force_step.touch_object(rig, constants, PID_DESIRED_N)
@@ -109,7 +110,7 @@ def flc1_touch_force() -> float:
 
 async def engage_flc(arena, make_ticker) -> Engagement:
     rig, world = arena.rig, arena.world
-    await force_step.touch_object(rig, force_step.GripperConstants.of(world), flc1_touch_force())
+    await force_step.touch_object(rig, gripper_constants(rig.spec, world), flc1_touch_force())
     flc = FLC2(force_range=FLC_PARAMS["force_range"], slip_rate_range=FLC_PARAMS["slip_rate_range"])
     slip = fuzzy_slip.FrictionSlipRate(2.0 * world.pad_friction_gains.k_t, rig.period_s)
     ctl = fuzzy_slip.FuzzySlipGrasp(flc, slip, FLC_PARAMS["speed_per_volt"], TwoFingerGripper.of_rig(rig.spec))
@@ -122,14 +123,14 @@ async def engage_flc(arena, make_ticker) -> Engagement:
 # Fig. 7 PI): handbus.controllers.catalog.tactile_slip.
 TACTILE_PADS = ("tactile_left", "tactile_right")
 #: The reference tactile arrays' taxels (the device layer's layout) for the slip extractor.
-TAXELS = TaxelLayout(TAXEL_ROW_COL, TAXEL_XY, (ROWS, COLUMNS), TAXEL_AREA_M2)
+TAXELS = taxel_layout()
 
 
 async def engage_tactile(arena, make_ticker) -> Engagement:
     rig, world = arena.rig, arena.world
-    await force_step.touch_object(rig, force_step.GripperConstants.of(world), TACTILE_INITIAL_N)
+    await force_step.touch_object(rig, gripper_constants(rig.spec, world), TACTILE_INITIAL_N)
     devices = {**force_step.gripper_devices(rig), **{pad: rig.tactile(pad) for pad in TACTILE_PADS}}
-    ctl = TactileSlipGrasp(tracking_servo({}, rig.period_s),
+    ctl = TactileSlipGrasp(tracking_servo({}, rig.period_s, force_servo_plant(rig.spec)),
                            TwoFingerGripper.of_rig(rig.spec, tactile=True), TAXELS)
     ctl.name = "tactile slip-adaptive"
     loop = ControlLoop(devices, make_ticker(rig.period_s), rig.period_s, bus_budget=arena.bus_budget())

@@ -31,13 +31,15 @@ from handbus.controllers.catalog.close import (APPROACH_SPEED, BRAKING_RAD_S2, T
 from handbus.controllers.catalog.force_servo import SERVO_LIMIT_RAD_S, fig7_servo  # noqa: F401
 from handbus.controllers.catalog.paper1_slip_grasp import SlipGraspController
 from handbus.controllers.catalog.roles import TwoFingerGripper
-from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPI
+from handbus.controllers.laws.force_servo import ForceServoPI
 from handbus.controllers.laws.grasp_force_law import ROBOT_CONTACT_FORCE, SLIP_GAIN, GraspForceLaw
 from handbus.controllers.laws.stability import check_force_servo
 from handbus.controllers.runtime import ControlLoop, StepTicker
 from handbus.experiments.base import (Check, Experiment, ExperimentContext, ExperimentError, ExperimentResult, cycle_while,
                                           Param)
+from handbus.experiments.rig_constants import force_servo_plant
 from handbus.experiments.runner import RIG_PERIOD_S
+from handbus.rig_file import RigSpec
 
 NAME = "grasp-under-slip"
 GRAVITY = 9.81
@@ -118,11 +120,12 @@ PARAMS = (
 )
 
 
-def servo_for(params: dict, period_s: float = RIG_PERIOD_S) -> ForceServoPI:
-    """Fig. 7's PI: critically damped for the reference rig at ``period_s`` (force_servo.py)
-    unless kp/ki are given (then setpoint weight 1, the textbook PI): the catalog's
-    handbus.controllers.catalog.force_servo.fig7_servo with one period of command delay."""
-    return fig7_servo({"kp": params.get("kp"), "ki": params.get("ki")}, period_s)
+def servo_for(params: dict, period_s: float = RIG_PERIOD_S, spec: RigSpec | None = None) -> ForceServoPI:
+    """Fig. 7's PI: critically damped for the plant of rig ``spec``'s [gripper] (the reference
+    rig's when None) at ``period_s`` (force_servo.py) unless kp/ki are given (then setpoint
+    weight 1, the textbook PI): the catalog's handbus.controllers.catalog.force_servo.fig7_servo
+    with one period of command delay."""
+    return fig7_servo({"kp": params.get("kp"), "ki": params.get("ki")}, period_s, force_servo_plant(spec))
 
 
 def validate(params: dict) -> None:
@@ -135,7 +138,7 @@ def validate(params: dict) -> None:
             f"lower --param mass or contact_force, or raise mu")
     servo = servo_for(params)
     try:
-        check_force_servo(servo.kp, servo.ki, RIG_PERIOD_S, REFERENCE_RIG_PLANT)
+        check_force_servo(servo.kp, servo.ki, RIG_PERIOD_S, force_servo_plant())
     except ValueError as exc:
         raise ValueError(f"{NAME}: --param kp/ki: {exc}") from None
 
@@ -167,7 +170,7 @@ async def run_one(ctx: ExperimentContext, params: dict, acceleration: float, *,
             raise ExperimentError(f"{NAME}: the fingers did not touch the object within {CLOSE_TIMEOUT_S:g} s "
                                f"(motor at {rig.servo().position:.2f} rad)")
         law = GraspForceLaw(params["mu"], params["contact_force"], params["slip_gain"])
-        grasp = SlipGraspController(law, servo_for(params, rig.period_s), hand)
+        grasp = SlipGraspController(law, servo_for(params, rig.period_s, rig.spec), hand)
         loop.switch(close, grasp)
         trace.touched_at = world.time
 

@@ -38,11 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from handbus.controllers.laws.force_servo import REFERENCE_RIG_PLANT, ForceServoPI
 from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.laws.handover import (CONTACT_FILTER_TIME_CONSTANT, CONTACT_THRESHOLD, PAPER_ALPHA, PAPER_MU,
                                        HandoverLaw, HandoverPhase, Role, WeightChangeDetector)
-from handbus.controllers.laws.stability import check_force_servo
 from handbus.controllers.catalog.close import OpenGripper
 from handbus.controllers.catalog.paper2_handover import HandoverGiver
 from handbus.controllers.catalog.roles import TwoFingerGripper
@@ -53,8 +51,10 @@ from handbus.experiments.base import (Check, Experiment, ExperimentContext, Expe
                                           Param)
 from handbus.experiments.grasp_under_slip import (CLOSE_TIMEOUT_S, MAX_STEADY_FORCE_N, CloseOnObject,
                                                       SlipGraspController, _ft_devices, servo_for)
+from handbus.experiments.rig_constants import gripper_constants
 from handbus.experiments.runner import RIG_PERIOD_S
 from handbus.rig_catalog import packaged_rig
+from handbus.rig_file import load_rig
 # the figure is its own module (it reads this module's constants when it draws)
 from handbus.experiments.handover_plot import plot
 
@@ -215,13 +215,13 @@ async def run_handover(ctx: ExperimentContext, params: dict, *, rig_path: Path |
         else:
             raise ExperimentError(f"{NAME}: the fingers did not touch the object within {CLOSE_TIMEOUT_S:g} s")
 
-        pickup = SlipGraspController(GraspForceLaw(params["mu"], PICKUP_CONTACT_FORCE), servo_for({}, period), hand)
+        pickup = SlipGraspController(GraspForceLaw(params["mu"], PICKUP_CONTACT_FORCE), servo_for({}, period, rig.spec), hand)
         loop.switch(close, pickup)
         owner = [pickup]
         giver = HandoverGiver(HandoverLaw(Role.GIVER, params["mu"], params["alpha"],
                                           WeightChangeDetector(params["contact_threshold"],
                                                                CONTACT_FILTER_TIME_CONSTANT)),
-                              servo_for({}, period), hand)
+                              servo_for({}, period, rig.spec), hand)
         step_name = ["picking up"]
 
         def record() -> None:
@@ -288,7 +288,7 @@ async def run_handover(ctx: ExperimentContext, params: dict, *, rig_path: Path |
         # Not released in time is a result (failed checks), not a broken run: the robot then
         # keeps its grip (it never felt the receiver) and the record goes on.
         if math.isfinite(trace.released_at):
-            opener = OpenGripper(hand, OPEN_DISTANCE / world.grasp_geometry().k2, OPEN_SPEED)
+            opener = OpenGripper(hand, OPEN_DISTANCE / gripper_constants(rig.spec).k2, OPEN_SPEED)
             loop.switch(giver, opener)
             owner[0] = opener
             step_name[0] = "opening"
@@ -443,7 +443,7 @@ def evaluate(trace: Trace, params: dict) -> tuple[dict, list[Check]]:
 async def run(ctx: ExperimentContext, params: dict) -> ExperimentResult:
     trace = await run_handover(ctx, params)
     metrics, checks = evaluate(trace, params)
-    servo = servo_for({})
+    servo = servo_for({}, RIG_PERIOD_S, load_rig(HANDOVER_RIG))
     metrics["controller"] = {"law": "second paper eq. 9 (handbus/controllers/laws/handover.py)",
                              "servo": "first paper Fig. 7 PI, critically damped", "period_s": RIG_PERIOD_S,
                              "kp": servo.kp, "ki": servo.ki, "setpoint_weight": servo.setpoint_weight,

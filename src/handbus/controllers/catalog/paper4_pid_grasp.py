@@ -12,15 +12,14 @@ says how each constant is found):
 - J_eff and B_eff (eq. 1), the transformer's virtual joint, are designed (`design_transformer`)
   so that k_gp = 0.1 is critically damped with 95 % of a step after DESIGN_SETTLING_S.
 
-The drive-train constants are the rig's (`GripperConstants`: from the emulator's model when
-there is one, else the reference gripper's documented constants, docs/rig_model.md).
+The drive-train constants are the rig's (`GripperConstants`), bound from its rig file's
+``[gripper]`` by handbus.rig_binding (``DeviceRoles.properties["gripper_constants"]``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -43,15 +42,15 @@ PAPER_K_GD = 0.25
 
 @dataclass(frozen=True)
 class GripperConstants:
-    """The drive train of the reference gripper, SI, motor side: k2 finger travel per motor
+    """A two-finger gripper's drive train (the rig file's [gripper]), SI, motor side: k2 finger travel per motor
     radian (m/rad), Kx grasp force per motor radian after contact (N/rad), J_m/B_m motor inertia
     (kg m^2) and damping (N m s/rad), and where the fingers touch the object (motor rad from
     open; None when unknown: the approach then goes slowly all the way)."""
 
-    k2: float = 2.0e-4
-    kx: float = 80.0
-    motor_inertia: float = 1.0e-5
-    motor_damping: float = 1.192e-3
+    k2: float
+    kx: float
+    motor_inertia: float
+    motor_damping: float
     contact_angle: float | None = None
 
     def squeezed_velocity_servo(self) -> tuple[float, float]:
@@ -66,16 +65,6 @@ class GripperConstants:
         kp, ki = EQ7_B1 * self.motor_inertia, EQ7_B0 * self.motor_inertia
         spring = 2.0 * self.k2 * self.kx
         return ki / (ki + spring), (self.motor_damping + kp) / (ki + spring) - kp / ki
-
-    @classmethod
-    def of(cls, world: Any | None) -> "GripperConstants":
-        """From the emulator's model when there is one; else the reference gripper's
-        documented constants (docs/rig_model.md; the real rig's data sheet)."""
-        if world is None:
-            return cls()
-        g = world.grasp_geometry()
-        return cls(k2=g.k2, kx=g.Kx, motor_inertia=g.J, motor_damping=g.B, contact_angle=g.motor_angle_at_contact)
-
 
 
 @dataclass(frozen=True)

@@ -201,7 +201,7 @@ async def run_free_running_grasp(rate_hz: float, hold_s: float, *, port: int, ri
         while not close.touched and time.monotonic() < deadline:
             await loop.cycle()
         law = GraspForceLaw(mu, contact_force, 8.0)
-        grasp = SlipGraspController(law, servo_for({}, period), hand)
+        grasp = SlipGraspController(law, servo_for({}, period, rig.spec), hand)
         forces: list[tuple[float, float]] = []
         if close.touched:
             loop.switch(close, grasp)
