@@ -91,7 +91,8 @@ stage_start "host test suite"
 # The daemon tests start their own Mosquitto brokers (checked above): missing is a failure.
 export HANDBUS_REQUIRE_MOSQUITTO=1
 set +e
-"$PY" -m pytest -q -m "not socketcan" -p no:cacheprovider "$@"
+# --durations: the slowest tests in the log, where the suite's time goes (issue 15's goal).
+"$PY" -m pytest -q -m "not socketcan" -p no:cacheprovider --durations=25 "$@"
 host=$?
 set -e
 stage_end
