@@ -75,6 +75,41 @@ async def test_the_frame_pump_reads_the_host_end_with_its_fd_reader():
     host.shutdown(), device.shutdown()
 
 
+async def test_read_queued_dispatches_what_waits_at_the_host_end_without_a_turn_of_the_loop():
+    host, device = in_process_pair()
+    pump = FramePump(host)
+    got = []
+    async with pump:
+        pump.subscribe(0x181, lambda msg: got.append(bytes(msg.data)), node="test")
+        for i in range(3):
+            device.send(can.Message(arbitration_id=0x181, data=bytes([i]), is_extended_id=False))
+        pump.read_queued()                       # no await between the sends and here
+        assert got == [bytes([i]) for i in range(3)]
+        assert host.waiting == 0 and pump.counters.frames_in == 3
+        pump.read_queued()                       # nothing waits: nothing happens
+        assert len(got) == 3
+        await asyncio.sleep(0.02)                # and the loop's reader finds nothing twice
+        assert len(got) == 3 and pump.counters.frames_in == 3
+    host.shutdown(), device.shutdown()
+
+
+async def test_a_lock_step_step_in_process_returns_with_this_syncs_answers_dispatched():
+    from handbus.experiments.runner import open_rig
+    emu = await open_rig()
+    try:
+        await emu.prepare()
+        rig = emu.rig
+        before = rig.sync_stats.syncs
+        frames = rig.pump.counters.frames_in
+        for _ in range(20):
+            await rig.step()
+        assert rig.sync_stats.syncs == before + 20
+        assert rig.sync_stats.step_timeouts == 0 and rig.sync_stats.late_samples == 0
+        assert rig.pump.counters.frames_in > frames
+    finally:
+        await emu.close()
+
+
 def test_an_emulated_rig_answers_a_sync_inside_the_hosts_send_and_beats_while_the_host_is_quiet():
     spec = load_rig("reference")
     host_end, device_end = in_process_pair()

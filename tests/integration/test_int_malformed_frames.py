@@ -32,7 +32,11 @@ HOST_BOUND = {
 
 @pytest.fixture
 async def r():
-    async with running_rig() as running:
+    # Host and emulator share this interpreter: a stall while hundreds of bad frames are
+    # counted and logged is not a lost host, so the drives' watch on the host's heartbeat
+    # (80 ms as filed) is relaxed, as the experiments' runner does. Seen in CI: the drives'
+    # EMCY 0x8130 came before the 0x8210 the garbage test waits for.
+    async with running_rig(reference_spec().with_comm_timeouts(heartbeat_timeout_s=2.0, watchdog_ms=2000)) as running:
         yield running
 
 

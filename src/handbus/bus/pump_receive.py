@@ -143,6 +143,16 @@ class _PumpReceive:
             self._loop.remove_reader(self._reader_fd)
             self._reader_fd = None
 
+    def read_queued(self) -> None:
+        """Read and dispatch now what the bus already holds, as the reader callback would on
+        the event loop's next turn. For the in-process link (bus/in_process.py), whose end
+        says how many frames wait (``waiting``): the emulator answers a SYNC inside the
+        host's send, so a lock-step step finds its answers dispatched without a turn of the
+        loop (a wake-up and two waits less per step). Elsewhere nothing is queued in Python
+        and this does nothing; a pump with a reader thread reads by itself."""
+        if self._reader_fd is not None and not self._closed and getattr(self.bus, "waiting", 0):
+            self._on_readable()
+
     def dispatch(self, msg: can.Message) -> None:
         """Feed one received frame through the pump, as the reader does (tests, replay)."""
         self._dispatch_batch((msg,))

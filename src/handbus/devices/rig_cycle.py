@@ -131,7 +131,14 @@ class RigCycle:
                 await asyncio.sleep(self.period_s)
                 self._sample_waiters.clear()
                 return
-            done, pending = await asyncio.wait(waiting.values(), timeout=timeout_s)
+            self.pump.read_queued()     # in-process: the answers are in already
+            pending = [f for f in waiting.values() if not f.done()]
+            if pending:
+                _, pending = await asyncio.wait(pending, timeout=timeout_s)
+            else:
+                # Answered already: the loop's other tasks still get their turn after each
+                # SYNC, as when the answers came through the loop.
+                await asyncio.sleep(0)
             if pending:
                 self.sync_stats.step_timeouts += 1
                 late = [n for n, f in waiting.items() if not f.done()]
@@ -139,7 +146,9 @@ class RigCycle:
                 self._sample_waiters.clear()
                 raise DeviceTimeout(f"rig '{self.spec.name}': no TPDO2 answer to SYNC within {timeout_s:g} s from {', '.join(late)}")
             if samples:
-                _, late_samples = await asyncio.wait(samples.values(), timeout=SAMPLE_GRACE_S)
+                late_samples = [f for f in samples.values() if not f.done()]
+                if late_samples:
+                    _, late_samples = await asyncio.wait(late_samples, timeout=SAMPLE_GRACE_S)
                 if late_samples:
                     self.sync_stats.late_samples += 1
                 self._sample_waiters.clear()
