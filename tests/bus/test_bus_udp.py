@@ -7,7 +7,6 @@ one port hear each other whatever the group, and the port is what isolates tests
 from __future__ import annotations
 
 import asyncio
-import random
 import socket
 import subprocess
 import sys
@@ -17,20 +16,7 @@ import can
 
 from handbus.bus import BusConfig, FramePump
 from handbus.bus.config import DEFAULT_UDP_GROUP
-
-
-def free_udp_port() -> int:
-    for _ in range(200):
-        port = random.randint(20000, 60000)
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("", port))  # no SO_REUSEADDR: fails if any bus holds the port
-        except OSError:
-            continue
-        finally:
-            s.close()
-        return port
-    raise RuntimeError("no free UDP port in 20000-60000")
+from handbus.bus.config import free_udp_port
 
 
 def udp_cfg(port: int) -> BusConfig:

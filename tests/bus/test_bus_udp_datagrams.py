@@ -6,7 +6,6 @@ Each test uses its own free port (python-can binds ("", port); the port isolates
 from __future__ import annotations
 
 import random
-import socket
 
 import can
 import pytest
@@ -14,26 +13,13 @@ from can.interfaces.udp_multicast.utils import pack_message
 
 from handbus.bus.config import DEFAULT_UDP_GROUP
 from handbus.bus.udp_datagrams import UdpDatagrams
-
-
-def _free_port() -> int:
-    for _ in range(200):
-        port = random.randint(20000, 60000)
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("", port))
-        except OSError:
-            continue
-        finally:
-            s.close()
-        return port
-    raise RuntimeError("no free UDP port in 20000-60000")
+from handbus.bus.config import free_udp_port
 
 
 @pytest.fixture
 def pair():
     """(sender, receiver) udp_multicast buses on one fresh port; shut down afterwards."""
-    port = _free_port()
+    port = free_udp_port()
     tx = can.Bus(interface="udp_multicast", channel=DEFAULT_UDP_GROUP, port=port)
     rx = can.Bus(interface="udp_multicast", channel=DEFAULT_UDP_GROUP, port=port)
     yield tx, rx
@@ -115,7 +101,7 @@ def test_receive_in_timeout_mode_still_reads_without_blocking(pair):
 
 
 def test_software_filters_and_fd_are_honoured():
-    port = _free_port()
+    port = free_udp_port()
     tx = can.Bus(interface="udp_multicast", channel=DEFAULT_UDP_GROUP, port=port)
     rx = can.Bus(interface="udp_multicast", channel=DEFAULT_UDP_GROUP, port=port, fd=False,
                  can_filters=[{"can_id": 0x100, "can_mask": 0x7FF, "extended": False}])

@@ -81,6 +81,9 @@ async def test_a_killed_emulator_is_seen_restarted_and_reset_brings_the_rig_back
                 assert reply["error"]["code"] == "device_fault", reply
                 await asyncio.sleep(0.3)
             assert reply["ok"] and reply["result"]["state"] == "ready", reply
+            # Then the gripper is usable again: the same steps as test_daemon_bus_events'
+            # assert_reset_and_usable after its reset, spelled out here because this reset
+            # retries while the rebooted nodes' heartbeats come back.
             info = await api.ok("info")
             assert all(node["fault"] is None for node in info["nodes"]), info["nodes"]
             assert (await api.ok("arm"))["state"] == "armed"

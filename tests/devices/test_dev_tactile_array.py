@@ -33,7 +33,10 @@ PITCH = 0.003
 
 
 class PeerArray:
-    """A scripted tactile array: answers its four commands, sends the segments it is told."""
+    """A scripted tactile array: answers its four commands, sends the segments it is told.
+
+    Its Notifier set-up and close() are test_dev_ft_board.PeerBoard's; each test module keeps
+    its own peer, since the two boards' commands and streams are nothing alike."""
 
     def __init__(self, bus: can.BusABC, node_id: int, *, serial: int, loop):
         self.bus = bus

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from handbus.experiments import figure_layout
+from handbus.experiments import figure_layout, runner
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -15,3 +15,16 @@ def figures_must_fit():
     figure_layout.STRICT = True
     yield
     figure_layout.STRICT = before
+
+
+@pytest.fixture
+def rig_never_opened(monkeypatch):
+    """Fails the test if anything tries to build the emulated rig (i.e. move something)."""
+    calls = []
+
+    async def refuse(**kw):
+        calls.append(kw)
+        raise AssertionError(f"open_rig called with {kw}: bad input must be refused before that")
+
+    monkeypatch.setattr(runner, "open_rig", refuse)
+    return calls

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from handbus.handctl import main as handctl
-from handbus.experiments import compare, runner
+from handbus.experiments import compare
 from handbus.experiments.grasp_contenders import CONTENDERS, PID_DESIRED_N, flc1_touch_force
 from handbus.experiments.grasp_scenario import (FRICTION_RANGE, GRAVITY, MASS_RANGE_KG, CaseTrace, GraspCase,
                                                     Timeline, case_metrics, sample_cases)
@@ -212,16 +212,7 @@ def test_reaction_time_is_slip_onset_to_force_rise():
 
 
 # -- bad input ---------------------------------------------------------------------------------
-@pytest.fixture
-def rig_never_opened(monkeypatch):
-    calls = []
-
-    async def refuse(**kw):
-        calls.append(kw)
-        raise AssertionError(f"open_rig called with {kw}: bad input must be refused before that")
-
-    monkeypatch.setattr(runner, "open_rig", refuse)
-    return calls
+# rig_never_opened: experiments/conftest.py
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -17,17 +17,7 @@ from handbus.experiments.base import Check, Experiment, ExperimentError, Experim
 from handbus.rig_file import load_rig
 
 
-@pytest.fixture
-def rig_never_opened(monkeypatch):
-    """Fails the test if anything tries to build the emulated rig (i.e. move something)."""
-    calls = []
-
-    async def refuse(**kw):
-        calls.append(kw)
-        raise AssertionError(f"open_rig called with {kw}: bad input must be refused before that")
-
-    monkeypatch.setattr(runner, "open_rig", refuse)
-    return calls
+# rig_never_opened: experiments/conftest.py
 
 
 def _fake(checks_pass: tuple[bool, ...] = (True, True), *, fail_with: Exception | None = None) -> Experiment:

@@ -3,28 +3,13 @@ frames from anyone else get through, and the pre_step/on_sim_step wiring skips n
 
 from __future__ import annotations
 
-import random
-import socket
 
 import can
 
 from handbus.firmware_sim.node import EmulatedNode
 from handbus.firmware_sim.runner import NodeHost
 from handbus.bus.config import DEFAULT_UDP_GROUP
-
-
-def _free_port() -> int:
-    for _ in range(200):
-        port = random.randint(20000, 60000)
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("", port))
-        except OSError:
-            continue
-        finally:
-            s.close()
-        return port
-    raise RuntimeError("no free UDP port in 20000-60000")
+from handbus.bus.config import free_udp_port
 
 
 class _Node(EmulatedNode):
@@ -33,7 +18,7 @@ class _Node(EmulatedNode):
 
 
 def test_own_frames_are_dropped_others_delivered():
-    port = _free_port()
+    port = free_udp_port()
     sim_bus = can.Bus(interface="udp_multicast", channel=DEFAULT_UDP_GROUP, port=port)
     peer = can.Bus(interface="udp_multicast", channel=DEFAULT_UDP_GROUP, port=port)
     try:

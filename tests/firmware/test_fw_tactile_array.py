@@ -19,7 +19,10 @@ RAMP_PA = np.arange(TAXEL_COUNT) * PRESSURE_LSB_PA  # taxel i reads code i
 
 
 class Array:
-    """A booted array with its transmitted frames captured; NMT-operational and streaming by default."""
+    """A booted array with its transmitted frames captured; NMT-operational and streaming by default.
+
+    nmt() and send() are test_fw_ft_commands.Board's, over the tactile array's ids and with
+    the wall time each frame was sent at (the tactile tests time the image stream)."""
 
     def __init__(self, source=None, *, noise_pa=0.0, seed=5, serial=77, operational=True, stream=True, **options):
         self.frames: list[tuple[int, bytes, float]] = []

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import pytest
 
+from hand_sim_process import start_hand_sim as start_process
 from handbus.bus import BusConfig, FramePump, open_bus
 from handbus.bus.config import free_udp_port
 from handbus.devices.network.sdo_client import SdoClient
@@ -73,14 +74,7 @@ asyncio.run(main(sys.argv[1], int(sys.argv[2])))
 
 
 def start_hand_sim(port: int) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(REFERENCE_RIG),
-                             "--interface", "udp_multicast", "--port", str(port), "--clock", "free-running"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for line in proc.stdout:
-        if line.strip() == "ready":
-            return proc
-    proc.wait(10)
-    raise RuntimeError(f"hand-sim exited with {proc.returncode}: {proc.stderr.read()[-3000:]}")
+    return start_process(REFERENCE_RIG, "--interface", "udp_multicast", "--port", str(port), "--clock", "free-running")
 
 
 def final_status(proc: subprocess.Popen) -> dict:

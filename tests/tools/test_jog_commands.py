@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import re
-import socket
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ from handbus.bus.bus_lock import bus_key
 from handbus.handctl.main import main
 from handbus.handctl.jog.jog_session import DeadMan, JogSession
 from handbus.handctl.jog.keys import decode
+from handbus.bus.config import free_udp_port
 
 REPO = Path(__file__).resolve().parents[2]
 RIG = REPO / "rigs" / "reference.toml"
@@ -113,10 +113,6 @@ def test_daemon_mode_without_a_broker_says_what_to_check(capsys):
 
 
 # -- --direct -------------------------------------------------------------------------------------
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
@@ -126,7 +122,7 @@ def lock_dir(tmp_path, monkeypatch):
 
 
 def test_direct_is_refused_while_another_process_holds_the_bus_lock(lock_dir, capsys):
-    port = _free_port()
+    port = free_udp_port()
     key = bus_key("udp_multicast", "239.74.163.2", {"port": port})
     holder = subprocess.Popen(
         [sys.executable, "-c",
@@ -150,7 +146,7 @@ def test_direct_is_refused_while_another_process_holds_the_bus_lock(lock_dir, ca
 
 
 def test_direct_jog_against_hand_sim(lock_dir, capsys):
-    port = _free_port()
+    port = free_udp_port()
     sim = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(RIG), "--port", str(port),
                             "--duration", "120"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

@@ -7,17 +7,13 @@ from __future__ import annotations
 import pytest
 
 from handbus.recording import read_recording
-from tools_fixtures import REFERENCE_RIG, free_udp_port, handctl, start_hand_sim, stop_process
+from tools_fixtures import REFERENCE_RIG, hand_sim_on_a_free_port, handctl
 
 
 @pytest.fixture(scope="module")
 def bare_hand_sim():
-    port = free_udp_port()
-    proc = start_hand_sim(REFERENCE_RIG, port)
-    try:
+    with hand_sim_on_a_free_port() as port:
         yield port
-    finally:
-        stop_process(proc)
 
 
 def test_a_recording_of_heartbeats_only_says_what_is_missing(bare_hand_sim, tmp_path):

@@ -13,18 +13,14 @@ from handbus.protocol.tactile_layout import FRAME_RATE_HZ, SEGMENTS_PER_IMAGE
 from handbus.handctl.commands.monitor import monitor_pump
 from handbus.experiments.runner import open_rig
 from handbus.handctl.tools.direct_bus import open_direct, resolve_bus
-from tools_fixtures import REFERENCE_RIG, Stepper, free_udp_port, handctl, listener_bus, start_hand_sim, \
-    stop_process, with_extra_node
+from tools_fixtures import REFERENCE_RIG, Stepper, free_udp_port, hand_sim_on_a_free_port, handctl, listener_bus, \
+    with_extra_node
 
 
 @pytest.fixture(scope="module")
 def hand_sim():
-    port = free_udp_port()
-    proc = start_hand_sim(REFERENCE_RIG, port)
-    try:
+    with hand_sim_on_a_free_port() as port:
         yield port
-    finally:
-        stop_process(proc)
 
 
 def test_scan_finds_the_six_nodes_with_identity_and_names_the_missing_one(hand_sim, tmp_path):

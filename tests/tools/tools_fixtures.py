@@ -14,31 +14,26 @@ from pathlib import Path
 import can
 import numpy as np
 from handbus.bus.config import free_udp_port
+from hand_sim_process import start_hand_sim as start_process, stop_process  # noqa: F401 (re-exported)
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
 
 
-
 def start_hand_sim(rig_path: Path, port: int, *extra: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(rig_path),
-                             "--interface", "udp_multicast", "--port", str(port), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for line in proc.stdout:
-        if line.strip() == "ready":
-            return proc
-    proc.wait(10)
-    raise RuntimeError(f"hand-sim exited with {proc.returncode}: {proc.stderr.read()[-3000:]}")
+    """hand-sim on udp_multicast ``port`` (hand_sim_process.start_hand_sim)."""
+    return start_process(rig_path, "--interface", "udp_multicast", "--port", str(port), *extra)
 
 
-def stop_process(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+@contextlib.contextmanager
+def hand_sim_on_a_free_port(rig_path: Path = None):
+    """hand-sim of ``rig_path`` (the reference rig) on a private udp_multicast port; yields the port."""
+    port = free_udp_port()
+    proc = start_hand_sim(REFERENCE_RIG if rig_path is None else rig_path, port)
+    try:
+        yield port
+    finally:
+        stop_process(proc)
 
 
 def handctl(*argv: str, lock_dir: Path, timeout: float = 120, **kwargs) -> subprocess.CompletedProcess:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import subprocess
-import sys
 import uuid
 from pathlib import Path
 
@@ -19,29 +17,10 @@ import can
 
 from handbus.rig_file import load_rig
 from handbus.bus.config import free_udp_port
+from hand_sim_process import start_hand_sim, stop_process  # noqa: F401 (re-exported)
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_RIG = ROOT / "rigs" / "reference.toml"
-
-
-
-def start_hand_sim(rig_path: Path, *extra: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(rig_path), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    for line in proc.stdout:
-        if line.strip() == "ready":
-            return proc
-    proc.wait(10)
-    raise RuntimeError(f"hand-sim exited with {proc.returncode}: {proc.stderr.read()[-3000:]}")
-
-
-def stop_process(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(5)
 
 
 def relaxed_timers(spec):
@@ -85,23 +64,26 @@ def emulated_reference_rig(transport: str, rig_path: Path = REFERENCE_RIG, **wor
         master, slave = open_pty()
         spec = spec.with_bus(interface="slcan", channel=slave, options={"sleep_after_open": 0})
         host = build_emulated_rig(spec, bus=SlcanAdapterBus(master), world=build_world(spec, **world_overrides))
-        host.start()
-        try:
+        with _running(host):
             yield spec, None, host
-        finally:
-            host.stop()
-            host.bus.shutdown()
     elif transport == "socketcan":
         from handbus.firmware_sim.assembly import build_emulated_rig, build_world
         channel = os.environ.get("HANDBUS_VCAN", "vcan0")
         spec = relaxed_timers(spec.with_bus(interface="socketcan", channel=channel, options={}))
         host = build_emulated_rig(spec, bus=can.Bus(interface="socketcan", channel=channel),
                                   world=build_world(spec, **world_overrides))
-        host.start()
-        try:
+        with _running(host):
             yield spec, None, host
-        finally:
-            host.stop()
-            host.bus.shutdown()
     else:
         raise ValueError(transport)
+
+
+@contextlib.contextmanager
+def _running(host):
+    """An emulator in this process, started, then stopped with its bus shut down."""
+    host.start()
+    try:
+        yield host
+    finally:
+        host.stop()
+        host.bus.shutdown()

@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -35,6 +34,7 @@ from pathlib import Path
 from handbus.bench.pump_throughput import measure_pump_throughput
 from handbus.rig_file import load_rig
 from handbus.devices.rig import Rig
+from handbus.bus.config import free_udp_port
 
 
 def _percentiles(xs: list[float]) -> dict:
@@ -42,12 +42,6 @@ def _percentiles(xs: list[float]) -> dict:
     pick = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))]
     return {"n": len(xs), "p50_us": round(pick(0.50) * 1e6, 1), "p99_us": round(pick(0.99) * 1e6, 1),
             "max_us": round(xs[-1] * 1e6, 1), "mean_us": round(statistics.fmean(xs) * 1e6, 1)}
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 def _spawn(rig_path: str, port: int) -> subprocess.Popen:
@@ -62,7 +56,7 @@ def _spawn(rig_path: str, port: int) -> subprocess.Popen:
 async def measure_over_udp(rig_path: str, n_sdo: int, n_cycles: int) -> dict:
     """SDO round trips, then lock-step cycles with every stream on, against hand-sim in
     another process over udp_multicast: the SDO and PDO-cycle percentiles and the RTF."""
-    port = _free_port()
+    port = free_udp_port()
     proc = _spawn(rig_path, port)
     try:
         spec = load_rig(rig_path).with_bus(interface="udp_multicast", options={"port": port})

@@ -16,8 +16,6 @@ import argparse
 import asyncio
 import json
 import math
-import os
-import socket
 import subprocess
 import sys
 import textwrap
@@ -31,6 +29,7 @@ from handbus.errors import HandbusError
 from handbus.protocol.cia402 import Mode
 from handbus.rig_file import RigSpec, load_rig
 from handbus.devices.rig import Rig
+from handbus.bus.config import free_udp_port
 
 GRAVITY = 9.81
 #: Proportional force servo over the velocity-mode amp: v = Kp (F_target - F). With the
@@ -67,12 +66,6 @@ class Trace:
         self.tactile_left.append(tl.total_force if tl else math.nan)
         self.tactile_right.append(tr.total_force if tr else math.nan)
         self.motor_current.append(rig.servo().current)
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
 
 
 def spawn_sim(spec: RigSpec, port: int) -> subprocess.Popen:
@@ -261,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.no_spawn:
             spec = spec.with_bus(interface=args.interface, channel=args.channel)
         else:
-            port = _free_port()
+            port = free_udp_port()
             proc = spawn_sim(spec, port)
             spec = spec.with_bus(interface="udp_multicast", options={"port": port})
             print(f"hand-sim started (pid {proc.pid}, udp_multicast port {port})", flush=True)

@@ -31,6 +31,7 @@ from handbus.controllers.laws.grasp_force_law import GraspForceLaw
 from handbus.controllers.runtime import ControlLoop
 from handbus.controllers.runtime.timer_ticker import make_free_running_ticker
 from handbus.controllers.runtime.ticker import percentiles_us
+from handbus.daemon.child_stop import terminate_popen
 from handbus.devices.rig import Rig
 from handbus.errors import ConfigError
 from handbus.protocol.cia402 import Mode
@@ -104,12 +105,7 @@ def hand_sim_process(rig_path: Path, port: int, period_s: float, *, mass: float 
             raise ConfigError(f"hand-sim exited with {proc.returncode}: {proc.stderr.read()[-2000:]}")
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+        terminate_popen(proc)
 
 
 class StampedTicker:
