@@ -158,17 +158,28 @@ class Api:
             else:
                 self.messages.setdefault(topic.removeprefix(f"handbus/v1/{self.rig}/"), []).append(body)
 
-    async def request(self, command: str, params: dict | None = None, *, raw: bytes | None = None,
-                      timeout_s: float = 20.0) -> dict:
+    async def send(self, command: str, payload: bytes, *, retain: bool = False) -> asyncio.Future:
+        """Publish a request with any payload, retained or not; the future of its reply."""
         corr = uuid.uuid4().bytes
         fut = asyncio.get_running_loop().create_future()
         self._pending[corr] = fut
         props = Properties(PacketTypes.PUBLISH)
         props.ResponseTopic = self.reply_topic
         props.CorrelationData = corr
+        await self._client.publish(f"handbus/v1/{self.rig}/cmd/{command}", payload, qos=1, retain=retain,
+                                   properties=props)
+        return fut
+
+    async def request(self, command: str, params: dict | None = None, *, raw: bytes | None = None,
+                      timeout_s: float = 20.0) -> dict:
         payload = raw if raw is not None else json.dumps(params or {}).encode()
-        await self._client.publish(f"handbus/v1/{self.rig}/cmd/{command}", payload, qos=1, properties=props)
-        return await asyncio.wait_for(fut, timeout_s)
+        return await asyncio.wait_for(await self.send(command, payload), timeout_s)
+
+    async def jog_gripper(self, velocity: float = 20.0, hold_s: float = 2.0) -> None:
+        """From ready: armed, the gripper enabled and jogging (a ``hold_s`` dead-man, renewed by nobody)."""
+        await self.ok("arm")
+        await self.ok("enable", {"device": "gripper"})
+        await self.ok("jog", {"axis": "gripper", "velocity": velocity, "hold_s": hold_s})
 
     async def ok(self, command: str, params: dict | None = None, **kw) -> dict:
         reply = await self.request(command, params, **kw)

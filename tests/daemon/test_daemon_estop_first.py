@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import json
 import subprocess
-import uuid
 
 import pytest
 from paho.mqtt.packettypes import PacketTypes
@@ -19,27 +18,14 @@ from mosquitto import Mosquitto
 STOPPED_STATES = ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED")
 
 
-async def publish(api: Api, command: str, payload: bytes, *, retain: bool = False) -> bytes:
-    """A request with any payload, retained or not; its correlation data (replies land in
-    ``api.messages`` only through ``api.request``, so this keeps its own future)."""
-    corr = uuid.uuid4().bytes
-    fut = asyncio.get_running_loop().create_future()
-    api._pending[corr] = fut
-    props = Properties(PacketTypes.PUBLISH)
-    props.ResponseTopic = api.reply_topic
-    props.CorrelationData = corr
-    await api._client.publish(f"handbus/v1/{api.rig}/cmd/{command}", payload, qos=1, retain=retain,
-                              properties=props)
-    return fut
+async def publish(api: Api, command: str, payload: bytes, *, retain: bool = False) -> asyncio.Future:
+    """A request with any payload, retained or not: the future of its reply (Api.send)."""
+    return await api.send(command, payload, retain=retain)
 
 
 async def jogging(api: Api) -> None:
     """From ready: armed, the gripper enabled and jogging (a 2 s dead-man, renewed by nobody)."""
-    await api.ok("arm")
-    await api.ok("enable", {"device": "gripper"})
-    await api.ok("jog", {"axis": "gripper", "velocity": 20.0, "hold_s": 2.0})
-    await api.wait_for(lambda: api.telemetry("gripper") and (api.telemetry("gripper")[-1]["velocity"] or 0) > 10,
-                       what="the gripper moving")
+    await api.jog_gripper()
 
 
 async def stopped(api: Api) -> None:

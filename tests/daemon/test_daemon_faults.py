@@ -83,9 +83,7 @@ async def test_sigterm_mid_motion_stops_the_axes_and_exits_0(own_broker, tmp_pat
         async with Api(broker, "f2") as api:
             await api.subscribe("telemetry/gripper")
             await api.subscribe("status")
-            await api.ok("arm")
-            await api.ok("enable", {"device": "gripper"})
-            await api.ok("jog", {"axis": "gripper", "velocity": 20.0, "hold_s": 2.0})
+            await api.jog_gripper()
             await api.wait_for(lambda: api.telemetry("gripper") and (api.telemetry("gripper")[-1]["velocity"] or 0) > 10,
                                what="moving")
             notes = await api.wait_for(lambda: _drain(notify, notes_so_far).count("WATCHDOG=1") >= 2 and notes_so_far,

@@ -53,9 +53,7 @@ async def test_a_killed_emulator_is_seen_restarted_and_reset_brings_the_rig_back
         async with Api(broker, "rec1") as api:
             await api.subscribe("telemetry/gripper")
             await api.subscribe("events/fault")
-            await api.ok("arm")
-            await api.ok("enable", {"device": "gripper"})
-            await api.ok("jog", {"axis": "gripper", "velocity": 20.0, "hold_s": 2.0})
+            await api.jog_gripper()
             first = sim_pid(d)
             os.kill(first, signal.SIGKILL)
             # Seen as the child's exit, not as a heartbeat timeout: the fault names hand-sim
