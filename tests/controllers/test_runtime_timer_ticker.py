@@ -128,3 +128,45 @@ def test_the_factory_picks_the_pacing_and_refuses_an_unknown_one():
         make_free_running_ticker(T, pacing="busy")
     with pytest.raises(ValueError):
         TimerFdTicker(0.0)
+
+
+def test_a_stride_ticks_every_nth_period_of_the_same_grid_and_reports_the_periods_it_covered():
+    """An idle daemon's loop (daemon/idle_clock.py): stride 5 from the next tick on, then back
+    to 1. Each tick reports the periods since the last tick's deadline, so their sum is the
+    periods of the grid that passed, and each deadline stays on the grid t0 + k*T."""
+    deadlines = []
+
+    async def body():
+        ticker = TimerFdTicker(T)
+        periods = [await ticker.tick()]
+        ticker.set_stride(5)
+        periods += [await ticker.tick() for _ in range(6)]
+        deadlines.append(ticker._deadline)
+        ticker.set_stride(1)
+        periods += [await ticker.tick() for _ in range(4)]
+        deadlines.append(ticker._deadline)
+        ticker.close()
+        return ticker, periods
+
+    ticker, periods = run(body())
+    assert ticker.stride == 1
+    # the tick after set_stride(5) is the one already armed (one period); after it, each tick
+    # spans at least five (more only when a tick came a whole interval late)
+    assert periods[0] >= 1 and periods[1] >= 1
+    assert all(p >= 5 and p % 5 == 0 for p in periods[2:7]), periods
+    # back to 1: the first tick after it still spans the stride armed (5 or more), then one
+    assert periods[7] >= 5 and all(p >= 1 for p in periods[8:])
+    assert ticker.stats.skipped_periods == sum(p - s for p, s in zip(periods, [1, 1] + [5] * 6 + [1] * 3)), periods
+    # on one grid: the deadlines differ by whole periods
+    steps = (deadlines[1] - deadlines[0]) / T
+    assert abs(steps - round(steps)) < 1e-6
+
+
+def test_a_stride_must_be_a_whole_number_of_periods():
+    ticker = TimerFdTicker(T)
+    try:
+        for bad in (0, -1, 2.5, True):
+            with pytest.raises(ValueError, match="stride"):
+                ticker.set_stride(bad)
+    finally:
+        ticker.close()

@@ -218,9 +218,11 @@ async def test_a_stalled_daemon_reports_overruns_as_an_event(broker, daemon):
     (count since the last report, running total, the period) and count it in the loop stream.
     Where a freeze lands is chance: an idle loop works well under 1 % of each period (about
     one freeze in 300 landed mid-work in six runs here), so the test freezes until the event
-    arrives, up to 4000 times (about 90 s; at 1 in 300 the chance of no hit is 2e-6). The rig
-    must stay ready all along."""
+    arrives, up to 4000 times (about 90 s; at 1 in 300 the chance of no hit is 2e-6). The rig is
+    armed for it, so its loop works every period (a ready rig idles: every fifth period,
+    daemon/idle_clock.py), and must stay armed all along, then ready once disarmed."""
     async with Api(broker, "t1") as api:
+        await api.ok("arm")
         await api.subscribe("events/overrun")
         await api.subscribe("telemetry/loop")
         await api.wait_for(lambda: api.telemetry("loop"), what="loop telemetry")
@@ -238,6 +240,8 @@ async def test_a_stalled_daemon_reports_overruns_as_an_event(broker, daemon):
         assert event["period_s"] == pytest.approx(0.002)
         await api.wait_for(lambda: api.telemetry("loop")[-1]["overruns"] >= event["total"], timeout_s=20,
                            what="the loop stream counting the overruns")
+        assert status_of(broker, "t1")["state"] == "armed"
+        await api.ok("disarm")
         assert status_of(broker, "t1")["state"] == "ready"
 
 

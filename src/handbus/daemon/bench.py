@@ -15,6 +15,11 @@ broker) it starts ``hand-daemon --sim`` and measures, from an aiomqtt client:
 ``--pacing timerfd spin`` runs each broker once per way of clocking the loop (hand-daemon
 ``--pacing``), so the spin's cost and the kernel timer's are compared in one run.
 
+Rate sets (``--rate-sets``): ``default`` is the daemon as started, ready and idle (its loop
+ticks every fifth period: daemon/idle_clock.py); ``full`` the same telemetry with
+``--idle-rate 0``, the loop at every period, which is what an armed rig costs; ``high``
+every node at 500 Hz (which keeps the loop at every period by itself).
+
 The machine's other load counts in every figure: run it on a quiet machine for numbers
 to compare.
 """
@@ -48,6 +53,9 @@ from handbus.rig_catalog import packaged_rig
 
 REFERENCE_RIG = packaged_rig("reference")
 HIGH_RATES = ["servo_amp=500", "ball_screw_table=500", "ft_board=500", "tactile_array=500"]
+#: hand-daemon arguments of each rate set (see the module docstring).
+RATE_SETS = {"default": [], "full": ["--idle-rate", "0"],
+             "high": [a for r in HIGH_RATES for a in ("--telemetry-rate", r)]}
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -310,10 +318,10 @@ async def run(args) -> list[dict]:
     results = []
     with tempfile.TemporaryDirectory(prefix="hand-daemon-bench-") as tmp:
         tmp = Path(tmp)
-        rate_sets = [r for r in (("default", []), ("high", HIGH_RATES)) if r[0] in getattr(args, "rate_sets", ("default", "high"))]
+        rate_sets = [r for r in RATE_SETS.items() if r[0] in getattr(args, "rate_sets", tuple(RATE_SETS))]
         for pacing, (label, rates) in itertools.product(args.pacing, rate_sets):
             args.current_pacing = pacing
-            extra = [a for r in rates for a in ("--telemetry-rate", r)]
+            extra = list(rates)
             if "mosquitto" in args.brokers:
                 port = free_port()
                 broker = start_mosquitto(tmp, port)
@@ -343,6 +351,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--requests", type=int, default=300, help="info round trips per broker")
     p.add_argument("--window", type=float, default=10.0, help="s of telemetry counted")
     p.add_argument("--brokers", nargs="+", default=["mosquitto", "embedded"], choices=["mosquitto", "embedded"])
+    p.add_argument("--rate-sets", nargs="+", default=list(RATE_SETS), choices=list(RATE_SETS),
+                   help="default: idle as started; full: --idle-rate 0 (what an armed rig costs); high: "
+                        "every node at 500 Hz (default: all three)")
     p.add_argument("--pacing", nargs="+", default=["timerfd"], choices=PACING_MODES,
                    help="how the daemon's loop is clocked (hand-daemon --pacing); several: one run each")
     args = p.parse_args(argv)

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from handbus.controllers.runtime import ControlLoop
+from handbus.protocol.cia402 import PowerState
 from handbus.devices.rig import Rig
 from handbus.bus.bus_lock import BusLock
 from handbus.rig_binding import bound_roles
@@ -47,6 +48,7 @@ from handbus.daemon import controllers as ctl
 from handbus.daemon.commands import CommandError, CommandHandlers, error, ok
 from handbus.daemon.control_thread import ControlThread, Outbox
 from handbus.daemon.events import EventSource
+from handbus.daemon.idle_clock import DEFAULT_IDLE_RATE_HZ, IdleClock
 from handbus.daemon.lifecycle import DaemonLifecycle
 from handbus.daemon.motion import DaemonMotion
 from handbus.daemon.link_process import LinkProcess
@@ -93,6 +95,7 @@ class DaemonOptions:
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
     recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
     rt_priority: int | None = field(default_factory=env_priority)   # control thread SCHED_FIFO
+    idle_rate_hz: float = DEFAULT_IDLE_RATE_HZ   # --idle-rate: the slowest an idle rig's loop ticks (0: never)
 
 
 class Daemon(DaemonLifecycle, DaemonMotion):
@@ -108,6 +111,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self.rig: Rig | None = None
         self.loop: ControlLoop | None = None
         self.ticker: DaemonTicker | None = None
+        self.idle_clock: IdleClock | None = None    # the loop's stride while the rig is idle
         self.sampler: TelemetrySampler | None = None
         self.events: EventSource | None = None
         self.link: LinkProcess | None = None       # the MQTT session, in its own process
@@ -161,8 +165,22 @@ class Daemon(DaemonLifecycle, DaemonMotion):
                 "controller": grasp, "selected_controller": self.selected, "active": active,
                 "recording": self.recorder is not None}
 
+    def rig_idle(self) -> bool:
+        """Nothing can move and nothing needs the control rate (idle_clock.py): ready, every
+        drive disabled, nothing recording, no request being served."""
+        if self.state.state != RigState.READY or self.recorder is not None or self._request_tasks:
+            return False
+        return not any(d.power_state == PowerState.OPERATION_ENABLED for d in self.rig.drives)
+
+    def update_clock(self) -> None:
+        """Control thread: the loop's stride for what the rig does now (at each status change,
+        each request, and every supervisor turn)."""
+        if self.idle_clock is not None and self.rig is not None:
+            self.idle_clock.update(self.rig_idle())
+
     def status_changed(self) -> None:
         """Control thread: snapshot the status here, where it changes, and publish it there."""
+        self.update_clock()
         snapshot = self.status()
         self._status_snapshot = snapshot
         self.refresh_info()
@@ -347,7 +365,12 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self._take_stop()            # an estop that arrived meanwhile goes first
         task = asyncio.create_task(self._serve_request(request, params))
         self._request_tasks.add(task)
-        task.add_done_callback(self._request_tasks.discard)
+        task.add_done_callback(self._request_done)
+        self.update_clock()          # at the control rate while it runs (a tare's samples)
+
+    def _request_done(self, task: asyncio.Task) -> None:
+        self._request_tasks.discard(task)
+        self.update_clock()
 
     async def _serve_request(self, request: Request, params: dict) -> None:
         """Control thread: execute, then hand the reply to the main thread to send."""

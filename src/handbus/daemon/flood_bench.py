@@ -16,7 +16,9 @@ Printed: the rates achieved, the loop's p99 period error idle and flooded (media
 worst of the per-second figures) and their ratio, the loop rate, overruns and late ticks
 counted during the flood, replies received (ok / busy), and whether the rig left ready or
 a fault event came: the flood must leave it ready. Other load on the machine counts in
-every figure; no figure is asserted.
+every figure; no figure is asserted. The daemon runs with ``--idle-rate 0``: a ready rig's
+loop would otherwise tick every fifth period (daemon/idle_clock.py), and this measures the
+500 Hz loop.
 """
 
 from __future__ import annotations
@@ -147,7 +149,8 @@ def summary(messages: list[dict]) -> dict:
 def run(args) -> dict:
     with tempfile.TemporaryDirectory(prefix="flood-bench-") as tmp:
         tmp = Path(tmp)
-        with daemon_on_broker(tmp, RIG, args.broker, scheduling=args.scheduling) as (port, daemon, broker):
+        with daemon_on_broker(tmp, RIG, args.broker, "--idle-rate", "0",
+                              scheduling=args.scheduling) as (port, daemon, broker):
             watch = Watch(port)
             try:
                 deadline = time.monotonic() + 120

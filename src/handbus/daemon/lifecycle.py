@@ -47,6 +47,7 @@ from handbus.daemon.sim_child import SimChild, relaxed_timers
 from handbus.daemon.sim_recovery import SimWatch
 from handbus.daemon.state_machine import RigState
 from handbus.daemon.telemetry import TelemetrySampler, parse_rates
+from handbus.daemon.idle_clock import IdleClock
 from handbus.daemon.ticker import DaemonTicker
 
 #: Free-running (--cycle-inputs this-sync): the longest a period waits for its SYNC's answers,
@@ -104,6 +105,7 @@ class DaemonLifecycle:
                     self.loop.deactivate(jog)
                     del self._jogs[axis]
             self._update_activity()
+            self.update_clock()      # a drive disabled or enabled by itself (a watchdog, a fault)
             now = time.monotonic()
             if now >= next_info:
                 next_info = now + INFO_REFRESH_S
@@ -250,6 +252,7 @@ class DaemonLifecycle:
         self.sampler = TelemetrySampler(self.rig, lambda: self.loop.stats, self.ticker, rates, self._emit_telemetry)
         self.events = EventSource(self.rig, self._emit_event, lambda: self.sampler.rig_time, self._on_fault)
         self.ticker.on_period = self.sampler.on_period
+        self.idle_clock = IdleClock(self.ticker, self.rig.period_s, self.sampler.decimations, self.opts.idle_rate_hz)
         if self.opts.foxglove is not None:
             from handbus.daemon.live_view import LiveView
             self.live_view = LiveView(self, self.opts.foxglove)

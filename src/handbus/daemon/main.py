@@ -25,12 +25,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import math
 import sys
 from pathlib import Path
 
 from handbus.errors import ConfigError, HandbusError
 from handbus.cli_common import EXIT_BAD_INPUT, EXIT_FAILED, Parser
 from handbus.daemon.broker_choice import refuse_two_brokers
+from handbus.daemon.idle_clock import DEFAULT_IDLE_RATE_HZ
 from handbus.daemon.sim_child import SIM_CLOCKS
 from handbus.controllers.runtime.timer_ticker import PACING_MODES
 
@@ -92,9 +94,23 @@ def _parser() -> argparse.ArgumentParser:
                         "machine without timerfd) (default: %(default)s)")
     p.add_argument("--spin-s", type=float, default=0.0005,
                    help="--pacing spin: s of yield-spin before each deadline (default: %(default)s)")
+    p.add_argument("--idle-rate", type=_idle_rate, default=DEFAULT_IDLE_RATE_HZ, metavar="HZ",
+                   help="the slowest the loop ticks while the rig is ready, every drive disabled, nothing "
+                        "recording and no request running; it is back at the control rate before anything "
+                        "moves (0: always the control rate) (default: %(default)s)")
     p.add_argument("--max-backoff", type=float, default=5.0, help="longest wait between broker reconnects, s")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
+
+
+def _idle_rate(text: str) -> float:
+    try:
+        hz = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of Hz") from None
+    if not math.isfinite(hz) or hz < 0:
+        raise argparse.ArgumentTypeError(f"{text}: give 0 (never idle) or a rate in Hz above 0")
+    return hz
 
 
 def _check_broker_files(parser, args) -> None:
@@ -172,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                             tls=tls, presence_timeout_s=args.presence_timeout, tare_at_start=not args.no_tare,
                             spin_s=args.spin_s, pacing=args.pacing, max_backoff_s=args.max_backoff,
                             sim_port=args.sim_port, sim_clock=args.sim_clock, cycle_inputs=args.cycle_inputs,
-                            foxglove=foxglove, recordings_dir=args.recordings_dir)
+                            foxglove=foxglove, recordings_dir=args.recordings_dir, idle_rate_hz=args.idle_rate)
     try:
         daemon = Daemon(options)
         from handbus.daemon.telemetry import parse_rates

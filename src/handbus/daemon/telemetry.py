@@ -1,5 +1,5 @@
 """Telemetry: per-device samples decimated from the control period, each with its own
-``seq`` (0, 1, 2, ... per device) and ``t``, the rig's clock (SYNC count x period, s).
+``seq`` (0, 1, 2, ... per device) and ``t``, the rig's clock (the loop's periods x period, s).
 
 Sampling rides on the loop's tick (``on_period`` is called once per control period after
 the tick), so a device at R Hz is sampled every round(1 / (R T)) periods: the rate is exact
@@ -156,12 +156,18 @@ class TelemetrySampler:
         self.rates = dict(rates)
         self._every = {d: max(1, round(1.0 / (hz * self._period))) for d, hz in rates.items() if hz > 0}
 
+    def decimations(self) -> list[int]:
+        """Every stream's sampling interval in periods (idle_clock.py keeps them exact)."""
+        return list(self._every.values())
+
     def effective_rates(self) -> dict[str, float]:
         return {d: round(1.0 / (n * self._period), 3) for d, n in self._every.items()}
 
     @property
     def rig_time(self) -> float:
-        return self._rig.sync_stats.syncs * self._period
+        """The loop's periods so far x the period: one a lock-step step, and free-running the
+        periods each tick covered (an idle tick covers several; idle_clock.py)."""
+        return self._cycle * self._period
 
     def on_period(self, periods: int = 1) -> None:
         """Called after each tick with the periods it covered (more than one when the loop
@@ -207,11 +213,13 @@ class TelemetrySampler:
         rate = (stats.iterations - last_iter) / max(1e-6, now - last_t)
         lateness = getattr(getattr(self._ticker, "stats", None), "lateness_s", None)
         # The last second's ticks only (the deque keeps 100k).
-        recent = list(itertools.islice(reversed(lateness), max(1, round(1.0 / self._period)))) if lateness else []
+        stride = getattr(self._ticker, "stride", 1)
+        recent = list(itertools.islice(reversed(lateness), max(1, round(1.0 / (self._period * stride))))) if lateness else []
         p99 = float(np.percentile(np.asarray(recent), 99)) if recent else None
         return {"rate_hz": round(rate, 1), "overruns": stats.overruns, "iterations": stats.iterations,
                 "period_error_p99_s": None if p99 is None else round(p99, 6),
-                "late_ticks": getattr(getattr(self._ticker, "stats", None), "late_ticks", 0)}
+                "late_ticks": getattr(getattr(self._ticker, "stats", None), "late_ticks", 0),
+                "stride": stride}
 
     def close(self) -> None:
         self._bus.close()

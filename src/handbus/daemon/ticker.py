@@ -37,6 +37,20 @@ class DaemonTicker:
         self.pacing = "timerfd" if isinstance(self._paced, TimerFdTicker) else "spin"
         self.on_period = None
 
+    @property
+    def can_stride(self) -> bool:
+        """Whether the loop can tick every n-th period (idle_clock.py): free-running on the
+        kernel's timer. Lock-step steps the rig one period per tick; the spin stays as is."""
+        return not self.rig.lock_step and hasattr(self._paced, "set_stride")
+
+    @property
+    def stride(self) -> int:
+        return getattr(self._paced, "stride", 1)
+
+    def set_stride(self, stride: int) -> None:
+        if self.can_stride:
+            self._paced.set_stride(stride)
+
     def _sync(self) -> None:
         if self.before_sync is not None:
             self.before_sync()

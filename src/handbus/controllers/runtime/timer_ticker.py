@@ -10,6 +10,10 @@ read returns how many expirations happened since the last one, which is exactly 
 "periods passed" a tick reports after an overrun (late ticks and skipped slots are counted
 as PacedTicker counts them; the schedule keeps its phase and never bursts to catch up).
 
+A stride (``set_stride``) makes it tick every n-th period of the same schedule: an idle
+daemon's loop wakes 100 times a second instead of 500 (issue 15), and a tick reports the
+periods that passed, so whoever counts rig time in periods keeps counting right.
+
 Linux only (timerfd_create is a Linux system call; Python gets os.timerfd_* only in 3.13,
 so this calls libc through ctypes). `make_free_running_ticker` falls back to PacedTicker
 where the timerfd cannot be had, and says so in the log.
@@ -106,10 +110,17 @@ class TimerFdTicker:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._waiter: asyncio.Future | None = None
         self._deadline: float | None = None     # the next expiry not consumed yet
+        self._last: float | None = None         # the deadline the last tick was for
+        self.stride = 1                         # ticks every stride-th period (set_stride)
+        self._next_stride = 1
 
     # -- the timer -------------------------------------------------------------------------
+    @property
+    def interval_s(self) -> float:
+        return self.period_s * self.stride
+
     def _arm(self, first: float) -> None:
-        spec = _Itimerspec(_timespec(self.period_s), _timespec(first))
+        spec = _Itimerspec(_timespec(self.interval_s), _timespec(first))
         if _load_libc().timerfd_settime(self._fd, _TFD_TIMER_ABSTIME, ctypes.byref(spec), None) != 0:
             err = ctypes.get_errno()
             raise OSError(err, f"timerfd_settime: {os.strerror(err)}")
@@ -118,6 +129,14 @@ class TimerFdTicker:
     def restart(self) -> None:
         """Forget the schedule: the next tick is one period after the next tick() call."""
         self._deadline = None
+        self._last = None
+
+    def set_stride(self, stride: int) -> None:
+        """Tick every ``stride``-th period of the same grid, from the next tick on (so within
+        one interval of the stride in force: at 500 Hz with stride 5, 10 ms at most)."""
+        if not isinstance(stride, int) or isinstance(stride, bool) or stride < 1:
+            raise ValueError(f"stride must be a whole number of periods >= 1, got {stride!r}")
+        self._next_stride = stride
 
     def _expirations(self) -> int:
         try:
@@ -153,18 +172,25 @@ class TimerFdTicker:
                 self._waiter = None
             expired = self._expirations()
         now = monotonic()
-        deadline = self._deadline + (expired - 1) * self.period_s    # the latest expiry
+        deadline = self._deadline + (expired - 1) * self.interval_s    # the latest expiry
+        # The periods since the last tick's deadline: expirations x stride, also across a
+        # change of stride (the schedule was re-armed from that deadline).
+        periods = expired * self.stride if self._last is None else max(1, round((deadline - self._last) / self.period_s))
+        self._last = deadline
         if late:
             self.stats.late_ticks += 1
-        self.stats.skipped_periods += expired - 1
-        self._deadline = deadline + self.period_s
+        self.stats.skipped_periods += (expired - 1) * self.stride
+        self._deadline = deadline + self.interval_s
+        if self._next_stride != self.stride:
+            self.stride = self._next_stride
+            self._arm(deadline + self.interval_s)
         self.stats.ticks += 1
         self.stats.lateness_s.append(max(0.0, now - deadline))
         if self._on_deadline is not None:
             self._on_deadline()
         if late:
             await asyncio.sleep(0)    # as PacedTicker: a loop that always overruns still yields
-        return expired
+        return periods
 
     def close(self) -> None:
         if self._fd < 0:

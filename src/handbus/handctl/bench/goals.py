@@ -64,13 +64,19 @@ def daemon_rows(window_s: float) -> list[Row]:
     from handbus.daemon import bench as daemon_bench
 
     args = argparse.Namespace(requests=50, window=window_s, brokers=["mosquitto", "embedded"], pacing=["timerfd"],
-                              rate_sets=("default",))
+                              rate_sets=("default", "full"))
     results = asyncio.run(daemon_bench.run(args))
-    by = {r["broker"]: r for r in results}
-    cpu = [by[b]["daemon_cpu_percent"] for b in ("mosquitto", "embedded")]
-    rss = [by[b]["daemon_rss_mb"] for b in ("mosquitto", "embedded")]
-    return [Row("daemon CPU, reference rig --sim, default telemetry (Mosquitto / embedded)",
+    by = {(r["rates"], r["broker"]): r for r in results}
+
+    def figures(rates: str, key: str) -> list[float]:
+        return [by[(rates, b)][key] for b in ("mosquitto", "embedded")]
+
+    cpu, full, rss = figures("default", "daemon_cpu_percent"), figures("full", "daemon_cpu_percent"), \
+        figures("default", "daemon_rss_mb")
+    return [Row("daemon CPU, reference rig --sim, default telemetry, ready (Mosquitto / embedded)",
                 f"{cpu[0]:.1f} / {cpu[1]:.1f} % of a core", "<= 10 %", max(cpu) <= 10.0),
+            Row("  same, the loop at every period (--idle-rate 0: what an armed rig costs)",
+                f"{full[0]:.1f} / {full[1]:.1f} % of a core", "<= 10 %", max(full) <= 10.0),
             Row("daemon RSS (Mosquitto / embedded)", f"{rss[0]:.0f} / {rss[1]:.0f} MB", "<= 150 MB", max(rss) <= 150.0)]
 
 
