@@ -53,9 +53,7 @@ class IdleClock:
                  idle_rate_hz: float = DEFAULT_IDLE_RATE_HZ):
         if idle_rate_hz < 0:
             raise ValueError(f"the idle rate must be >= 0 Hz (0: never idle), got {idle_rate_hz:g}")
-        self._ticker = ticker
-        self._period_s = period_s
-        self._decimations = decimations
+        self._ticker, self._period_s, self._decimations = ticker, period_s, decimations
         self.idle_rate_hz = idle_rate_hz
         self.stride = 1
         self.enabled = idle_rate_hz > 0 and ticker.can_stride
