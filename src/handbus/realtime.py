@@ -9,6 +9,13 @@ holds the CPU, and a controller clocked by the wall then acts on a world that ru
 it (docs/design-decisions.md, "The hand through a free-running daemon").
 
 Refused (no root, no CAP_SYS_NICE): a warning, and the thread runs at normal priority.
+
+``HANDBUS_RT_CPUS=LIST`` (e.g. ``1`` or ``2-3``) pins the same threads to those CPUs. It
+is for a machine with a core reserved for them (the kernel's ``isolcpus=``, or systemd's
+``CPUAffinity=`` keeping everything else off it): there nothing but the timed threads runs
+on that core, so a busy network, broker or recorder on the other cores cannot delay a tick
+(docs/design-decisions.md, "The control loop under a flood"). Pinning alone, without the
+rest kept off, only narrows where the thread may run.
 """
 
 from __future__ import annotations
@@ -16,11 +23,12 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["ENV", "env_priority", "enter_fifo"]
+__all__ = ["CPUS_ENV", "ENV", "enter_fifo", "env_cpus", "env_priority", "parse_cpus", "pin_thread"]
 
 log = logging.getLogger(__name__)
 
 ENV = "HANDBUS_RT_PRIORITY"
+CPUS_ENV = "HANDBUS_RT_CPUS"
 
 
 def env_priority() -> int | None:
@@ -50,4 +58,50 @@ def enter_fifo(priority: int | None, what: str) -> bool:
                     what, priority, exc)
         return False
     log.info("%s runs under SCHED_FIFO priority %d", what, priority)
+    return True
+
+
+def parse_cpus(text: str) -> frozenset[int]:
+    """``"1"``, ``"0,2"``, ``"2-3"`` -> the CPU numbers; ValueError saying what to write."""
+    cpus: set[int] = set()
+    for part in text.replace(" ", "").split(","):
+        first, dash, last = part.partition("-")
+        if not first.isdigit() or (dash and not last.isdigit()):
+            raise ValueError(f"{text!r}: write CPU numbers and ranges, e.g. 1 or 0,2 or 2-3")
+        low, high = int(first), int(last) if dash else int(first)
+        if high < low:
+            raise ValueError(f"{text!r}: the range {part} runs backwards")
+        cpus.update(range(low, high + 1))
+    return frozenset(cpus)
+
+
+def env_cpus() -> frozenset[int] | None:
+    """HANDBUS_RT_CPUS as a set of this machine's CPUs, or None (unset, or none of them here:
+    a warning, not a refusal to start)."""
+    value = os.environ.get(CPUS_ENV, "").strip()
+    if not value:
+        return None
+    try:
+        cpus = parse_cpus(value)
+    except ValueError as exc:
+        log.warning("%s ignored: %s", CPUS_ENV, exc)
+        return None
+    present = cpus & set(range(os.cpu_count() or 1))
+    if not present:
+        log.warning("%s=%r ignored: this machine has CPUs 0-%d", CPUS_ENV, value, (os.cpu_count() or 1) - 1)
+        return None
+    return frozenset(present)
+
+
+def pin_thread(cpus: frozenset[int] | None, what: str) -> bool:
+    """Pin the calling thread (only; threads it starts later inherit it) to ``cpus``; None
+    does nothing. True when it took effect; refused, logged as a warning."""
+    if cpus is None:
+        return False
+    try:
+        os.sched_setaffinity(0, cpus)
+    except (OSError, AttributeError) as exc:
+        log.warning("%s is not pinned to CPUs %s (%s)", what, sorted(cpus), exc)
+        return False
+    log.info("%s runs on CPU(s) %s", what, ",".join(map(str, sorted(cpus))))
     return True

@@ -1,5 +1,6 @@
 """The control thread's scheduling (handbus.daemon.control_thread): HANDBUS_RT_PRIORITY
-puts that thread, and only it, under SCHED_FIFO when the process may; else it says so."""
+puts that thread, and only it, under SCHED_FIFO when the process may; else it says so.
+HANDBUS_RT_CPUS pins that thread, and only it, to the CPUs given."""
 
 from __future__ import annotations
 
@@ -7,8 +8,11 @@ import logging
 import os
 import threading
 
+import pytest
+
 from handbus.daemon.control_thread import ControlThread
 from handbus.daemon.daemon import DaemonOptions
+from handbus.realtime import parse_cpus, pin_thread
 
 
 def _fifo_allowed() -> bool:
@@ -62,3 +66,49 @@ def test_the_priority_comes_from_the_environment_and_a_bad_value_is_ignored(monk
         assert DaemonOptions(rig_path="x").rt_priority is None
     monkeypatch.delenv("HANDBUS_RT_PRIORITY")
     assert DaemonOptions(rig_path="x").rt_priority is None
+
+
+def _affinity_in(control: ControlThread) -> set[int]:
+    seen, done = [], threading.Event()
+    control.call_soon(lambda: (seen.append(os.sched_getaffinity(0)), done.set()))
+    assert done.wait(10)
+    return seen[0]
+
+
+def test_rt_cpus_pin_the_control_thread_alone(caplog):
+    before = os.sched_getaffinity(0)
+    target = frozenset({max(before)})
+    with caplog.at_level(logging.INFO, logger="handbus.realtime"):
+        control = ControlThread("test-pin", switch_interval_s=None, rt_cpus=target).start()
+    try:
+        assert _affinity_in(control) == target
+        assert f"runs on CPU(s) {max(before)}" in caplog.text
+        assert os.sched_getaffinity(0) == before          # the main thread is untouched
+    finally:
+        control.stop()
+
+
+def test_the_cpus_come_from_the_environment_and_a_bad_or_absent_one_is_ignored(monkeypatch, caplog):
+    last = (os.cpu_count() or 1) - 1
+    monkeypatch.setenv("HANDBUS_RT_CPUS", str(last))
+    assert DaemonOptions(rig_path="x").rt_cpus == frozenset({last})
+    monkeypatch.setenv("HANDBUS_RT_CPUS", f"0-{last + 5}")       # the ones this machine has
+    assert DaemonOptions(rig_path="x").rt_cpus == frozenset(range(last + 1))
+    with caplog.at_level(logging.WARNING, logger="handbus.realtime"):
+        for bad in ("one", "3-1", f"{last + 1}"):
+            monkeypatch.setenv("HANDBUS_RT_CPUS", bad)
+            assert DaemonOptions(rig_path="x").rt_cpus is None
+    assert "HANDBUS_RT_CPUS ignored" in caplog.text and "this machine has CPUs" in caplog.text
+    monkeypatch.delenv("HANDBUS_RT_CPUS")
+    assert DaemonOptions(rig_path="x").rt_cpus is None
+    assert pin_thread(None, "nothing") is False
+
+
+def test_cpu_lists_and_ranges_parse_and_bad_ones_say_what_to_write():
+    assert parse_cpus("1") == {1} and parse_cpus("0,2") == {0, 2} and parse_cpus("2-4") == {2, 3, 4}
+    assert parse_cpus("0, 2-3") == {0, 2, 3}
+    for bad in ("", "a", "1-", "-1", "1,,2"):
+        with pytest.raises(ValueError, match="write CPU numbers"):
+            parse_cpus(bad)
+    with pytest.raises(ValueError, match="backwards"):
+        parse_cpus("3-1")

@@ -1,6 +1,7 @@
 """hand-sim's scheduling (handbus.realtime): with HANDBUS_RT_PRIORITY (hand-daemon --sim passes
 its own environment on) or --rt-priority, the simulation thread, and only it, runs under
-SCHED_FIFO when the process may; refused, it says so and runs at normal priority."""
+SCHED_FIFO when the process may; refused, it says so and runs at normal priority. With
+HANDBUS_RT_CPUS, that thread alone is pinned to those CPUs."""
 
 from __future__ import annotations
 
@@ -74,3 +75,33 @@ def test_a_bad_priority_is_refused_by_hand_sim_saying_what_to_give():
     result = subprocess.run([sys.executable, "-m", "handbus.firmware_sim.cli", "--rt-priority", "0"],
                             capture_output=True, text=True)
     assert result.returncode == 2 and "not a SCHED_FIFO priority: give a whole number 1..99" in result.stderr
+
+
+def _affinities(pid: int) -> dict[str, set[int]]:
+    """Thread -> the CPUs it may run on (sched_getaffinity of each task)."""
+    return {task.name: os.sched_getaffinity(int(task.name)) for task in Path(f"/proc/{pid}/task").iterdir()}
+
+
+def test_rt_cpus_pin_the_simulation_thread_alone():
+    last = (os.cpu_count() or 1) - 1
+    port = free_udp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "handbus.firmware_sim.cli", "--rig", str(REFERENCE_RIG),
+                             "--interface", "udp_multicast", "--port", str(port), "-v"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "HANDBUS_RT_CPUS": str(last)})
+    try:
+        for line in proc.stdout:
+            if line.strip() == "ready":
+                break
+        for _ in range(200):           # pinned just after "ready"
+            affinities = _affinities(proc.pid)
+            if affinities[str(proc.pid)] == {last}:
+                break
+            time.sleep(0.02)
+    finally:
+        proc.terminate()
+        _, stderr = proc.communicate(timeout=10)
+    assert affinities[str(proc.pid)] == {last}, affinities
+    assert f"simulation thread runs on CPU(s) {last}" in stderr, stderr
+    if last > 0:                        # the others keep what the process was given
+        assert all(cpus == os.sched_getaffinity(0) for tid, cpus in affinities.items() if tid != str(proc.pid))

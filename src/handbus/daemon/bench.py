@@ -221,13 +221,30 @@ def spawn_daemon(rig: str, *extra: str, log: Path, pacing: str = "timerfd",
 class Scheduling:
     """How a bench runs the daemon's process: ``deployed`` as deploy/systemd/hand-daemon.service
     does (Nice=-10 for the daemon and its hand-sim child, the control thread under SCHED_FIFO
-    via HANDBUS_RT_PRIORITY), ``plain`` at the priority of whoever runs the bench."""
+    via HANDBUS_RT_PRIORITY), ``isolated`` the same on a machine with a core reserved for the
+    timed threads (the last CPU: HANDBUS_RT_CPUS pins the control thread and hand-sim's
+    simulation thread there, and everything else this bench starts, the daemon's other threads
+    and processes, the broker and the load, is kept on the other CPUs, as ``isolcpus=`` would
+    keep it), ``plain`` at the priority of whoever runs the bench."""
     name: str
     nice: int = 0
     rt_priority: int | None = None
+    reserve_core: bool = False
+
+    @property
+    def reserved_cpu(self) -> int | None:
+        return (os.cpu_count() or 1) - 1 if self.reserve_core else None
 
     def env(self) -> dict[str, str]:
-        return {"HANDBUS_RT_PRIORITY": str(self.rt_priority)} if self.rt_priority else {}
+        env = {"HANDBUS_RT_PRIORITY": str(self.rt_priority)} if self.rt_priority else {}
+        if self.reserved_cpu is not None:
+            env["HANDBUS_RT_CPUS"] = str(self.reserved_cpu)
+        return env
+
+    def keep_off_reserved(self) -> None:
+        """This process (and so every process it starts) off the reserved core."""
+        if self.reserved_cpu is not None:
+            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)) - {self.reserved_cpu})
 
     def preexec(self) -> None:
         if self.nice:
@@ -243,17 +260,22 @@ class Scheduling:
             os.setpriority(os.PRIO_PROCESS, 0, before)
         except PermissionError:
             return "a negative nice and SCHED_FIFO need root or CAP_SYS_NICE"
+        if self.reserve_core and (os.cpu_count() or 1) < 2:
+            return "reserving a core needs at least two"
         return None
 
 
-SCHEDULINGS = {"deployed": Scheduling("deployed", nice=-10, rt_priority=20), "plain": Scheduling("plain")}
+SCHEDULINGS = {"deployed": Scheduling("deployed", nice=-10, rt_priority=20),
+               "isolated": Scheduling("isolated", nice=-10, rt_priority=20, reserve_core=True),
+               "plain": Scheduling("plain")}
 
 
 def add_scheduling_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduling", choices=sorted(SCHEDULINGS), default="plain",
                         help="deployed: the daemon as deploy/systemd/hand-daemon.service runs it (Nice=-10, the "
-                             "control thread SCHED_FIFO 20; needs root or CAP_SYS_NICE, else plain); plain: at "
-                             "this shell's priority")
+                             "control thread SCHED_FIFO 20; needs root or CAP_SYS_NICE, else plain); isolated: "
+                             "deployed with the last CPU reserved for the timed threads (HANDBUS_RT_CPUS) and "
+                             "everything else this bench starts kept off it; plain: at this shell's priority")
 
 
 def chosen_scheduling(name: str, prog: str) -> Scheduling:
@@ -264,6 +286,7 @@ def chosen_scheduling(name: str, prog: str) -> Scheduling:
         print(f"{prog}: scheduling {name} is not available here ({refused}); the daemon runs plain",
               file=sys.stderr)
         return SCHEDULINGS["plain"]
+    scheduling.keep_off_reserved()
     return scheduling
 
 

@@ -35,7 +35,7 @@ import threading
 import time
 from typing import Any, Callable, Coroutine
 
-from handbus.realtime import enter_fifo
+from handbus.realtime import enter_fifo, pin_thread
 
 log = logging.getLogger(__name__)
 
@@ -48,9 +48,10 @@ class ControlThread:
     """An asyncio event loop running in a daemon thread until ``stop()``."""
 
     def __init__(self, name: str = "control-loop", *, switch_interval_s: float | None = SWITCH_INTERVAL_S,
-                 rt_priority: int | None = None):
+                 rt_priority: int | None = None, rt_cpus: frozenset[int] | None = None):
         self.name = name
         self.rt_priority = rt_priority
+        self.rt_cpus = rt_cpus
         self.switch_interval_s = switch_interval_s
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -103,8 +104,10 @@ class ControlThread:
         the daemon may (root, or CAP_SYS_NICE: deploy/systemd's AmbientCapabilities): on a
         loaded machine the kernel then runs the loop's tick as soon as it is due instead of
         after a time slice of every other runnable process. Refused: logged, and the loop
-        runs at normal priority."""
+        runs at normal priority. Pinned to ``rt_cpus`` when given (HANDBUS_RT_CPUS: a core
+        reserved for it)."""
         enter_fifo(self.rt_priority, "the control thread")
+        pin_thread(self.rt_cpus, "the control thread")
 
     def beat(self) -> None:
         """Called by the control thread's supervisor: it is alive and its loop turns."""

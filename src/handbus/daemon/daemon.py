@@ -41,7 +41,7 @@ from handbus.protocol.cia402 import PowerState
 from handbus.devices.rig import Rig
 from handbus.bus.bus_lock import BusLock
 from handbus.rig_binding import bound_roles
-from handbus.realtime import env_priority
+from handbus.realtime import env_cpus, env_priority
 from handbus.rig_file import load_rig
 from handbus.daemon.api import topics
 from handbus.daemon import controllers as ctl
@@ -95,6 +95,7 @@ class DaemonOptions:
     foxglove: object | None = None     # --foxglove: live_view.LiveViewOptions (None: no live view)
     recordings_dir: Path | None = None  # record_start writes only under it (default --record, else ./recordings)
     rt_priority: int | None = field(default_factory=env_priority)   # control thread SCHED_FIFO
+    rt_cpus: frozenset[int] | None = field(default_factory=env_cpus)  # control thread pinned (HANDBUS_RT_CPUS)
     idle_rate_hz: float = DEFAULT_IDLE_RATE_HZ   # --idle-rate: the slowest an idle rig's loop ticks (0: never)
 
 
@@ -115,7 +116,7 @@ class Daemon(DaemonLifecycle, DaemonMotion):
         self.sampler: TelemetrySampler | None = None
         self.events: EventSource | None = None
         self.link: LinkProcess | None = None       # the MQTT session, in its own process
-        self.control = ControlThread(rt_priority=options.rt_priority)
+        self.control = ControlThread(rt_priority=options.rt_priority, rt_cpus=options.rt_cpus)
         self.stop_signal = StopSignal(self.control.call_soon)   # link -> control thread, first
         self.stop_signal.on_wake = self._take_stop
         self.outbox: Outbox | None = None          # set by run(): control thread -> main thread

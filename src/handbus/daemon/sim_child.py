@@ -23,6 +23,7 @@ import asyncio
 import ctypes
 import json
 import logging
+import os
 import shutil
 import signal
 import sys
@@ -32,6 +33,7 @@ from pathlib import Path
 
 from handbus.bus.config import free_udp_port
 from handbus.daemon.child_stop import terminate_child
+from handbus.realtime import CPUS_ENV
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +119,10 @@ class SimChild:
             "--interface", "udp_multicast", "--port", str(self.port), "--clock", self.clock,
             "--control-socket", str(self.control_socket),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, preexec_fn=_die_with_parent,
-            start_new_session=True)   # a Ctrl-C to the terminal reaches the daemon only; it stops the child
+            start_new_session=True,   # a Ctrl-C to the terminal reaches the daemon only; it stops the child
+            # The emulated hardware is not the loop: it keeps HANDBUS_RT_PRIORITY (it answers
+            # SYNCs for microcontrollers) but not the core reserved for the control thread.
+            env={k: v for k, v in os.environ.items() if k != CPUS_ENV})
         self.starts += 1
         log.info("hand-sim pid %d on udp_multicast port %d (free-running)", self.proc.pid, self.port)
         # stderr is read from the start: its lines are the reason when the child gives up, and

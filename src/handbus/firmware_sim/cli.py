@@ -25,7 +25,7 @@ import time
 
 from handbus.bus import BusConfig, open_bus
 from handbus.errors import HandbusError
-from handbus.realtime import enter_fifo, env_priority
+from handbus.realtime import enter_fifo, env_cpus, env_priority, pin_thread
 from handbus.rig_file import CLOCK_MODES, load_rig
 from handbus.firmware_sim.assembly import build_emulated_rig, build_world
 from handbus.firmware_sim.bus_probe import taken_message, taken_node_ids
@@ -118,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     threading.Thread(target=watchdog, daemon=True).start()
     # After the watchdog and control-socket threads started: they stay at normal priority.
     enter_fifo(args.rt_priority if args.rt_priority is not None else env_priority(), "hand-sim's simulation thread")
+    pin_thread(env_cpus(), "hand-sim's simulation thread")
     try:
         host.run_forever()
     finally:
