@@ -23,7 +23,8 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["CPUS_ENV", "ENV", "enter_fifo", "env_cpus", "env_priority", "parse_cpus", "pin_thread"]
+__all__ = ["CPUS_ENV", "ENV", "enter_fifo", "env_cpus", "env_priority", "parse_cpus", "pin_main_thread", "pin_thread",
+           "release_child"]
 
 log = logging.getLogger(__name__)
 
@@ -105,3 +106,30 @@ def pin_thread(cpus: frozenset[int] | None, what: str) -> bool:
         return False
     log.info("%s runs on CPU(s) %s", what, ",".join(map(str, sorted(cpus))))
     return True
+
+
+#: Where the process was started, once its main thread was pinned (pin_main_thread): where
+#: the processes it starts go (release_child), never onto the reserved core.
+_launch_cpus: frozenset[int] | None = None
+
+
+def pin_main_thread(cpus: frozenset[int] | None, what: str) -> bool:
+    """``pin_thread`` for the thread that starts the process's children: they are put back
+    on the CPUs the process was started on by ``release_child``."""
+    global _launch_cpus
+    before = frozenset(os.sched_getaffinity(0))
+    if not pin_thread(cpus, what):
+        return False
+    _launch_cpus = before
+    return True
+
+
+def release_child(pid: int) -> None:
+    """A child just started by a pinned main thread: back to the CPUs the process was
+    started on (it inherited the reserved core). Nothing when nothing was pinned."""
+    if _launch_cpus is None:
+        return
+    try:
+        os.sched_setaffinity(pid, _launch_cpus)
+    except OSError as exc:          # it exited already, or the kernel refused: it stays pinned
+        log.warning("child %d stays on the reserved CPUs (%s)", pid, exc)

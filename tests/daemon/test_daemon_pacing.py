@@ -7,6 +7,9 @@ matter: python -m handbus.daemon.bench --pacing timerfd spin.)"""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
 
 from daemon_fixtures import Api, DaemonProcess, broker, running_daemon  # noqa: F401 (fixture)
@@ -85,6 +88,30 @@ async def test_idle_rate_zero_keeps_the_control_rate(broker, tmp_path):
             loop = await api.wait_for(lambda: _at_least(3, api.telemetry("loop")), what="three loop messages")
             assert {m["stride"] for m in loop} == {1}
             assert _ticks_per_period(loop) > 0.2, loop
+
+
+def _children(pid: int) -> list[int]:
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a reserved core needs two")
+async def test_a_reserved_core_holds_the_control_and_main_threads_and_no_child(broker, tmp_path):
+    """HANDBUS_RT_CPUS (realtime.py): the control thread and the main thread, which share
+    the interpreter lock, run on the reserved core; the link process and hand-sim are put
+    back where the daemon was started."""
+    last = os.cpu_count() - 1
+    with running_daemon(broker, "pin1", tmp_path, env={"HANDBUS_RT_CPUS": str(last)}) as d:
+        async with Api(broker, "pin1") as api:
+            await api.ok("info")            # up and serving
+        pid = d.proc.pid
+        threads = {int(t.name): os.sched_getaffinity(int(t.name)) for t in Path(f"/proc/{pid}/task").iterdir()}
+        assert threads[pid] == {last}, threads
+        assert sum(cpus == {last} for cpus in threads.values()) >= 2, threads      # main + control
+        children = _children(pid)
+        assert len(children) >= 2, children                                         # link, hand-sim
+        assert all(os.sched_getaffinity(c) == os.sched_getaffinity(0) for c in children)
+        log = d.log()
+        assert f"the control thread runs on CPU(s) {last}" in log and f"main thread runs on CPU(s) {last}" in log
 
 
 @pytest.mark.parametrize("rate", ["-1", "fast", "nan"])

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from handbus.daemon.child_stop import terminate_child
+from handbus.realtime import release_child
 
 if TYPE_CHECKING:
     from handbus.daemon.credentials import Credential
@@ -74,6 +75,7 @@ class BrokerProcess:
             *self._argv(), stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.PIPE,
             start_new_session=True)     # Ctrl-C reaches the daemon, which stops the broker last
+        release_child(self.proc.pid)     # off the reserved core (realtime.py)
         self.proc.stdin.write(self.daemon.password.encode() + b"\n")   # never in argv or the environment
         await self.proc.stdin.drain()
         self.proc.stdin.close()

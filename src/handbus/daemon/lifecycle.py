@@ -33,6 +33,7 @@ from handbus.devices.tactile import TactileArray
 from handbus.bus import BusConfig
 from handbus.bus.bus_lock import BusLock, bus_key
 from handbus.rig_binding import bound_roles
+from handbus.realtime import pin_main_thread
 from handbus.rig_budget import rig_bus_budget
 from handbus.daemon import controllers as ctl
 from handbus.daemon import systemd
@@ -155,6 +156,10 @@ class DaemonLifecycle:
     # -- life cycle (main thread) ---------------------------------------------------------
     async def run(self) -> int:
         self._main_loop = loop = asyncio.get_running_loop()
+        # The main thread shares the interpreter lock with the control thread: beside it on
+        # the reserved core, a main thread preempted elsewhere while it holds the lock cannot
+        # keep the control thread waiting (docs/design-decisions.md). Its children go back.
+        pin_main_thread(self.opts.rt_cpus, "the daemon's main thread")
         self.outbox = Outbox(loop)
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_stop, sig.name)

@@ -43,6 +43,7 @@ from typing import Callable
 
 from handbus.daemon.link_wire import FrameReader, frame
 from handbus.daemon.mqtt_link import BrokerUrl, Request, TlsOptions
+from handbus.realtime import release_child
 
 log = logging.getLogger(__name__)
 
@@ -210,6 +211,7 @@ class LinkProcess:
         finally:
             if stop_fd is not None:
                 os.close(stop_fd)         # the child's now: its end of file tells the control thread
+        release_child(proc.pid)     # off the reserved core (realtime.py)
         self._proc = proc
         proc.stdin.write(frame(("config", {**self._config, "status": self._status(), "stats_base": dict(self._base)})))
         if self._info is not None:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from handbus.bus.config import free_udp_port
 from handbus.daemon.child_stop import terminate_child
-from handbus.realtime import CPUS_ENV
+from handbus.realtime import CPUS_ENV, release_child
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +72,14 @@ def describe_exit(code: int | None) -> str:
         except ValueError:
             return f"killed by signal {-code}"
     return f"exit status {code}"
+
+
+def _sim_environment() -> dict[str, str]:
+    """hand-sim's environment: the daemon's, HANDBUS_RT_PRIORITY included (it answers SYNCs
+    for microcontrollers), but not the core reserved for the loop (HANDBUS_RT_CPUS). Sharing
+    it was measured: one priority below the control thread, the loop starved the emulator
+    into heartbeat faults under a flood (docs/design-decisions.md)."""
+    return {k: v for k, v in os.environ.items() if k != CPUS_ENV}
 
 
 class SimChildExited(RuntimeError):
@@ -120,9 +128,8 @@ class SimChild:
             "--control-socket", str(self.control_socket),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, preexec_fn=_die_with_parent,
             start_new_session=True,   # a Ctrl-C to the terminal reaches the daemon only; it stops the child
-            # The emulated hardware is not the loop: it keeps HANDBUS_RT_PRIORITY (it answers
-            # SYNCs for microcontrollers) but not the core reserved for the control thread.
-            env={k: v for k, v in os.environ.items() if k != CPUS_ENV})
+            env=_sim_environment())
+        release_child(self.proc.pid)     # off the reserved core (realtime.py)
         self.starts += 1
         log.info("hand-sim pid %d on udp_multicast port %d (free-running)", self.proc.pid, self.port)
         # stderr is read from the start: its lines are the reason when the child gives up, and
