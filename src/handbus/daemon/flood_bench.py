@@ -12,6 +12,11 @@ for ``--window`` s while
   Response Topic: decoded, checked and executed, and answered; refused ``busy`` when more
   than the daemon's in-flight limit wait).
 
+The load comes from mosquitto_pub (``-l``: a line a message) and its replies are read by
+mosquitto_sub (``--clients c``, the default where they are installed): C clients, since on
+two cores Python ones (``--clients paho``) take most of a core to publish 10,000 messages a
+second, and that core is then not the daemon's.
+
 Printed: the rates achieved, the loop's p99 period error idle and flooded (median and
 worst of the per-second figures) and their ratio, the loop rate, overruns and late ticks
 counted during the flood, replies received (ok / busy), and whether the rig left ready or
@@ -26,7 +31,9 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -66,6 +73,73 @@ def _paced(rate: float, seconds: float, send) -> int:
             sent += 1
         time.sleep(TICK_S)
     return sent
+
+
+def _paced_batches(rate: float, seconds: float, send_batch) -> int:
+    """``_paced`` for a sender that takes a burst at once: ``send_batch(n)`` every TICK_S."""
+    sent, start = 0, time.monotonic()
+    while (now := time.monotonic()) - start < seconds:
+        due = int((now - start) * rate)
+        if due > sent:
+            send_batch(due - sent)
+            sent = due
+        time.sleep(TICK_S)
+    return sent
+
+
+def _login_args(login: tuple[str, str] | None) -> list[str]:
+    # The bench's own temporary daemon's operator credential; on the command line of a
+    # child on this machine only, for as long as the bench runs.
+    return ["-u", login[0], "-P", login[1]] if login else []
+
+
+def _c_lines(argv: list[str], rate: float, seconds: float, line: bytes) -> int:
+    """mosquitto_pub -l fed ``rate`` lines a second: each line one message, published by a
+    C client (a paho client needs most of a core for 10,000 messages a second here)."""
+    proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        n = _paced_batches(rate, seconds, lambda k: (proc.stdin.write(line * k), proc.stdin.flush()))
+    finally:
+        proc.stdin.close()
+        proc.wait(30)
+    return n
+
+
+def flood_proc_c(port: int, rate: float, seconds: float, index: int, out) -> None:
+    n = _c_lines(["mosquitto_pub", "-h", "127.0.0.1", "-p", str(port), "-q", "0", "-l", "-t", f"flood/{index}",
+                  "-i", f"flood{index}-{uuid.uuid4().hex[:6]}"], rate, seconds, b"x" * 64 + b"\n")
+    out.put(("flood", n))
+
+
+def command_proc_c(port: int, rate: float, seconds: float, out, login: tuple[str, str] | None = None) -> None:
+    """The command flood from mosquitto_pub, its replies read by mosquitto_sub: the only
+    replies a client may read are reply/<user>/<its client id>, so the requests name the
+    reader's topic as their Response Topic."""
+    root = f"handbus/v1/{RIG}"
+    reader = f"replies-{uuid.uuid4().hex[:6]}"
+    reply_topic = f"{root}/reply/{login[0] if login else 'anonymous'}/{reader}"
+    with tempfile.TemporaryFile() as replies:
+        sub = subprocess.Popen(["mosquitto_sub", "-V", "mqttv5", "-h", "127.0.0.1", "-p", str(port), "-i", reader,
+                                *_login_args(login), "-t", reply_topic], stdout=replies, stderr=subprocess.DEVNULL)
+        time.sleep(0.5)
+        n = _c_lines(["mosquitto_pub", "-V", "mqttv5", "-h", "127.0.0.1", "-p", str(port), "-q", "0", "-l",
+                      "-i", f"commands-{uuid.uuid4().hex[:6]}", *_login_args(login), "-t", f"{root}/cmd/info",
+                      "-D", "publish", "response-topic", reply_topic, "-D", "publish", "correlation-data", "flood"],
+                     rate, seconds, b"{}\n")
+        time.sleep(3.0)                     # the replies still on their way
+        sub.terminate()
+        sub.wait(10)
+        replies.seek(0)
+        counts = {"ok": 0, "busy": 0, "other": 0}
+        for line in replies:
+            try:
+                body = json.loads(line)
+            except ValueError:
+                counts["other"] += 1
+                continue
+            key = "ok" if body.get("ok") else ("busy" if body.get("error", {}).get("code") == "busy" else "other")
+            counts[key] += 1
+    out.put(("commands", n, counts))
 
 
 def flood_proc(port: int, rate: float, seconds: float, index: int, out) -> None:
@@ -163,13 +237,14 @@ def run(args) -> dict:
                 time.sleep(args.window)
                 idle_end = time.monotonic()
                 out = mp.Queue()
-                procs = [mp.Process(target=flood_proc, args=(port, args.flood_rate / args.flood_procs, args.window, i, out))
+                flooder, commander = (flood_proc_c, command_proc_c) if args.clients == "c" else (flood_proc, command_proc)
+                procs = [mp.Process(target=flooder, args=(port, args.flood_rate / args.flood_procs, args.window, i, out))
                          for i in range(args.flood_procs)]
                 # The flood is anonymous (read-only on the embedded broker: it may connect, and its
                 # publishes cost the broker parsing before the ACL drops them); the commands come
                 # from the operator, as a real one's would.
                 login = None if broker is not None else operator_login(tmp)
-                procs.append(mp.Process(target=command_proc, args=(port, args.command_rate, args.window, out, login)))
+                procs.append(mp.Process(target=commander, args=(port, args.command_rate, args.window, out, login)))
                 faults_before, states_before = len(watch.faults), len(watch.states)
                 flood_start = time.monotonic()
                 for p in procs:
@@ -189,8 +264,13 @@ def run(args) -> dict:
                 api = Requests(port, RIG, login)
                 try:
                     # the flood's commands may still be queued at the daemon: "busy" until they drain
+                    reply = {"ok": False, "error": {"code": "none", "message": "no reply"}}
                     for _ in range(30):
-                        reply = api.request("info")
+                        try:
+                            reply = api.request("info")
+                        except RuntimeError as exc:      # the broker still drains the flood
+                            reply = {"ok": False, "error": {"code": "no_reply", "message": str(exc)}}
+                            break
                         if reply["ok"] or reply["error"]["code"] != "busy":
                             break
                         time.sleep(1.0)
@@ -200,7 +280,7 @@ def run(args) -> dict:
                 if args.verbose:
                     print("loop telemetry at (s from the flood's start):",
                           [round(t - flood_start, 1) for t, _ in watch.loop], file=sys.stderr)
-                return {"broker": args.broker, "scheduling": args.scheduling.name, "window_s": args.window, "daemon_log_errors": notable[:10],
+                return {"broker": args.broker, "scheduling": args.scheduling.name, "clients": args.clients, "window_s": args.window, "daemon_log_errors": notable[:10],
                         "flood_msgs_per_s": round(flooded / args.window), "commands_per_s": round(commands[1] / args.window),
                         "replies": commands[2], "daemon_link": link, "idle": idle, "flooded": busy,
                         "p99_ratio_flooded_to_idle": None if ratio is None else round(ratio, 2),
@@ -218,13 +298,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flood-rate", type=float, default=10_000.0, help="messages/s at the broker")
     p.add_argument("--flood-procs", type=int, default=2, help="publishing processes sharing the flood")
     p.add_argument("--command-rate", type=float, default=2_000.0, help="commands/s at the daemon")
+    p.add_argument("--clients", choices=["c", "paho"], default=None,
+                   help="who publishes the load: c (mosquitto_pub/mosquitto_sub, cheap enough to leave the "
+                        "machine to the daemon) or paho (Python clients: most of a core at 10,000 msg/s) "
+                        "(default: c where mosquitto_pub is installed)")
     add_scheduling_argument(p)
     p.add_argument("-v", "--verbose", action="store_true", help="also the arrival times of the loop telemetry")
     args = p.parse_args(argv)
+    if args.clients is None:
+        args.clients = "c" if shutil.which("mosquitto_pub") and shutil.which("mosquitto_sub") else "paho"
+    elif args.clients == "c" and not (shutil.which("mosquitto_pub") and shutil.which("mosquitto_sub")):
+        p.error("--clients c needs mosquitto_pub and mosquitto_sub (apt-get install mosquitto-clients)")
     args.scheduling = chosen_scheduling(args.scheduling, "flood bench")
     r = run(args)
     print(json.dumps(r))
-    print(f"{args.broker} broker, daemon scheduled {args.scheduling.name}: flood {r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s "
+    print(f"{args.broker} broker, daemon scheduled {args.scheduling.name}, {args.clients} clients: flood {r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s "
           f"(replies {r['replies']})")
     for label in ("idle", "flooded"):
         s = r[label]
