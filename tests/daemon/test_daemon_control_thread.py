@@ -31,11 +31,16 @@ def _fifo_allowed() -> bool:
     return result[0]
 
 
-def _policy_in(control: ControlThread) -> int:
+def _in_thread(control: ControlThread, ask):
+    """``ask()`` called on the control thread (the scheduling calls take 0: the caller)."""
     seen, done = [], threading.Event()
-    control.call_soon(lambda: (seen.append(os.sched_getscheduler(0)), done.set()))
+    control.call_soon(lambda: (seen.append(ask()), done.set()))
     assert done.wait(10)
     return seen[0]
+
+
+def _policy_in(control: ControlThread) -> int:
+    return _in_thread(control, lambda: os.sched_getscheduler(0))
 
 
 def test_rt_priority_puts_the_control_thread_alone_under_sched_fifo_or_warns(caplog):
@@ -69,10 +74,7 @@ def test_the_priority_comes_from_the_environment_and_a_bad_value_is_ignored(monk
 
 
 def _affinity_in(control: ControlThread) -> set[int]:
-    seen, done = [], threading.Event()
-    control.call_soon(lambda: (seen.append(os.sched_getaffinity(0)), done.set()))
-    assert done.wait(10)
-    return seen[0]
+    return _in_thread(control, lambda: os.sched_getaffinity(0))
 
 
 def test_rt_cpus_pin_the_control_thread_alone(caplog):
