@@ -93,22 +93,30 @@ def _login_args(login: tuple[str, str] | None) -> list[str]:
     return ["-u", login[0], "-P", login[1]] if login else []
 
 
-def _c_lines(argv: list[str], rate: float, seconds: float, line: bytes) -> int:
+def _c_lines(argv: list[str], rate: float, seconds: float, line: bytes) -> tuple[int, float]:
     """mosquitto_pub -l fed ``rate`` lines a second: each line one message, published by a
-    C client (a paho client needs most of a core for 10,000 messages a second here)."""
+    C client (a paho client needs most of a core for 10,000 messages a second here). The
+    lines given and the seconds until the client had sent them all: a broker that reads
+    slower than the flood comes makes the client queue, and it leaves only when its queue
+    is out (at most 120 s)."""
+    start = time.monotonic()
     proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         n = _paced_batches(rate, seconds, lambda k: (proc.stdin.write(line * k), proc.stdin.flush()))
     finally:
         proc.stdin.close()
-        proc.wait(30)
-    return n
+        try:
+            proc.wait(120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return n, time.monotonic() - start
 
 
 def flood_proc_c(port: int, rate: float, seconds: float, index: int, out) -> None:
     n = _c_lines(["mosquitto_pub", "-h", "127.0.0.1", "-p", str(port), "-q", "0", "-l", "-t", f"flood/{index}",
                   "-i", f"flood{index}-{uuid.uuid4().hex[:6]}"], rate, seconds, b"x" * 64 + b"\n")
-    out.put(("flood", n))
+    out.put(("flood", *n))
 
 
 def command_proc_c(port: int, rate: float, seconds: float, out, login: tuple[str, str] | None = None) -> None:
@@ -122,7 +130,7 @@ def command_proc_c(port: int, rate: float, seconds: float, out, login: tuple[str
         sub = subprocess.Popen(["mosquitto_sub", "-V", "mqttv5", "-h", "127.0.0.1", "-p", str(port), "-i", reader,
                                 *_login_args(login), "-t", reply_topic], stdout=replies, stderr=subprocess.DEVNULL)
         time.sleep(0.5)
-        n = _c_lines(["mosquitto_pub", "-V", "mqttv5", "-h", "127.0.0.1", "-p", str(port), "-q", "0", "-l",
+        n, taken = _c_lines(["mosquitto_pub", "-V", "mqttv5", "-h", "127.0.0.1", "-p", str(port), "-q", "0", "-l",
                       "-i", f"commands-{uuid.uuid4().hex[:6]}", *_login_args(login), "-t", f"{root}/cmd/info",
                       "-D", "publish", "response-topic", reply_topic, "-D", "publish", "correlation-data", "flood"],
                      rate, seconds, b"{}\n")
@@ -139,17 +147,18 @@ def command_proc_c(port: int, rate: float, seconds: float, out, login: tuple[str
                 continue
             key = "ok" if body.get("ok") else ("busy" if body.get("error", {}).get("code") == "busy" else "other")
             counts[key] += 1
-    out.put(("commands", n, counts))
+    out.put(("commands", n, counts, taken))
 
 
 def flood_proc(port: int, rate: float, seconds: float, index: int, out) -> None:
     c = _client(port, f"flood{index}")
     c.loop_start()
     body = b"x" * 64
+    start = time.monotonic()
     n = _paced(rate, seconds, lambda i: c.publish(f"flood/{index}/{i % 100}", body, qos=0))
     c.loop_stop()
     c.disconnect()
-    out.put(("flood", n))
+    out.put(("flood", n, time.monotonic() - start))
 
 
 def command_proc(port: int, rate: float, seconds: float, out, login: tuple[str, str] | None = None) -> None:
@@ -173,11 +182,13 @@ def command_proc(port: int, rate: float, seconds: float, out, login: tuple[str, 
     props = Properties(PacketTypes.PUBLISH)
     props.ResponseTopic = reply_topic
     props.CorrelationData = b"flood"
+    start = time.monotonic()
     n = _paced(rate, seconds, lambda i: c.publish(f"{root}/cmd/info", b"{}", qos=0, properties=props))
+    taken = time.monotonic() - start
     time.sleep(3.0)                     # the replies still on their way
     c.loop_stop()
     c.disconnect()
-    out.put(("commands", n, dict(counts)))
+    out.put(("commands", n, dict(counts), taken))
 
 
 class Watch:
@@ -249,11 +260,13 @@ def run(args) -> dict:
                 flood_start = time.monotonic()
                 for p in procs:
                     p.start()
-                results = [out.get(timeout=args.window + 60) for _ in procs]
+                results = [out.get(timeout=args.window + 180) for _ in procs]
                 flood_end = flood_start + args.window
                 for p in procs:
                     p.join(10)
                 flooded = sum(r[1] for r in results if r[0] == "flood")
+                # what the broker took in: the messages over the time the clients needed to send them
+                delivered = sum(r[1] / max(args.window, r[2]) for r in results if r[0] == "flood")
                 commands = next(r for r in results if r[0] == "commands")
                 idle, busy = summary(watch.window(idle_start, idle_end)), summary(watch.window(flood_start + 1, flood_end))
                 ratio = (busy["p99_ms_median"] / idle["p99_ms_median"]
@@ -282,6 +295,8 @@ def run(args) -> dict:
                           [round(t - flood_start, 1) for t, _ in watch.loop], file=sys.stderr)
                 return {"broker": args.broker, "scheduling": args.scheduling.name, "clients": args.clients, "window_s": args.window, "daemon_log_errors": notable[:10],
                         "flood_msgs_per_s": round(flooded / args.window), "commands_per_s": round(commands[1] / args.window),
+                        "flood_delivered_per_s": round(delivered),
+                        "commands_delivered_per_s": round(commands[1] / max(args.window, commands[3])),
                         "replies": commands[2], "daemon_link": link, "idle": idle, "flooded": busy,
                         "p99_ratio_flooded_to_idle": None if ratio is None else round(ratio, 2),
                         "states_during": sorted(set(watch.states[states_before:])) or ["ready"],
@@ -312,7 +327,9 @@ def main(argv: list[str] | None = None) -> int:
     args.scheduling = chosen_scheduling(args.scheduling, "flood bench")
     r = run(args)
     print(json.dumps(r))
-    print(f"{args.broker} broker, daemon scheduled {args.scheduling.name}, {args.clients} clients: flood {r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s "
+    print(f"{args.broker} broker, daemon scheduled {args.scheduling.name}, {args.clients} clients: flood offered "
+          f"{r['flood_msgs_per_s']} msg/s + {r['commands_per_s']} commands/s, taken in by the broker "
+          f"{r['flood_delivered_per_s']} + {r['commands_delivered_per_s']} "
           f"(replies {r['replies']})")
     for label in ("idle", "flooded"):
         s = r[label]
