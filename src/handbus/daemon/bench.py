@@ -279,7 +279,9 @@ def add_scheduling_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def chosen_scheduling(name: str, prog: str) -> Scheduling:
-    """``--scheduling``'s Scheduling, or plain (said on stderr) where it is not permitted."""
+    """``--scheduling``'s Scheduling, or plain (said on stderr) where it is not permitted.
+    ``isolated`` also moves this process, and so every process the bench starts, off the
+    reserved core (``keep_off_reserved``)."""
     scheduling = SCHEDULINGS[name]
     refused = scheduling.permitted()
     if refused:

@@ -57,13 +57,19 @@ class IdleClock:
         self.idle_rate_hz = idle_rate_hz
         self.stride = 1
         self.enabled = idle_rate_hz > 0 and ticker.can_stride
+        self._asked_idle = False
 
     @property
     def idle(self) -> bool:
         return self.stride > 1
 
     def update(self, idle: bool) -> None:
-        stride = idle_stride(self._period_s, self.idle_rate_hz, self._decimations()) if idle and self.enabled else 1
+        """Called every supervisor turn (10 ms): the stride is worked out only when the
+        answer to "idle?" changes."""
+        if not self.enabled or idle == self._asked_idle:
+            return
+        self._asked_idle = idle
+        stride = idle_stride(self._period_s, self.idle_rate_hz, self._decimations()) if idle else 1
         if stride != self.stride:
             log.debug("loop: every %d period(s) (%s)", stride, "idle" if stride > 1 else "full rate")
             self.stride = stride
