@@ -24,7 +24,7 @@ import logging
 import os
 
 __all__ = ["CPUS_ENV", "ENV", "enter_fifo", "env_cpus", "env_priority", "parse_cpus", "pin_main_thread", "pin_thread",
-           "release_child"]
+           "release_child", "as_ordinary_thread"]
 
 log = logging.getLogger(__name__)
 
@@ -133,3 +133,18 @@ def release_child(pid: int) -> None:
         os.sched_setaffinity(pid, _launch_cpus)
     except OSError as exc:          # it exited already, or the kernel refused: it stays pinned
         log.warning("child %d stays on the reserved CPUs (%s)", pid, exc)
+
+
+def as_ordinary_thread() -> None:
+    """The calling thread back to normal scheduling and, when the main thread was pinned, to
+    the CPUs the process was started on. For a helper thread that a timed thread starts (a
+    recorder's writer, the live view's publisher): threads inherit their creator's SCHED_FIFO
+    and affinity, and a writer at the control thread's priority on its core would delay the
+    loop's ticks for as long as it writes. Refused or not available: it stays as it is."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if _launch_cpus is not None:
+            os.sched_setaffinity(0, _launch_cpus)
+    except (OSError, AttributeError) as exc:
+        log.warning("a helper thread keeps its real-time scheduling (%s)", exc)

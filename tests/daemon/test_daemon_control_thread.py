@@ -114,3 +114,27 @@ def test_cpu_lists_and_ranges_parse_and_bad_ones_say_what_to_write():
             parse_cpus(bad)
     with pytest.raises(ValueError, match="backwards"):
         parse_cpus("3-1")
+
+
+def test_a_recorder_started_by_a_real_time_control_thread_writes_at_normal_priority(tmp_path):
+    """Threads inherit their creator's SCHED_FIFO: the recorder's writer, started by the
+    control thread (record_start runs there), drops it (realtime.as_ordinary_thread), so a
+    disk write never holds the loop's priority."""
+    from handbus.recording import Recorder
+
+    if not _fifo_allowed():
+        pytest.skip("SCHED_FIFO needs root or CAP_SYS_NICE here")
+    control = ControlThread("test-rec", switch_interval_s=None, rt_priority=5).start()
+    try:
+        rec = _in_thread(control, lambda: (r := Recorder(tmp_path / "rec", rig_name="t"), r.start(None), r)[2])
+        assert _policy_in(control) == os.SCHED_FIFO
+        policy = None
+        for _ in range(200):              # the writer drops it as its first step
+            policy = os.sched_getscheduler(rec._thread.native_id)
+            if policy == os.SCHED_OTHER:
+                break
+            threading.Event().wait(0.01)
+        assert policy == os.SCHED_OTHER
+        rec.stop_sync()
+    finally:
+        control.stop()

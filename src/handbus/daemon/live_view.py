@@ -32,6 +32,7 @@ import time
 from dataclasses import dataclass
 
 from handbus.recording import mcap_schemas as ms
+from handbus.realtime import as_ordinary_thread
 
 log = logging.getLogger(__name__)
 
@@ -165,6 +166,7 @@ class LiveView:
 
     # -- publisher thread ----------------------------------------------------------------
     def _publisher(self) -> None:
+        as_ordinary_thread()      # started by the control thread: not its priority or core
         period = self._min_dt
         next_at = time.monotonic()
         self._started = time.monotonic()

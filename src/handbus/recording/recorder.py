@@ -43,6 +43,8 @@ from typing import Callable
 
 import can
 
+from handbus.realtime import as_ordinary_thread
+
 from .manifest import write_manifest
 from .raw_log import RAW_FILE, RAW_FORMAT, open_raw_log
 from .telemetry_table import TelemetryTable
@@ -307,6 +309,7 @@ class Recorder:
 
     # -- writer thread ------------------------------------------------------------------
     def _writer_main(self) -> None:
+        as_ordinary_thread()      # started by hand-daemon's control thread: not its priority or core
         try:
             self._write_loop()
         except BaseException as exc:  # noqa: BLE001 - reported by stop()
